@@ -1,1 +1,21 @@
-//! core
+//! lifebuoy-core: Darknet-compatible YOLO networks in Burn.
+//!
+//! Load any YOLOv4-family Darknet `.cfg` + `.weights` pair and run it with darknet's own
+//! semantics (preprocessing, forward pass, `[yolo]` decoding), or build the lifebuoy paper's
+//! improved 4-head YOLOv4 as typed Burn modules.
+
+pub mod darknet;
+pub mod error;
+pub mod decode;
+pub mod detector;
+pub mod graph;
+pub mod nn;
+pub mod preprocess;
+
+pub use error::{CfgError, Error, InputError, Result, WeightsError};
+pub use detector::{DetectOptions, Detector, ImageCandidates, YoloNetwork};
+pub use graph::DarknetNetwork;
+pub use preprocess::ResizeMode;
+
+/// Burn types users need to drive the detector.
+pub use burn::tensor::{Device, Tensor, TensorData};

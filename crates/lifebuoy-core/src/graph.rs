@@ -1,0 +1,220 @@
+//! A network executed from any darknet cfg's layer list.
+
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::Path;
+
+use burn::prelude::*;
+
+use crate::darknet::{
+    ConvSpec, ConvWeights, LayerKind, NetworkSpec, ParseOptions, WeightsHeader, read_conv_weights,
+};
+use crate::error::{Error, InputError, WeightsError};
+use crate::nn::ops::{darknet_max_pool, downsample_sum, global_avg_pool, route, upsample_nearest};
+use crate::nn::{ConvBlock, ConvBlockConfig, activate};
+
+/// The [`ConvBlockConfig`] of a darknet `[convolutional]` layer with `in_channels` inputs.
+pub fn conv_block_config(conv: &ConvSpec, in_channels: usize) -> ConvBlockConfig {
+    ConvBlockConfig::new(in_channels, conv.filters, conv.size)
+        .with_stride([conv.stride_y, conv.stride_x])
+        .with_padding(conv.padding)
+        .with_dilation(conv.dilation)
+        .with_groups(conv.groups)
+        .with_activation(conv.activation)
+}
+
+/// Execution plan derived from a [`NetworkSpec`]: which conv block each layer uses and when
+/// each layer's output can be dropped.
+#[derive(Debug, Clone)]
+struct Plan {
+    spec: NetworkSpec,
+    /// `conv_index[layer]`: index into `convs` for conv layers.
+    conv_index: Vec<Option<usize>>,
+    /// `last_use[layer]`: the last layer that reads this layer's output (itself if none).
+    last_use: Vec<usize>,
+    /// The layers whose outputs are the raw yolo heads (the inputs of `[yolo]` layers).
+    head_sources: Vec<usize>,
+}
+
+impl Plan {
+    fn new(spec: NetworkSpec) -> Self {
+        let n = spec.layers.len();
+        let mut conv_index = vec![None; n];
+        let mut convs = 0;
+        let mut last_use: Vec<usize> = (0..n).collect();
+        let mut head_sources = Vec::new();
+        for layer in &spec.layers {
+            let i = layer.index;
+            let mut reads: Vec<usize> = match &layer.kind {
+                LayerKind::Route(r) => r.layers.clone(),
+                LayerKind::Shortcut(s) => s.from.clone(),
+                LayerKind::ScaleChannels(s) => vec![s.from],
+                _ => vec![],
+            };
+            if i > 0 && !matches!(layer.kind, LayerKind::Route(_)) {
+                reads.push(i - 1);
+            }
+            for r in reads {
+                last_use[r] = last_use[r].max(i);
+            }
+            if let LayerKind::Conv(_) = layer.kind {
+                conv_index[i] = Some(convs);
+                convs += 1;
+            }
+            if let LayerKind::Yolo(_) = layer.kind {
+                head_sources.push(i);
+            }
+        }
+        // A yolo layer's output is its input; keep it to the end.
+        for &h in &head_sources {
+            last_use[h] = n;
+        }
+        Self { spec, conv_index, last_use, head_sources }
+    }
+}
+
+/// A darknet network: the conv blocks (Burn modules, in darknet order) plus the layer graph.
+#[derive(Module, Debug)]
+pub struct DarknetNetwork {
+    /// The convolution blocks in darknet order (layer order of `[convolutional]` sections).
+    pub convs: Vec<ConvBlock>,
+    #[module(skip)]
+    plan: Plan,
+}
+
+impl DarknetNetwork {
+    /// A network with small random weights (for shape checks and benchmarks).
+    pub fn init_random(spec: NetworkSpec, device: &Device) -> Self {
+        let convs = spec
+            .layers
+            .iter()
+            .filter_map(|l| match &l.kind {
+                LayerKind::Conv(c) => Some(conv_block_config(c, l.input.c).init(device)),
+                _ => None,
+            })
+            .collect();
+        Self { convs, plan: Plan::new(spec) }
+    }
+
+    /// Loads weights from a stream of `len` bytes. The length is checked against the cfg
+    /// before anything is read; each layer is folded and moved to the device as it is read,
+    /// so loading needs the model plus one layer of extra memory.
+    pub fn load<R: Read>(spec: NetworkSpec, reader: R, len: u64, device: &Device) -> Result<(Self, WeightsHeader), WeightsError> {
+        let mut convs = Vec::new();
+        let inputs: Vec<usize> = spec.layers.iter().map(|l| l.input.c).collect();
+        let header = read_conv_weights(&spec, reader, len, |conv, w: ConvWeights| {
+            let config = conv_block_config(conv, inputs[w.layer]);
+            convs.push(config.init_with(w.fold(), device));
+            Ok(())
+        })?;
+        Ok((Self { convs, plan: Plan::new(spec) }, header))
+    }
+
+    /// Loads a cfg file and a weights file.
+    pub fn from_files(cfg: impl AsRef<Path>, weights: impl AsRef<Path>, options: &ParseOptions, device: &Device) -> Result<Self, Error> {
+        let (cfg, weights) = (cfg.as_ref(), weights.as_ref());
+        let text = std::fs::read(cfg).map_err(|source| Error::Io { path: cfg.into(), source })?;
+        let spec = NetworkSpec::from_cfg_with(&text, options).map_err(|source| Error::Cfg { path: Some(cfg.into()), source })?;
+        let file = File::open(weights).map_err(|source| Error::Io { path: weights.into(), source })?;
+        let len = file.metadata().map_err(|source| Error::Io { path: weights.into(), source })?.len();
+        let (net, _) = Self::load(spec, BufReader::with_capacity(1 << 20, file), len, device)
+            .map_err(|source| Error::Weights { path: Some(weights.into()), source })?;
+        Ok(net)
+    }
+
+    /// The network description.
+    pub fn spec(&self) -> &NetworkSpec {
+        &self.plan.spec
+    }
+
+    /// Darknet indices of the `[yolo]` layers, in order.
+    pub fn yolo_layers(&self) -> &[usize] {
+        &self.plan.head_sources
+    }
+
+    /// Checks that `input` is `[batch, channels, height, width]` of the cfg.
+    pub fn check_input(&self, dims: [usize; 4]) -> Result<(), InputError> {
+        let net = &self.plan.spec.net;
+        if dims[0] == 0 || dims[1] != net.channels || dims[2] != net.height || dims[3] != net.width {
+            return Err(InputError::Shape { found: dims.to_vec(), channels: net.channels, height: net.height, width: net.width });
+        }
+        Ok(())
+    }
+
+    /// Runs the network. `[batch, channels, height, width]` → one raw head per `[yolo]` layer,
+    /// `[batch, anchors * (5 + classes), h_i, w_i]` (the output of the layer feeding it, before
+    /// any sigmoid).
+    pub fn forward(&self, input: Tensor<4>) -> Result<Vec<Tensor<4>>, InputError> {
+        let outputs = self.run(input, &[])?;
+        Ok(outputs)
+    }
+
+    /// Runs the network and returns the outputs of the `extra` layers after the heads
+    /// (debugging aid: compare any layer with another implementation).
+    pub fn forward_with(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
+        self.run(input, extra)
+    }
+
+    fn run(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
+        self.check_input(input.dims())?;
+        let plan = &self.plan;
+        let n = plan.spec.layers.len();
+        let keep_extra = |i: usize| extra.contains(&i);
+        let mut outputs: Vec<Option<Tensor<4>>> = vec![None; n];
+        let mut previous = input;
+        for layer in &plan.spec.layers {
+            let i = layer.index;
+            let take = |outputs: &mut Vec<Option<Tensor<4>>>, j: usize| -> Tensor<4> {
+                match &outputs[j] {
+                    Some(t) => t.clone(),
+                    None => unreachable!("layer {j} output dropped before layer {i}"),
+                }
+            };
+            let out = match &layer.kind {
+                LayerKind::Conv(_) => {
+                    let index = plan.conv_index[i].unwrap_or_else(|| unreachable!());
+                    self.convs[index].forward(previous)
+                }
+                LayerKind::Route(r) => {
+                    let inputs = r.layers.iter().map(|&j| take(&mut outputs, j)).collect();
+                    drop(previous);
+                    route(inputs, r.groups, r.group_id)
+                }
+                LayerKind::Shortcut(s) => {
+                    let mut sum = previous;
+                    for &j in &s.from {
+                        sum = sum + take(&mut outputs, j);
+                    }
+                    activate(sum, s.activation)
+                }
+                LayerKind::MaxPool(m) => darknet_max_pool(previous, m.size, [m.stride_y, m.stride_x], m.padding),
+                LayerKind::AvgPool => global_avg_pool(previous),
+                LayerKind::Upsample(u) if u.reverse => downsample_sum(previous, u.stride, u.scale),
+                LayerKind::Upsample(u) => upsample_nearest(previous, u.stride, u.scale),
+                LayerKind::ScaleChannels(s) => activate(take(&mut outputs, s.from) * previous, s.activation),
+                LayerKind::Activation(a) => activate(previous, *a),
+                LayerKind::Dropout | LayerKind::Yolo(_) => previous,
+            };
+            // Drop outputs whose last reader was this layer.
+            if i > 0 {
+                for j in 0..i {
+                    if plan.last_use[j] == i && !keep_extra(j) {
+                        outputs[j] = None;
+                    }
+                }
+            }
+            if plan.last_use[i] > i || keep_extra(i) {
+                outputs[i] = Some(out.clone());
+            }
+            previous = out;
+        }
+        drop(previous);
+        let mut result: Vec<Tensor<4>> = plan.head_sources.iter().map(|&h| outputs[h].clone().unwrap_or_else(|| unreachable!())).collect();
+        for &e in extra {
+            if let Some(Some(t)) = outputs.get(e) {
+                result.push(t.clone());
+            }
+        }
+        Ok(result)
+    }
+}

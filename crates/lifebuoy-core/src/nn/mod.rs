@@ -1,0 +1,9 @@
+//! Building blocks shared by every network: the conv block (conv + folded batch norm +
+//! activation), darknet's activations and its pooling, upsampling and routing operations.
+
+pub mod activation;
+pub mod conv;
+pub mod ops;
+
+pub use activation::activate;
+pub use conv::{ConvBlock, ConvBlockConfig};

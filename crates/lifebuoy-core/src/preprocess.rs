@@ -1,0 +1,263 @@
+//! Image → network input, with darknet's own arithmetic (`src/image.c`): pixels scaled by
+//! `1/255` into planar RGB, bilinear `resize_image` with aligned corners (horizontal pass then
+//! vertical pass, in `f32`), and `letterbox_image` (aspect-preserving resize, 0.5 grey border).
+//!
+//! Using another resize (half-pixel centres, as OpenCV and most libraries do) moves darknet
+//! models' confidences by up to 0.12, so the exact transcription matters.
+
+use image::DynamicImage;
+
+use crate::error::InputError;
+
+/// How an image is fitted to the network input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ResizeMode {
+    /// What the cfg says: letterbox if `[net] letter_box=1`, else stretch.
+    #[default]
+    FromCfg,
+    /// Stretch to the network size, ignoring the aspect ratio (darknet's `resize_image`).
+    Stretch,
+    /// Keep the aspect ratio and pad with 0.5 grey (darknet's `letterbox_image`).
+    Letterbox,
+}
+
+/// A planar (CHW) float image, values in `[0, 1]`, as darknet's `image` struct.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanarImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Channels (3 for RGB).
+    pub channels: usize,
+    /// `channels * height * width` values, channel-major.
+    pub data: Vec<f32>,
+}
+
+impl PlanarImage {
+    /// Converts any `image` image to 3-channel RGB planes scaled by `1/255`, as darknet's
+    /// `load_image_stb` with 3 channels: grey is replicated, alpha dropped, 16-bit images are
+    /// reduced to 8 bits by the `image` crate (stb shifts right by 8; values may differ by one
+    /// grey level).
+    pub fn from_image(image: &DynamicImage) -> Result<Self, InputError> {
+        let (width, height) = (image.width(), image.height());
+        if width == 0 || height == 0 {
+            return Err(InputError::EmptyImage { width, height });
+        }
+        let rgb = match image {
+            DynamicImage::ImageRgb8(rgb) => std::borrow::Cow::Borrowed(rgb),
+            other => std::borrow::Cow::Owned(other.to_rgb8()),
+        };
+        let (w, h) = (width as usize, height as usize);
+        let mut data = vec![0f32; 3 * w * h];
+        let plane = w * h;
+        for (i, px) in rgb.pixels().enumerate() {
+            for k in 0..3 {
+                // darknet: (float)data[src] / 255. — a double division rounded to float.
+                data[k * plane + i] = (f64::from(px.0[k]) / 255.0) as f32;
+            }
+        }
+        Ok(Self { width: w, height: h, channels: 3, data })
+    }
+
+    /// A `fill`-valued image.
+    pub fn filled(width: usize, height: usize, channels: usize, fill: f32) -> Self {
+        Self { width, height, channels, data: vec![fill; width * height * channels] }
+    }
+
+    fn at(&self, x: usize, y: usize, c: usize) -> f32 {
+        self.data[c * self.width * self.height + y * self.width + x]
+    }
+
+    /// darknet's `resize_image`: bilinear with `scale = (in - 1) / (out - 1)`, a horizontal
+    /// pass into an intermediate image then a vertical pass, all in `f32`. The last column and
+    /// row copy the source's last column and row; a 1-pixel source is replicated.
+    pub fn resize(&self, w: usize, h: usize) -> Self {
+        if w == self.width && h == self.height {
+            return self.clone();
+        }
+        let (iw, ih, c) = (self.width, self.height, self.channels);
+        let w_scale = (iw as f32 - 1.0) / (w as f32 - 1.0);
+        let h_scale = (ih as f32 - 1.0) / (h as f32 - 1.0);
+        // Horizontal pass: part is w x ih.
+        let mut part = vec![0f32; w * ih * c];
+        for k in 0..c {
+            for r in 0..ih {
+                for col in 0..w {
+                    let val = if col == w - 1 || iw == 1 {
+                        self.at(iw - 1, r, k)
+                    } else {
+                        let sx = col as f32 * w_scale;
+                        let ix = sx as usize;
+                        let dx = sx - ix as f32;
+                        (1.0 - dx) * self.at(ix, r, k) + dx * self.at(ix + 1, r, k)
+                    };
+                    part[k * w * ih + r * w + col] = val;
+                }
+            }
+        }
+        // Vertical pass.
+        let mut out = vec![0f32; w * h * c];
+        for k in 0..c {
+            for r in 0..h {
+                let sy = r as f32 * h_scale;
+                let iy = sy as usize;
+                let dy = sy - iy as f32;
+                let row = &mut out[k * w * h + r * w..k * w * h + (r + 1) * w];
+                let src = &part[k * w * ih + iy * w..k * w * ih + (iy + 1) * w];
+                for (o, s) in row.iter_mut().zip(src) {
+                    *o = (1.0 - dy) * s;
+                }
+                if r == h - 1 || ih == 1 {
+                    continue;
+                }
+                let next = &part[k * w * ih + (iy + 1) * w..k * w * ih + (iy + 2) * w];
+                for (o, s) in row.iter_mut().zip(next) {
+                    *o += dy * s;
+                }
+            }
+        }
+        Self { width: w, height: h, channels: c, data: out }
+    }
+
+    /// darknet's `letterbox_image`: resize to fit inside `w x h` keeping the aspect ratio
+    /// (integer arithmetic as darknet), centre it on a 0.5 grey canvas.
+    pub fn letterbox(&self, w: usize, h: usize) -> Self {
+        let (new_w, new_h) = letterbox_size(self.width, self.height, w, h);
+        let resized = self.resize(new_w, new_h);
+        let mut boxed = Self::filled(w, h, self.channels, 0.5);
+        let (dx, dy) = ((w - new_w) / 2, (h - new_h) / 2);
+        for k in 0..self.channels {
+            for y in 0..new_h {
+                let src = &resized.data[k * new_w * new_h + y * new_w..k * new_w * new_h + (y + 1) * new_w];
+                let start = k * w * h + (y + dy) * w + dx;
+                boxed.data[start..start + new_w].copy_from_slice(src);
+            }
+        }
+        boxed
+    }
+}
+
+/// The size darknet's letterbox resizes to (`letterbox_image`, `correct_yolo_boxes`).
+pub fn letterbox_size(image_w: usize, image_h: usize, net_w: usize, net_h: usize) -> (usize, usize) {
+    if (net_w as f32 / image_w as f32) < (net_h as f32 / image_h as f32) {
+        (net_w, ((image_h * net_w) / image_w).max(1))
+    } else {
+        (((image_w * net_h) / image_h).max(1), net_h)
+    }
+}
+
+/// How boxes decoded in network coordinates map back to the original image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImageMapping {
+    /// Original image width.
+    pub image_width: usize,
+    /// Original image height.
+    pub image_height: usize,
+    /// Network input width.
+    pub net_width: usize,
+    /// Network input height.
+    pub net_height: usize,
+    /// Whether the image was letterboxed.
+    pub letterbox: bool,
+}
+
+impl ImageMapping {
+    /// darknet's `correct_yolo_boxes` for one box: network-relative centre/size → image-relative.
+    pub fn to_image(&self, b: crate::decode::RelativeBox) -> crate::decode::RelativeBox {
+        let (netw, neth) = (self.net_width as i64, self.net_height as i64);
+        let (new_w, new_h) = if self.letterbox {
+            let (nw, nh) = letterbox_size(self.image_width, self.image_height, self.net_width, self.net_height);
+            (nw as i64, nh as i64)
+        } else {
+            (netw, neth)
+        };
+        let deltaw = (netw - new_w) as f32;
+        let deltah = (neth - new_h) as f32;
+        let ratiow = new_w as f32 / netw as f32;
+        let ratioh = new_h as f32 / neth as f32;
+        crate::decode::RelativeBox {
+            x: ((f64::from(b.x) - f64::from(deltaw) / 2.0 / netw as f64) / f64::from(ratiow)) as f32,
+            y: ((f64::from(b.y) - f64::from(deltah) / 2.0 / neth as f64) / f64::from(ratioh)) as f32,
+            w: b.w * (1.0 / ratiow),
+            h: b.h * (1.0 / ratioh),
+        }
+    }
+}
+
+/// Fits `image` to a `net_w x net_h` network input with `letterbox` or stretch.
+pub fn fit_to_network(image: &PlanarImage, net_w: usize, net_h: usize, letterbox: bool) -> (PlanarImage, ImageMapping) {
+    let fitted = if letterbox { image.letterbox(net_w, net_h) } else { image.resize(net_w, net_h) };
+    let mapping = ImageMapping {
+        image_width: image.width,
+        image_height: image.height,
+        net_width: net_w,
+        net_height: net_h,
+        letterbox,
+    };
+    (fitted, mapping)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(w: usize, h: usize) -> PlanarImage {
+        let data = (0..3 * w * h).map(|i| (i % 97) as f32 / 97.0).collect();
+        PlanarImage { width: w, height: h, channels: 3, data }
+    }
+
+    #[test]
+    fn resize_keeps_corners_and_interpolates_linearly() {
+        let img = PlanarImage { width: 3, height: 2, channels: 1, data: vec![0., 1., 2., 10., 11., 12.] };
+        let r = img.resize(5, 3);
+        // Aligned corners: corners copied exactly.
+        assert_eq!(r.at(0, 0, 0), 0.0);
+        assert_eq!(r.at(4, 0, 0), 2.0);
+        assert_eq!(r.at(0, 2, 0), 10.0);
+        assert_eq!(r.at(4, 2, 0), 12.0);
+        // Centre: x scale 0.5, y scale 0.5 → halfway everywhere.
+        assert!((r.at(1, 0, 0) - 0.5).abs() < 1e-6);
+        assert!((r.at(2, 1, 0) - 6.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn resize_to_same_size_is_identity_and_one_pixel_replicates() {
+        let img = ramp(7, 5);
+        assert_eq!(img.resize(7, 5), img);
+        let one = PlanarImage { width: 1, height: 1, channels: 1, data: vec![0.25] };
+        assert!(one.resize(4, 3).data.iter().all(|&v| v == 0.25));
+    }
+
+    #[test]
+    fn letterbox_pads_with_grey_and_maps_boxes_back() {
+        let img = ramp(200, 100);
+        let boxed = img.letterbox(64, 64);
+        assert_eq!((boxed.width, boxed.height), (64, 64));
+        // 200x100 into 64x64: 64x32, offset 16 rows.
+        assert_eq!(boxed.at(10, 0, 0), 0.5);
+        assert_eq!(boxed.at(10, 63, 2), 0.5);
+        assert_ne!(boxed.at(10, 16, 0), 0.5);
+        let m = ImageMapping { image_width: 200, image_height: 100, net_width: 64, net_height: 64, letterbox: true };
+        // A box covering the whole content area maps to the whole image.
+        let b = m.to_image(crate::decode::RelativeBox { x: 0.5, y: 0.5, w: 1.0, h: 0.5 });
+        assert!((b.x - 0.5).abs() < 1e-6 && (b.y - 0.5).abs() < 1e-6);
+        assert!((b.w - 1.0).abs() < 1e-6 && (b.h - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn empty_image_is_an_error() {
+        let img = DynamicImage::new_rgb8(0, 0);
+        assert_eq!(PlanarImage::from_image(&img), Err(InputError::EmptyImage { width: 0, height: 0 }));
+    }
+
+    #[test]
+    fn grey_and_rgba_become_rgb() {
+        let grey = DynamicImage::ImageLuma8(image::GrayImage::from_pixel(2, 2, image::Luma([51])));
+        let p = PlanarImage::from_image(&grey).unwrap();
+        assert_eq!(p.channels, 3);
+        assert!(p.data.iter().all(|&v| v == 0.2));
+        let rgba = DynamicImage::ImageRgba8(image::RgbaImage::from_pixel(1, 1, image::Rgba([255, 0, 51, 7])));
+        assert_eq!(PlanarImage::from_image(&rgba).unwrap().data, vec![1.0, 0.0, 0.2]);
+    }
+}
