@@ -1,0 +1,349 @@
+//! The per-frame entry point: identification (Eq. 4), bearings (Eq. 5-6) and distances
+//! (Eq. 8-10) of one frame's detections, with the vote.
+
+use alloc::vec::Vec;
+
+use crate::bearing::{BearingMapper, BearingModel};
+use crate::camera::Camera;
+use crate::distance::{Calibration, DistanceModel};
+use crate::error::{RangingError, Result};
+use crate::identify::{PAPER_IDENTIFICATION_THRESHOLD, identify};
+use crate::observation::PartObservation;
+use crate::real_size::RealSizeTable;
+use crate::vote::{Ballot, Tolerance, VoteConfig, vote_weighted_mean};
+
+/// Everything [`FrameRanger`] needs. `Default` is the paper's setup.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangingConfig {
+    /// The camera whose frames are ranged (paper: ω = 120°, 1920 × 1080).
+    pub camera: Camera,
+    /// P_thresh of Eq. 4 (paper: 0.8; finite, ≥ 0).
+    pub identification_threshold: f64,
+    /// Real sizes W (Table I); also decides which classes are body parts.
+    pub real_sizes: RealSizeTable,
+    /// Eq. 5 (linear, paper) or the exact pinhole angle.
+    pub bearing_model: BearingModel,
+    /// The outlier vote before Eq. 6 and Eq. 10.
+    pub vote: VoteConfig,
+    /// Eq. 9 coefficients and the resolution they were fitted at (paper: Eq. 13).
+    pub calibration: Calibration,
+}
+
+impl Default for RangingConfig {
+    fn default() -> Self {
+        Self {
+            camera: Camera::default(),
+            identification_threshold: PAPER_IDENTIFICATION_THRESHOLD,
+            real_sizes: RealSizeTable::default(),
+            bearing_model: BearingModel::default(),
+            vote: VoteConfig::default(),
+            calibration: Calibration::default(),
+        }
+    }
+}
+
+impl RangingConfig {
+    /// Checks every part of the configuration.
+    pub fn validate(&self) -> Result<()> {
+        self.camera.validate()?;
+        crate::error::require_non_negative(
+            "identification_threshold",
+            self.identification_threshold,
+        )?;
+        self.vote.validate()?;
+        self.calibration.validate()
+    }
+}
+
+/// What the ranging made of one observation; same index as in the input slice.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObservationRange {
+    /// Real size W in cm if the class is a body part (in the real-size table), else `None`:
+    /// such observations take no further part.
+    pub real_size_cm: Option<f64>,
+    /// Eq. 5 bearing of this box in degrees (negative = left); `None` if not a body part.
+    pub bearing_deg: Option<f64>,
+    /// Eq. 9 distance of this box in metres; `None` if not a body part.
+    pub distance_m: Option<f64>,
+    /// Whether the bearing vote kept this box (false if not a body part or not identified).
+    pub bearing_kept: bool,
+    /// Whether the distance vote kept this box (false if not a body part or not identified).
+    pub distance_kept: bool,
+}
+
+impl ObservationRange {
+    const NOT_A_PART: Self = Self {
+        real_size_cm: None,
+        bearing_deg: None,
+        distance_m: None,
+        bearing_kept: false,
+        distance_kept: false,
+    };
+}
+
+/// The ranging result of one frame.
+///
+/// `bearing_deg` and `distance_m` are `Some` exactly when the frame `identified` a person
+/// (Eq. 4): the paper computes the position only after identification. The per-observation
+/// values are filled for every body part regardless, for display and logging.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameMeasurement {
+    /// IR of Eq. 4.
+    pub identified: bool,
+    /// Σ P over the body-part observations (Eq. 4).
+    pub confidence_sum: f64,
+    /// Fused bearing θ of Eq. 6 after the vote, degrees, negative = left.
+    pub bearing_deg: Option<f64>,
+    /// Fused distance D_img of Eq. 10 after the vote, metres (≥ 0).
+    pub distance_m: Option<f64>,
+    /// One entry per input observation, in input order.
+    pub observations: Vec<ObservationRange>,
+}
+
+/// Ranges the detections of one frame. Build once with [`FrameRanger::try_new`], then call
+/// [`locate`](Self::locate) for every frame; it keeps no state between frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRanger {
+    config: RangingConfig,
+    bearing: BearingMapper,
+    distance: DistanceModel,
+}
+
+impl FrameRanger {
+    /// Validates `config` and precomputes the camera constants.
+    pub fn try_new(config: RangingConfig) -> Result<Self> {
+        config.validate()?;
+        let bearing = BearingMapper::try_new(&config.camera, config.bearing_model)?;
+        let distance = DistanceModel::try_new(&config.camera, config.calibration)?;
+        Ok(Self {
+            config,
+            bearing,
+            distance,
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &RangingConfig {
+        &self.config
+    }
+
+    /// Identification, bearing and distance of one frame.
+    ///
+    /// `observations` are the frame's detections after NMS, with boxes in pixels of the
+    /// configured [`Camera`]'s resolution. Classes not in the real-size table are ignored.
+    /// Then:
+    /// 1. Eq. 4 over the body parts' confidences;
+    /// 2. per body part, the bearing (Eq. 5) of its box centre and the distance (Eq. 8, 9) of
+    ///    its box diagonal scaled to the calibration resolution;
+    /// 3. if identified, the [vote](crate::vote) and confidence-weighted means of bearings
+    ///    (Eq. 6) and distances (Eq. 10), each voted on independently: a part whose apparent
+    ///    size misleads (an arm pointing at the camera) still gives a good direction.
+    ///
+    /// An empty slice, or one without body parts, gives `identified == false`, a zero sum and
+    /// no position. Errors: [`RangingError::InvalidObservation`] naming the first observation
+    /// with a non-finite box, zero or negative width or height, or a confidence outside
+    /// [0, 1] — body part or not, since such a box means the stage before is broken.
+    pub fn locate(&self, observations: &[PartObservation<'_>]) -> Result<FrameMeasurement> {
+        let mut ranges = Vec::with_capacity(observations.len());
+        for (index, observation) in observations.iter().enumerate() {
+            observation
+                .check()
+                .map_err(|issue| RangingError::InvalidObservation { index, issue })?;
+            ranges.push(self.range_one(observation));
+        }
+        let parts = || {
+            observations
+                .iter()
+                .zip(&ranges)
+                .filter(|(_, r)| r.real_size_cm.is_some())
+        };
+        let identification = identify(
+            parts().map(|(o, _)| o.confidence),
+            self.config.identification_threshold,
+        );
+        let mut measurement = FrameMeasurement {
+            identified: identification.identified,
+            confidence_sum: identification.confidence_sum,
+            bearing_deg: None,
+            distance_m: None,
+            observations: Vec::new(),
+        };
+        if identification.identified {
+            let ballots = |value: fn(&ObservationRange) -> Option<f64>| -> Vec<Ballot> {
+                parts()
+                    .filter_map(|(o, r)| value(r).map(|v| Ballot::new(v, o.confidence)))
+                    .collect()
+            };
+            let mut bearings = ballots(|r| r.bearing_deg);
+            let mut distances = ballots(|r| r.distance_m);
+            measurement.bearing_deg = self.vote(&mut bearings, self.config.vote.bearing_tolerance);
+            measurement.distance_m = self.vote(&mut distances, self.config.vote.distance_tolerance);
+            let part_ranges = ranges.iter_mut().filter(|r| r.real_size_cm.is_some());
+            for ((range, b), d) in part_ranges.zip(&bearings).zip(&distances) {
+                range.bearing_kept = b.kept;
+                range.distance_kept = d.kept;
+            }
+        }
+        measurement.observations = ranges;
+        Ok(measurement)
+    }
+
+    /// The one vote + weighted-mean routine shared by Eq. 6 and Eq. 10.
+    fn vote(&self, ballots: &mut [Ballot], tolerance: Tolerance) -> Option<f64> {
+        vote_weighted_mean(ballots, tolerance, &self.config.vote)
+    }
+
+    /// Eq. 5 and Eq. 8-9 for one checked observation.
+    fn range_one(&self, observation: &PartObservation<'_>) -> ObservationRange {
+        match self.config.real_sizes.get(observation.class_name) {
+            None => ObservationRange::NOT_A_PART,
+            Some(real_size_cm) => ObservationRange {
+                real_size_cm: Some(real_size_cm),
+                bearing_deg: Some(self.bearing.bearing_deg(observation.bbox.centre_x_px())),
+                distance_m: Some(
+                    self.distance
+                        .distance_m(real_size_cm, observation.bbox.diagonal_px()),
+                ),
+                bearing_kept: false,
+                distance_kept: false,
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::ObservationIssue;
+    use crate::observation::BoxXyxy;
+
+    fn ranger() -> FrameRanger {
+        match FrameRanger::try_new(RangingConfig::default()) {
+            Ok(r) => r,
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    /// A box centred at `centre_x_px` whose diagonal is `diagonal_px` (3-4-5 shape).
+    fn box_at(centre_x_px: f64, diagonal_px: f64) -> BoxXyxy {
+        let (w, h) = (0.6 * diagonal_px, 0.8 * diagonal_px);
+        BoxXyxy::new(
+            centre_x_px - w / 2.0,
+            300.0,
+            centre_x_px + w / 2.0,
+            300.0 + h,
+        )
+    }
+
+    #[test]
+    fn one_face_gives_eq_13_distance_and_eq_5_bearing() {
+        let obs = [PartObservation::new("face", box_at(960.0, 200.0), 0.9)];
+        let m = ranger().locate(&obs).unwrap_or_default();
+        assert!(m.identified);
+        assert_eq!(m.confidence_sum, 0.9);
+        assert_eq!(m.bearing_deg, Some(0.0));
+        let d = m.distance_m.unwrap_or(f64::NAN);
+        assert!((d - 7.247).abs() < 1e-9, "{d}");
+        assert!(m.observations[0].bearing_kept && m.observations[0].distance_kept);
+    }
+
+    #[test]
+    fn below_threshold_ranges_parts_but_reports_no_position() {
+        let obs = [PartObservation::new("hand", box_at(0.0, 100.0), 0.5)];
+        let m = ranger().locate(&obs).unwrap_or_default();
+        assert!(!m.identified);
+        assert_eq!((m.bearing_deg, m.distance_m), (None, None));
+        assert_eq!(m.observations[0].bearing_deg, Some(-60.0));
+        assert!(!m.observations[0].bearing_kept);
+    }
+
+    #[test]
+    fn unknown_classes_neither_count_nor_range() {
+        let obs = [
+            PartObservation::new("boat", box_at(100.0, 500.0), 1.0),
+            PartObservation::new("face", box_at(960.0, 200.0), 0.7),
+        ];
+        let m = ranger().locate(&obs).unwrap_or_default();
+        assert_eq!(m.confidence_sum, 0.7);
+        assert!(
+            !m.identified,
+            "the boat's confidence must not count towards Eq. 4"
+        );
+        assert_eq!(m.observations[0], ObservationRange::NOT_A_PART);
+    }
+
+    #[test]
+    fn empty_frame_is_a_documented_empty_result() {
+        let m = ranger().locate(&[]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            m,
+            FrameMeasurement {
+                identified: false,
+                confidence_sum: 0.0,
+                bearing_deg: None,
+                distance_m: None,
+                observations: Vec::new(),
+            }
+        );
+    }
+
+    #[test]
+    fn bad_observations_are_named_by_index() {
+        let good = PartObservation::new("face", box_at(960.0, 200.0), 0.9);
+        let cases = [
+            (
+                BoxXyxy::new(10.0, 10.0, 10.0, 50.0),
+                0.9,
+                ObservationIssue::NonPositiveSize,
+            ),
+            (
+                BoxXyxy::new(10.0, 10.0, 5.0, 50.0),
+                0.9,
+                ObservationIssue::NonPositiveSize,
+            ),
+            (
+                BoxXyxy::new(10.0, f64::NAN, 50.0, 50.0),
+                0.9,
+                ObservationIssue::NonFiniteBox,
+            ),
+            (
+                box_at(100.0, 100.0),
+                f64::NAN,
+                ObservationIssue::InvalidConfidence,
+            ),
+        ];
+        for (bbox, confidence, issue) in cases {
+            let obs = [good, PartObservation::new("arm", bbox, confidence)];
+            assert_eq!(
+                ranger().locate(&obs),
+                Err(RangingError::InvalidObservation { index: 1, issue })
+            );
+        }
+    }
+
+    #[test]
+    fn invalid_config_is_rejected_once() {
+        let config = RangingConfig {
+            identification_threshold: -1.0,
+            ..RangingConfig::default()
+        };
+        assert!(matches!(
+            FrameRanger::try_new(config),
+            Err(RangingError::InvalidParameter {
+                name: "identification_threshold",
+                ..
+            })
+        ));
+        let config = RangingConfig {
+            camera: Camera {
+                fov_deg: 0.0,
+                ..Camera::default()
+            },
+            ..RangingConfig::default()
+        };
+        assert_eq!(
+            FrameRanger::try_new(config),
+            Err(RangingError::InvalidFov { fov_deg: 0.0 })
+        );
+    }
+}
