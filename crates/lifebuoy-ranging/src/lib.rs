@@ -11,9 +11,11 @@ pub mod camera;
 pub mod distance;
 pub mod error;
 pub mod identify;
+pub mod kalman;
 pub mod observation;
 pub mod ranger;
 pub mod real_size;
+pub mod temporal;
 pub mod vote;
 
 pub use bearing::{BearingMapper, BearingModel};
