@@ -15,6 +15,7 @@ pub mod kalman;
 pub mod observation;
 pub mod ranger;
 pub mod real_size;
+pub mod speed;
 pub mod temporal;
 pub mod vote;
 
