@@ -7,6 +7,7 @@ extern crate alloc;
 extern crate std;
 
 pub mod bearing;
+pub mod calibrate;
 pub mod camera;
 pub mod distance;
 pub mod error;
