@@ -20,8 +20,10 @@ fn expected(key: &str) -> f64 {
         .unwrap_or_else(|| panic!("{key} missing from the fixture"))
 }
 
-fn close(actual: f64, expected: f64, tolerance: f64) -> bool {
-    (actual - expected).abs() <= tolerance * expected.abs().max(1.0)
+/// Relative agreement to 1e-9 (absolute below 1).
+fn assert_close(what: &str, actual: f64, expected: f64) {
+    let ok = (actual - expected).abs() <= 1e-9 * expected.abs().max(1.0);
+    assert!(ok, "{what}: {actual} vs {expected}");
 }
 
 /// Closed form through the normal equations (a different formula from the library's centred
@@ -45,22 +47,14 @@ fn fixture_fit_equals_numpy_lstsq_to_1e_9() {
     let (w, h) = (expected("width_px") as u32, expected("height_px") as u32);
     let fit = fit_calibration_csv(FIXTURE_CSV, &RealSizeTable::default(), w, h).unwrap();
     assert_eq!(fit.samples, 100);
-    assert!(
-        close(fit.calibration.a, expected("a"), 1e-9),
-        "{}",
-        fit.calibration.a
+    assert_close("a", fit.calibration.a, expected("a"));
+    assert_close("b", fit.calibration.b, expected("b"));
+    assert_close("rmse_m", fit.rmse_m, expected("rmse_m"));
+    assert_close(
+        "fit.r_squared.unwrap()",
+        fit.r_squared.unwrap(),
+        expected("r_squared"),
     );
-    assert!(
-        close(fit.calibration.b, expected("b"), 1e-9),
-        "{}",
-        fit.calibration.b
-    );
-    assert!(
-        close(fit.rmse_m, expected("rmse_m"), 1e-9),
-        "{}",
-        fit.rmse_m
-    );
-    assert!(close(fit.r_squared.unwrap(), expected("r_squared"), 1e-9));
     assert_eq!(
         (
             fit.calibration.reference_width_px,
@@ -97,16 +91,8 @@ fn synthetic_pinhole_set_with_noise_equals_the_closed_form() {
         .collect();
     let fit = fit_calibration(&samples, 1920, 1080).unwrap();
     let (a, b) = normal_equations(&samples);
-    assert!(
-        close(fit.calibration.a, a, 1e-9),
-        "{} vs {a}",
-        fit.calibration.a
-    );
-    assert!(
-        close(fit.calibration.b, b, 1e-9),
-        "{} vs {b}",
-        fit.calibration.b
-    );
+    assert_close("a", fit.calibration.a, a);
+    assert_close("b", fit.calibration.b, b);
     assert!(fit.r_squared.unwrap() > 0.9);
 }
 

@@ -35,14 +35,30 @@ fn column_for(bearing_deg: f64) -> f64 {
     960.0 + bearing_deg / 120.0 * 1920.0
 }
 
+/// A Table I part at `bearing_deg` and `distance_m` (under Eq. 5 and Eq. 13), box aspect w:h.
+fn part(
+    class: &'static str,
+    bearing_deg: f64,
+    distance_m: f64,
+    aspect: (f64, f64),
+    p: f64,
+) -> PartObservation<'static> {
+    let w_cm = RealSizeTable::default().get(class).unwrap();
+    let bbox = box_at(
+        column_for(bearing_deg),
+        diagonal_for(w_cm, distance_m),
+        aspect.0,
+        aspect.1,
+    );
+    PartObservation::new(class, bbox, p)
+}
+
 #[test]
 fn fig_9_hand_and_arm_give_7_52_m_at_39_6_deg_left_and_cruise() {
     // Fig. 9: a hand and an arm, 7.52 m, 39.6° to the left; the command is the 3-10 m level.
-    let hand = box_at(column_for(-39.6), diagonal_for(20.0, 7.52), 3.0, 4.0);
-    let arm = box_at(column_for(-39.6), diagonal_for(50.0, 7.52), 4.0, 1.0);
     let obs = [
-        PartObservation::new("hand", hand, 0.62),
-        PartObservation::new("arm", arm, 0.71),
+        part("hand", -39.6, 7.52, (3.0, 4.0), 0.62),
+        part("arm", -39.6, 7.52, (4.0, 1.0), 0.71),
     ];
     let m = ranger(RangingConfig::default()).locate(&obs).unwrap();
     assert!(m.identified && (m.confidence_sum - 1.33).abs() < 1e-12);
@@ -72,27 +88,12 @@ fn fig_9_hand_and_arm_give_7_52_m_at_39_6_deg_left_and_cruise() {
 fn fig_10_lifebuoy_taken_for_an_arm_is_voted_out() {
     // The tester, 9 m away and 15° right, shows a face, a hand and an arm with some scatter;
     // a yellow lifebuoy 3 m away and 30° left is detected as an arm.
-    let parts = [
-        ("face", 15.0, 9.0, 0.85),
-        ("hand", 16.5, 8.4, 0.55),
-        ("arm", 13.8, 9.7, 0.6),
+    let obs = [
+        part("face", 15.0, 9.0, (1.0, 1.0), 0.85),
+        part("hand", 16.5, 8.4, (1.0, 1.0), 0.55),
+        part("arm", 13.8, 9.7, (1.0, 1.0), 0.6),
+        part("arm", -30.0, 3.0, (2.0, 1.0), 0.7),
     ];
-    let mut obs: Vec<PartObservation> = parts
-        .iter()
-        .map(|&(class, bearing, distance, p)| {
-            let w_cm = RealSizeTable::default().get(class).unwrap();
-            PartObservation::new(
-                class,
-                box_at(column_for(bearing), diagonal_for(w_cm, distance), 1.0, 1.0),
-                p,
-            )
-        })
-        .collect();
-    obs.push(PartObservation::new(
-        "arm",
-        box_at(column_for(-30.0), diagonal_for(50.0, 3.0), 2.0, 1.0),
-        0.7,
-    ));
     let m = ranger(RangingConfig::default()).locate(&obs).unwrap();
     let kept: Vec<(bool, bool)> = m
         .observations
@@ -120,11 +121,9 @@ fn fig_10_lifebuoy_taken_for_an_arm_is_voted_out() {
 #[test]
 fn fig_10_two_detections_cannot_be_voted() {
     // With one true part and the false arm there is no majority: both are kept (documented).
-    let face = box_at(column_for(15.0), diagonal_for(30.0, 9.0), 1.0, 1.0);
-    let buoy = box_at(column_for(-30.0), diagonal_for(50.0, 3.0), 1.0, 1.0);
     let obs = [
-        PartObservation::new("face", face, 0.8),
-        PartObservation::new("arm", buoy, 0.7),
+        part("face", 15.0, 9.0, (1.0, 1.0), 0.8),
+        part("arm", -30.0, 3.0, (1.0, 1.0), 0.7),
     ];
     let m = ranger(RangingConfig::default()).locate(&obs).unwrap();
     assert!(
