@@ -20,6 +20,14 @@
 //! square-pixel frame before ranging; and if the horizontal field of view itself differs from
 //! the calibration camera's, recalibrate.
 //!
+//! # A caveat on Eq. 13
+//! For an ideal pinhole camera Eq. 7 gives `a = f_px / 100` (W in cm, D in m). With ω = 120°
+//! at 1920 px, `f_px = 960 / tan 60° = 554 px`, i.e. a ≈ 5.54, while the paper's fit has
+//! a = 66.38, which corresponds to `f_px ≈ 6638 px` (a horizontal field of view of about 16.5°
+//! at 1920 px). Eq. 13 is kept as the default because it is the paper's, but it is not
+//! consistent with the paper's stated camera: calibrate ([`calibrate`](crate::calibrate)) for
+//! any real camera.
+//!
 //! # Near range
 //! With b < 0, Eq. 9 becomes negative for very large boxes (w > a·W / −b; a face wider than
 //! about 735 px in 1920 × 1080 with Eq. 13). Such results are clamped to 0 m: the part is at
@@ -37,7 +45,9 @@ pub struct Calibration {
     pub b: f64,
     /// Width in pixels of the images the fit was made on (paper: 1920).
     pub reference_width_px: u32,
-    /// Height in pixels of the images the fit was made on (paper: 1080).
+    /// Height in pixels of the images the fit was made on (paper: 1080). Recorded and
+    /// validated, but not used for scaling, which follows the width (see the
+    /// [module documentation](self)).
     pub reference_height_px: u32,
 }
 

@@ -84,8 +84,12 @@ impl ObservationRange {
 /// The ranging result of one frame.
 ///
 /// `bearing_deg` and `distance_m` are `Some` exactly when the frame `identified` a person
-/// (Eq. 4): the paper computes the position only after identification. The per-observation
-/// values are filled for every body part regardless, for display and logging.
+/// (Eq. 4): the paper computes the position only after identification. (The one exception:
+/// a per-box distance is +∞ for a box so small (diagonal below ~1e-306 px) that W / w
+/// overflows, and non-finite
+/// values never take part in the vote, so a frame made only of such boxes has no distance.)
+/// The per-observation values are filled for every body part regardless, for display and
+/// logging.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FrameMeasurement {
     /// IR of Eq. 4.
