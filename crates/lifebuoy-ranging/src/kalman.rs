@@ -111,6 +111,12 @@ pub struct KalmanState {
 }
 
 impl KalmanState {
+    fn is_finite(&self) -> bool {
+        self.range_m.is_finite()
+            && self.range_rate_mps.is_finite()
+            && self.covariance.iter().all(|p| p.is_finite())
+    }
+
     /// Standard deviation of the range, m.
     pub fn range_std_m(&self) -> f64 {
         libm::sqrt(self.covariance[0])
@@ -164,6 +170,15 @@ impl KalmanFilter {
         self.clock.measured();
     }
 
+    /// Drops the track and starts a new one on the measurement, if any.
+    fn restart(&mut self, measurement_m: Option<f64>) -> Option<f64> {
+        self.reset();
+        if let Some(z) = measurement_m {
+            self.initialise(z);
+        }
+        self.estimate_m()
+    }
+
     /// Time update: `x = F x + B v`, `P = F P Fᵀ + Q`.
     fn predict(s: &mut KalmanState, own_speed_mps: f64, dt_s: f64, accel_std_mps2: f64) {
         let [p_rr, p_ru, p_uu] = s.covariance;
@@ -208,34 +223,32 @@ impl RangeFilter for KalmanFilter {
     ) -> Result<Option<f64>> {
         check_update(measurement_m, own_speed_mps, dt_s)?;
         let config = self.config;
+        if !self.clock.advance(dt_s, config.max_prediction_s) {
+            return Ok(self.restart(measurement_m));
+        }
         let Some(state) = self.state.as_mut() else {
-            if let Some(z) = measurement_m {
-                self.initialise(z);
-            }
-            return Ok(self.estimate_m());
+            return Ok(self.restart(measurement_m));
         };
         Self::predict(state, own_speed_mps, dt_s, config.accel_std_mps2);
-        let accepted = measurement_m.map(|z| {
-            let r_var = config.measurement_variance(state.range_m);
-            (z, Self::correct(state, z, r_var, config.gate_sigma))
-        });
-        match accepted {
-            Some((_, true)) => {
-                self.rejections = 0;
-                self.clock.measured();
-            }
-            Some((z, false)) => {
-                self.rejections += 1;
-                if self.rejections >= config.max_consecutive_rejections {
-                    self.initialise(z);
-                } else if !self.clock.coast(dt_s, config.max_prediction_s) {
-                    self.reset();
-                }
-            }
-            None => {
-                if !self.clock.coast(dt_s, config.max_prediction_s) {
-                    self.reset();
-                }
+        if !state.is_finite() {
+            // An extreme step overflowed the prediction.
+            return Ok(self.restart(measurement_m));
+        }
+        let Some(z) = measurement_m else {
+            return Ok(self.estimate_m());
+        };
+        let r_var = config.measurement_variance(state.range_m);
+        let accepted = Self::correct(state, z, r_var, config.gate_sigma);
+        if !state.is_finite() {
+            return Ok(self.restart(measurement_m));
+        }
+        if accepted {
+            self.rejections = 0;
+            self.clock.measured();
+        } else {
+            self.rejections += 1;
+            if self.rejections >= config.max_consecutive_rejections {
+                self.initialise(z);
             }
         }
         Ok(self.estimate_m())

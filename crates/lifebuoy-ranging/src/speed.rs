@@ -369,4 +369,27 @@ mod tests {
             assert!(SpeedController::try_new(config).is_err(), "{config:?}");
         }
     }
+
+    proptest::proptest! {
+        #[test]
+        fn jitter_within_the_band_switches_at_most_once(
+            threshold_is_far in proptest::bool::ANY,
+            jitter in proptest::collection::vec(-0.49f64..0.49, 1..100),
+        ) {
+            // Distances hovering within ±h of a threshold (h = 0.5 m): one switch at most.
+            let c = SpeedConfig::default();
+            let threshold = if threshold_is_far { c.full_above_m } else { c.coast_below_m };
+            let mut controller = controller();
+            let mut switches = 0;
+            let mut last = None;
+            for j in jitter {
+                let level = controller.update(Some(threshold + j), None).unwrap().level;
+                if last.is_some_and(|l| l != level) {
+                    switches += 1;
+                }
+                last = Some(level);
+            }
+            proptest::prop_assert!(switches <= 1, "{switches} switches");
+        }
+    }
 }

@@ -8,8 +8,8 @@
 //! initialises the filter; calls without a measurement predict only. A filter that has
 //! predicted for longer than its `max_prediction_s` without a measurement drops the track and
 //! returns `None` until the next measurement, so that a lost target makes the speed
-//! controller search instead of "arriving" at a dead-reckoned point. Predicted distances are
-//! clamped at 0 m.
+//! controller search instead of "arriving" at a dead-reckoned point; a measurement that comes
+//! after such a gap starts a new track. Predicted distances are clamped at 0 m.
 
 use crate::error::{RangingError, Result};
 use crate::kalman::{KalmanConfig, KalmanFilter};
@@ -84,8 +84,9 @@ impl TrackClock {
         self.since_measurement_s = 0.0;
     }
 
-    /// Another `dt_s` without a measurement; false once the track is older than `max_s`.
-    pub(crate) fn coast(&mut self, dt_s: f64, max_s: f64) -> bool {
+    /// Another `dt_s` has passed; false once the time since the last measurement, this
+    /// interval included, exceeds `max_s` (the track is stale and must not be predicted on).
+    pub(crate) fn advance(&mut self, dt_s: f64, max_s: f64) -> bool {
         self.since_measurement_s += dt_s;
         self.since_measurement_s <= max_s
     }
@@ -191,18 +192,16 @@ impl RangeFilter for BlendFilter {
         dt_s: f64,
     ) -> Result<Option<f64>> {
         check_update(measurement_m, own_speed_mps, dt_s)?;
-        let now = match (self.last_m, measurement_m) {
+        let fresh = self.clock.advance(dt_s, self.config.max_prediction_s);
+        let predicted = self
+            .last_m
+            .map(|last| predict_distance_m(last, own_speed_mps, dt_s).max(0.0))
+            .filter(|predicted| fresh && predicted.is_finite());
+        // No usable prediction (first frame, stale or overflowing track): the image decides.
+        let now = match (predicted, measurement_m) {
+            (Some(pre), Some(image_m)) => Some(blend_distance_m(pre, image_m, self.config.lambda)),
+            (Some(pre), None) => Some(pre),
             (None, measured) => measured,
-            (Some(last), measured) => {
-                let predicted = predict_distance_m(last, own_speed_mps, dt_s).max(0.0);
-                match measured {
-                    Some(image_m) => Some(blend_distance_m(predicted, image_m, self.config.lambda)),
-                    None => self
-                        .clock
-                        .coast(dt_s, self.config.max_prediction_s)
-                        .then_some(predicted),
-                }
-            }
         };
         if measurement_m.is_some() {
             self.clock.measured();
@@ -427,5 +426,53 @@ mod tests {
         f.update(Some(3.0), 1.0, 0.1).unwrap();
         f.reset();
         assert_eq!(f.estimate_m(), None);
+    }
+
+    fn any_config() -> impl Strategy<Value = TemporalConfig> {
+        prop_oneof![
+            Just(TemporalConfig::None),
+            (0.0f64..=1.0, prop_oneof![Just(f64::INFINITY), 0.01f64..5.0]).prop_map(
+                |(lambda, max_prediction_s)| TemporalConfig::Blend(BlendConfig {
+                    lambda,
+                    max_prediction_s
+                })
+            ),
+            prop_oneof![Just(f64::INFINITY), 0.01f64..5.0].prop_map(|max_prediction_s| {
+                TemporalConfig::Kalman(KalmanConfig {
+                    max_prediction_s,
+                    ..KalmanConfig::default()
+                })
+            }),
+        ]
+    }
+
+    fn any_magnitude() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            0.0f64..100.0,
+            0.0f64..1e6,
+            (0i32..300).prop_map(|e| 10f64.powi(e))
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn outputs_are_never_nan_or_negative(
+            config in any_config(),
+            steps in prop::collection::vec(
+                (prop::option::of(any_magnitude()), any_magnitude(), any::<bool>(), any_magnitude()),
+                1..60,
+            ),
+        ) {
+            let mut f = TemporalFilter::try_new(config).unwrap();
+            for (measurement_m, speed, backwards, dt) in steps {
+                let own_speed_mps = if backwards { -speed } else { speed };
+                let dt_s = dt.max(1e-6);
+                let out = f.update(measurement_m, own_speed_mps, dt_s).unwrap();
+                if let Some(d) = out {
+                    prop_assert!(d >= 0.0 && d.is_finite(), "{d} from {config:?}");
+                }
+                prop_assert_eq!(out, f.estimate_m());
+            }
+        }
     }
 }
