@@ -182,6 +182,7 @@ impl FrameRanger {
             let mut distances = ballots(|r| r.distance_m);
             measurement.bearing_deg = self.vote(&mut bearings, self.config.vote.bearing_tolerance);
             measurement.distance_m = self.vote(&mut distances, self.config.vote.distance_tolerance);
+            // Every body part has both values, so both ballot lists line up with the parts.
             let part_ranges = ranges.iter_mut().filter(|r| r.real_size_cm.is_some());
             for ((range, b), d) in part_ranges.zip(&bearings).zip(&distances) {
                 range.bearing_kept = b.kept;
