@@ -21,7 +21,12 @@ impl RelativeBox {
     /// `[xmin, ymin, xmax, ymax]` in pixels of an image of `width x height`.
     pub fn to_pixels_xyxy(&self, width: usize, height: usize) -> [f32; 4] {
         let (w, h) = (width as f32, height as f32);
-        [(self.x - self.w / 2.0) * w, (self.y - self.h / 2.0) * h, (self.x + self.w / 2.0) * w, (self.y + self.h / 2.0) * h]
+        [
+            (self.x - self.w / 2.0) * w,
+            (self.y - self.h / 2.0) * h,
+            (self.x + self.w / 2.0) * w,
+            (self.y + self.h / 2.0) * h,
+        ]
     }
 }
 
@@ -103,7 +108,10 @@ pub fn decode_head(
             let y = activate(at(1)) * scale + shift;
             let (tw, th) = (at(2), at(3));
             let (bw, bh) = if spec.new_coords {
-                (tw * tw * 4.0 * anchor_w / net_w, th * th * 4.0 * anchor_h / net_h)
+                (
+                    tw * tw * 4.0 * anchor_w / net_w,
+                    th * th * 4.0 * anchor_h / net_h,
+                )
             } else {
                 // darknet computes these in double (`exp` of a float promoted to double).
                 let (nw, nh) = (net_size.0 as f64, net_size.1 as f64);
@@ -112,14 +120,26 @@ pub fn decode_head(
                     (f64::from(th).exp() * f64::from(anchor_h) / nh) as f32,
                 )
             };
-            let bbox = RelativeBox { x: (col as f32 + x) / gw as f32, y: (row as f32 + y) / gh as f32, w: bw, h: bh };
+            let bbox = RelativeBox {
+                x: (col as f32 + x) / gw as f32,
+                y: (row as f32 + y) / gh as f32,
+                w: bw,
+                h: bh,
+            };
             let class_probs = (0..spec.classes)
                 .map(|j| {
                     let p = objectness * activate(at(5 + j));
                     if p > thresh { p } else { 0.0 }
                 })
                 .collect();
-            out.push(Candidate { bbox, objectness, class_probs, head: head_index, anchor: n, cell: (row, col) });
+            out.push(Candidate {
+                bbox,
+                objectness,
+                class_probs,
+                head: head_index,
+                anchor: n,
+                cell: (row, col),
+            });
         }
     }
     out
@@ -159,7 +179,15 @@ mod tests {
 
     #[test]
     fn decodes_like_get_yolo_box() {
-        let data = head([logit(0.25), logit(0.5), 0.5f32.ln(), 0.0, logit(0.9), logit(0.5), logit(0.1)]);
+        let data = head([
+            logit(0.25),
+            logit(0.5),
+            0.5f32.ln(),
+            0.0,
+            logit(0.9),
+            logit(0.5),
+            logit(0.1),
+        ]);
         let c = decode_head(&spec(false, 1.0), 0, &data, (2, 3), (64, 32), 0.25);
         assert_eq!(c.len(), 1);
         let c = &c[0];
@@ -177,7 +205,15 @@ mod tests {
 
     #[test]
     fn scale_x_y_and_new_coords() {
-        let data = head([logit(0.25), logit(1.0 - 1e-7), 0.0, 0.0, logit(0.9), logit(0.5), logit(0.1)]);
+        let data = head([
+            logit(0.25),
+            logit(1.0 - 1e-7),
+            0.0,
+            0.0,
+            logit(0.9),
+            logit(0.5),
+            logit(0.1),
+        ]);
         let c = &decode_head(&spec(false, 1.2), 0, &data, (2, 3), (64, 32), 0.25)[0];
         assert!((c.bbox.x - (2.0 + 0.25 * 1.2 - 0.1) / 3.0).abs() < 1e-6);
         let data = head([0.25, 0.5, 0.5, 1.0, 0.9, 0.5, 0.1]);

@@ -44,7 +44,10 @@ pub struct DetectOptions {
 
 impl Default for DetectOptions {
     fn default() -> Self {
-        Self { thresh: 0.25, resize: ResizeMode::FromCfg }
+        Self {
+            thresh: 0.25,
+            resize: ResizeMode::FromCfg,
+        }
     }
 }
 
@@ -68,8 +71,16 @@ pub struct Detector<N: YoloNetwork = DarknetNetwork> {
 
 impl Detector<DarknetNetwork> {
     /// Loads a darknet cfg and weights file onto `device`.
-    pub fn from_files(cfg: impl AsRef<Path>, weights: impl AsRef<Path>, options: &ParseOptions, device: &Device) -> Result<Self, Error> {
-        Ok(Self::new(DarknetNetwork::from_files(cfg, weights, options, device)?, device.clone()))
+    pub fn from_files(
+        cfg: impl AsRef<Path>,
+        weights: impl AsRef<Path>,
+        options: &ParseOptions,
+        device: &Device,
+    ) -> Result<Self, Error> {
+        Ok(Self::new(
+            DarknetNetwork::from_files(cfg, weights, options, device)?,
+            device.clone(),
+        ))
     }
 }
 
@@ -85,7 +96,11 @@ impl<N: YoloNetwork> Detector<N> {
                 _ => None,
             })
             .collect();
-        Self { network, device, yolo }
+        Self {
+            network,
+            device,
+            yolo,
+        }
     }
 
     /// The network.
@@ -127,17 +142,35 @@ impl<N: YoloNetwork> Detector<N> {
     }
 
     /// Fits an image to the network input: planar `[3, h, w]` floats and the box mapping.
-    pub fn preprocess(&self, image: &DynamicImage, resize: ResizeMode) -> Result<(PlanarImage, ImageMapping), InputError> {
+    pub fn preprocess(
+        &self,
+        image: &DynamicImage,
+        resize: ResizeMode,
+    ) -> Result<(PlanarImage, ImageMapping), InputError> {
         let planar = PlanarImage::from_image(image)?;
         let net = self.input();
         if net.channels != 3 {
-            return Err(InputError::Shape { found: vec![1, 3, net.height, net.width], channels: net.channels, height: net.height, width: net.width });
+            return Err(InputError::Shape {
+                found: vec![1, 3, net.height, net.width],
+                channels: net.channels,
+                height: net.height,
+                width: net.width,
+            });
         }
-        Ok(fit_to_network(&planar, net.width, net.height, self.letterbox(resize)))
+        Ok(fit_to_network(
+            &planar,
+            net.width,
+            net.height,
+            self.letterbox(resize),
+        ))
     }
 
     /// Detects on a batch of images (one forward pass).
-    pub fn detect(&self, images: &[&DynamicImage], options: &DetectOptions) -> Result<Vec<ImageCandidates>, InputError> {
+    pub fn detect(
+        &self,
+        images: &[&DynamicImage],
+        options: &DetectOptions,
+    ) -> Result<Vec<ImageCandidates>, InputError> {
         if images.is_empty() {
             return Ok(Vec::new());
         }
@@ -149,24 +182,45 @@ impl<N: YoloNetwork> Detector<N> {
             data.extend_from_slice(&fitted.data);
             mappings.push(mapping);
         }
-        let input = Tensor::from_data(TensorData::new(data, [images.len(), 3, net.height, net.width]), &self.device);
+        let input = Tensor::from_data(
+            TensorData::new(data, [images.len(), 3, net.height, net.width]),
+            &self.device,
+        );
         let heads = self.network.forward_heads(input)?;
         self.decode(heads, &mappings, options.thresh)
     }
 
     /// Detects on one image.
-    pub fn detect_one(&self, image: &DynamicImage, options: &DetectOptions) -> Result<ImageCandidates, InputError> {
+    pub fn detect_one(
+        &self,
+        image: &DynamicImage,
+        options: &DetectOptions,
+    ) -> Result<ImageCandidates, InputError> {
         let mut all = self.detect(&[image], options)?;
         all.pop().ok_or(InputError::Decode("no output".into()))
     }
 
     /// Decodes raw heads of a batch; `mappings[b]` maps image `b`'s boxes back to it.
-    pub fn decode(&self, heads: Vec<Tensor<4>>, mappings: &[ImageMapping], thresh: f32) -> Result<Vec<ImageCandidates>, InputError> {
+    pub fn decode(
+        &self,
+        heads: Vec<Tensor<4>>,
+        mappings: &[ImageMapping],
+        thresh: f32,
+    ) -> Result<Vec<ImageCandidates>, InputError> {
         let net = self.input();
-        let mut out: Vec<ImageCandidates> = mappings.iter().map(|m| ImageCandidates { mapping: *m, candidates: Vec::new() }).collect();
+        let mut out: Vec<ImageCandidates> = mappings
+            .iter()
+            .map(|m| ImageCandidates {
+                mapping: *m,
+                candidates: Vec::new(),
+            })
+            .collect();
         for (h, (head, spec)) in heads.into_iter().zip(&self.yolo).enumerate() {
             let [batch, _, gh, gw] = head.dims();
-            let values = head.into_data().try_into_vec::<f32>().map_err(|e| InputError::Decode(format!("{e:?}")))?;
+            let values = head
+                .into_data()
+                .try_into_vec::<f32>()
+                .map_err(|e| InputError::Decode(format!("{e:?}")))?;
             let per_image = values.len() / batch.max(1);
             for (b, image) in out.iter_mut().enumerate().take(batch) {
                 let slice = &values[b * per_image..(b + 1) * per_image];

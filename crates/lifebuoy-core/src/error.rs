@@ -63,7 +63,9 @@ pub enum CfgError {
         key: String,
     },
     /// An option that would change inference and that this library does not implement.
-    #[error("line {line}: [{section}] {key}={value} changes inference and is not supported: {reason}")]
+    #[error(
+        "line {line}: [{section}] {key}={value} changes inference and is not supported: {reason}"
+    )]
     Unsupported {
         /// Line of the option.
         line: usize,
@@ -112,7 +114,9 @@ pub enum WeightsError {
         needed: u64,
     },
     /// A header version darknet never wrote.
-    #[error("implausible header: version {major}.{minor}.{revision} (darknet writes 0.2.x or 0.1.x)")]
+    #[error(
+        "implausible header: version {major}.{minor}.{revision} (darknet writes 0.2.x or 0.1.x)"
+    )]
     BadHeader {
         /// Major version.
         major: i32,
@@ -158,7 +162,9 @@ pub enum WeightsError {
         expected_len: u64,
     },
     /// NaN or infinity in the weights: rejected, as it would silently poison every output.
-    #[error("layer {layer} (cfg line {line}): {what}[{position}] is {value} (NaN/inf weights are rejected)")]
+    #[error(
+        "layer {layer} (cfg line {line}): {what}[{position}] is {value} (NaN/inf weights are rejected)"
+    )]
     NonFinite {
         /// Darknet layer index.
         layer: usize,
@@ -170,6 +176,14 @@ pub enum WeightsError {
         position: usize,
         /// The value.
         value: f32,
+    },
+    /// The network being filled does not match the cfg the weights are read for.
+    #[error("layer {layer}: {message}")]
+    Mismatch {
+        /// Darknet layer index.
+        layer: usize,
+        /// What differs.
+        message: String,
     },
     /// A batch-norm variance that is negative (darknet would take the sqrt of a negative number).
     #[error("layer {layer} (cfg line {line}): rolling_variance[{position}] = {value} is negative")]
@@ -200,7 +214,9 @@ pub enum InputError {
     #[error("cannot decode image: {0}")]
     Decode(String),
     /// A tensor of the wrong shape was given to the network.
-    #[error("input tensor has shape {found:?}, the network expects [batch, {channels}, {height}, {width}]")]
+    #[error(
+        "input tensor has shape {found:?}, the network expects [batch, {channels}, {height}, {width}]"
+    )]
     Shape {
         /// Shape given.
         found: Vec<usize>,

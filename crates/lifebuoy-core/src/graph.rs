@@ -6,12 +6,10 @@ use std::path::Path;
 
 use burn::prelude::*;
 
-use crate::darknet::{
-    ConvSpec, ConvWeights, LayerKind, NetworkSpec, ParseOptions, WeightsHeader, read_conv_weights,
-};
+use crate::darknet::{ConvSpec, LayerKind, NetworkSpec, ParseOptions, WeightsHeader};
 use crate::error::{Error, InputError, WeightsError};
 use crate::nn::ops::{darknet_max_pool, downsample_sum, global_avg_pool, route, upsample_nearest};
-use crate::nn::{ConvBlock, ConvBlockConfig, activate};
+use crate::nn::{ConvBlock, ConvBlockConfig, ConvSource, DarknetWeights, RandomInit, activate};
 
 /// The [`ConvBlockConfig`] of a darknet `[convolutional]` layer with `in_channels` inputs.
 pub fn conv_block_config(conv: &ConvSpec, in_channels: usize) -> ConvBlockConfig {
@@ -21,6 +19,20 @@ pub fn conv_block_config(conv: &ConvSpec, in_channels: usize) -> ConvBlockConfig
         .with_dilation(conv.dilation)
         .with_groups(conv.groups)
         .with_activation(conv.activation)
+}
+
+/// The conv blocks of `spec`, in darknet order, from `source`.
+fn build_convs(
+    spec: &NetworkSpec,
+    source: &mut impl ConvSource,
+) -> Result<Vec<ConvBlock>, WeightsError> {
+    spec.layers
+        .iter()
+        .filter_map(|layer| match &layer.kind {
+            LayerKind::Conv(conv) => Some(source.conv(conv, layer.input.c)),
+            _ => None,
+        })
+        .collect()
 }
 
 /// Execution plan derived from a [`NetworkSpec`]: which conv block each layer uses and when
@@ -69,7 +81,12 @@ impl Plan {
         for &h in &head_sources {
             last_use[h] = n;
         }
-        Self { spec, conv_index, last_use, head_sources }
+        Self {
+            spec,
+            conv_index,
+            last_use,
+            head_sources,
+        }
     }
 }
 
@@ -83,42 +100,77 @@ pub struct DarknetNetwork {
 }
 
 impl DarknetNetwork {
+    /// Builds the network's conv blocks, in darknet order, from `source`.
+    pub fn build(spec: NetworkSpec, source: &mut impl ConvSource) -> Result<Self, WeightsError> {
+        let convs = build_convs(&spec, source)?;
+        Ok(Self {
+            convs,
+            plan: Plan::new(spec),
+        })
+    }
+
     /// A network with small random weights (for shape checks and benchmarks).
     pub fn init_random(spec: NetworkSpec, device: &Device) -> Self {
-        let convs = spec
-            .layers
-            .iter()
-            .filter_map(|l| match &l.kind {
-                LayerKind::Conv(c) => Some(conv_block_config(c, l.input.c).init(device)),
-                _ => None,
-            })
-            .collect();
-        Self { convs, plan: Plan::new(spec) }
+        match Self::build(spec, &mut RandomInit::new(device)) {
+            Ok(net) => net,
+            Err(e) => unreachable!("random initialisation cannot fail: {e}"),
+        }
     }
 
     /// Loads weights from a stream of `len` bytes. The length is checked against the cfg
     /// before anything is read; each layer is folded and moved to the device as it is read,
     /// so loading needs the model plus one layer of extra memory.
-    pub fn load<R: Read>(spec: NetworkSpec, reader: R, len: u64, device: &Device) -> Result<(Self, WeightsHeader), WeightsError> {
-        let mut convs = Vec::new();
-        let inputs: Vec<usize> = spec.layers.iter().map(|l| l.input.c).collect();
-        let header = read_conv_weights(&spec, reader, len, |conv, w: ConvWeights| {
-            let config = conv_block_config(conv, inputs[w.layer]);
-            convs.push(config.init_with(w.fold(), device));
-            Ok(())
-        })?;
-        Ok((Self { convs, plan: Plan::new(spec) }, header))
+    pub fn load<R: Read>(
+        spec: NetworkSpec,
+        reader: R,
+        len: u64,
+        device: &Device,
+    ) -> Result<(Self, WeightsHeader), WeightsError> {
+        let (convs, header) = {
+            let mut source = DarknetWeights::new(&spec, reader, len, device)?;
+            (build_convs(&spec, &mut source)?, source.finish()?)
+        };
+        Ok((
+            Self {
+                convs,
+                plan: Plan::new(spec),
+            },
+            header,
+        ))
     }
 
     /// Loads a cfg file and a weights file.
-    pub fn from_files(cfg: impl AsRef<Path>, weights: impl AsRef<Path>, options: &ParseOptions, device: &Device) -> Result<Self, Error> {
+    pub fn from_files(
+        cfg: impl AsRef<Path>,
+        weights: impl AsRef<Path>,
+        options: &ParseOptions,
+        device: &Device,
+    ) -> Result<Self, Error> {
         let (cfg, weights) = (cfg.as_ref(), weights.as_ref());
-        let text = std::fs::read(cfg).map_err(|source| Error::Io { path: cfg.into(), source })?;
-        let spec = NetworkSpec::from_cfg_with(&text, options).map_err(|source| Error::Cfg { path: Some(cfg.into()), source })?;
-        let file = File::open(weights).map_err(|source| Error::Io { path: weights.into(), source })?;
-        let len = file.metadata().map_err(|source| Error::Io { path: weights.into(), source })?.len();
+        let text = std::fs::read(cfg).map_err(|source| Error::Io {
+            path: cfg.into(),
+            source,
+        })?;
+        let spec = NetworkSpec::from_cfg_with(&text, options).map_err(|source| Error::Cfg {
+            path: Some(cfg.into()),
+            source,
+        })?;
+        let file = File::open(weights).map_err(|source| Error::Io {
+            path: weights.into(),
+            source,
+        })?;
+        let len = file
+            .metadata()
+            .map_err(|source| Error::Io {
+                path: weights.into(),
+                source,
+            })?
+            .len();
         let (net, _) = Self::load(spec, BufReader::with_capacity(1 << 20, file), len, device)
-            .map_err(|source| Error::Weights { path: Some(weights.into()), source })?;
+            .map_err(|source| Error::Weights {
+                path: Some(weights.into()),
+                source,
+            })?;
         Ok(net)
     }
 
@@ -135,8 +187,14 @@ impl DarknetNetwork {
     /// Checks that `input` is `[batch, channels, height, width]` of the cfg.
     pub fn check_input(&self, dims: [usize; 4]) -> Result<(), InputError> {
         let net = &self.plan.spec.net;
-        if dims[0] == 0 || dims[1] != net.channels || dims[2] != net.height || dims[3] != net.width {
-            return Err(InputError::Shape { found: dims.to_vec(), channels: net.channels, height: net.height, width: net.width });
+        if dims[0] == 0 || dims[1] != net.channels || dims[2] != net.height || dims[3] != net.width
+        {
+            return Err(InputError::Shape {
+                found: dims.to_vec(),
+                channels: net.channels,
+                height: net.height,
+                width: net.width,
+            });
         }
         Ok(())
     }
@@ -151,7 +209,11 @@ impl DarknetNetwork {
 
     /// Runs the network and returns the outputs of the `extra` layers after the heads
     /// (debugging aid: compare any layer with another implementation).
-    pub fn forward_with(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
+    pub fn forward_with(
+        &self,
+        input: Tensor<4>,
+        extra: &[usize],
+    ) -> Result<Vec<Tensor<4>>, InputError> {
         self.run(input, extra)
     }
 
@@ -187,11 +249,15 @@ impl DarknetNetwork {
                     }
                     activate(sum, s.activation)
                 }
-                LayerKind::MaxPool(m) => darknet_max_pool(previous, m.size, [m.stride_y, m.stride_x], m.padding),
+                LayerKind::MaxPool(m) => {
+                    darknet_max_pool(previous, m.size, [m.stride_y, m.stride_x], m.padding)
+                }
                 LayerKind::AvgPool => global_avg_pool(previous),
                 LayerKind::Upsample(u) if u.reverse => downsample_sum(previous, u.stride, u.scale),
                 LayerKind::Upsample(u) => upsample_nearest(previous, u.stride, u.scale),
-                LayerKind::ScaleChannels(s) => activate(take(&mut outputs, s.from) * previous, s.activation),
+                LayerKind::ScaleChannels(s) => {
+                    activate(take(&mut outputs, s.from) * previous, s.activation)
+                }
                 LayerKind::Activation(a) => activate(previous, *a),
                 LayerKind::Dropout | LayerKind::Yolo(_) => previous,
             };
@@ -209,7 +275,11 @@ impl DarknetNetwork {
             previous = out;
         }
         drop(previous);
-        let mut result: Vec<Tensor<4>> = plan.head_sources.iter().map(|&h| outputs[h].clone().unwrap_or_else(|| unreachable!())).collect();
+        let mut result: Vec<Tensor<4>> = plan
+            .head_sources
+            .iter()
+            .map(|&h| outputs[h].clone().unwrap_or_else(|| unreachable!()))
+            .collect();
         for &e in extra {
             if let Some(Some(t)) = outputs.get(e) {
                 result.push(t.clone());

@@ -5,15 +5,17 @@
 //! improved 4-head YOLOv4 as typed Burn modules.
 
 pub mod darknet;
-pub mod error;
 pub mod decode;
 pub mod detector;
+pub mod error;
 pub mod graph;
 pub mod nn;
+pub mod npy;
 pub mod preprocess;
+pub mod yolov4;
 
-pub use error::{CfgError, Error, InputError, Result, WeightsError};
 pub use detector::{DetectOptions, Detector, ImageCandidates, YoloNetwork};
+pub use error::{CfgError, Error, InputError, Result, WeightsError};
 pub use graph::DarknetNetwork;
 pub use preprocess::ResizeMode;
 

@@ -57,12 +57,22 @@ impl PlanarImage {
                 data[k * plane + i] = (f64::from(px.0[k]) / 255.0) as f32;
             }
         }
-        Ok(Self { width: w, height: h, channels: 3, data })
+        Ok(Self {
+            width: w,
+            height: h,
+            channels: 3,
+            data,
+        })
     }
 
     /// A `fill`-valued image.
     pub fn filled(width: usize, height: usize, channels: usize, fill: f32) -> Self {
-        Self { width, height, channels, data: vec![fill; width * height * channels] }
+        Self {
+            width,
+            height,
+            channels,
+            data: vec![fill; width * height * channels],
+        }
     }
 
     fn at(&self, x: usize, y: usize, c: usize) -> f32 {
@@ -117,7 +127,12 @@ impl PlanarImage {
                 }
             }
         }
-        Self { width: w, height: h, channels: c, data: out }
+        Self {
+            width: w,
+            height: h,
+            channels: c,
+            data: out,
+        }
     }
 
     /// darknet's `letterbox_image`: resize to fit inside `w x h` keeping the aspect ratio
@@ -129,7 +144,8 @@ impl PlanarImage {
         let (dx, dy) = ((w - new_w) / 2, (h - new_h) / 2);
         for k in 0..self.channels {
             for y in 0..new_h {
-                let src = &resized.data[k * new_w * new_h + y * new_w..k * new_w * new_h + (y + 1) * new_w];
+                let src = &resized.data
+                    [k * new_w * new_h + y * new_w..k * new_w * new_h + (y + 1) * new_w];
                 let start = k * w * h + (y + dy) * w + dx;
                 boxed.data[start..start + new_w].copy_from_slice(src);
             }
@@ -139,7 +155,12 @@ impl PlanarImage {
 }
 
 /// The size darknet's letterbox resizes to (`letterbox_image`, `correct_yolo_boxes`).
-pub fn letterbox_size(image_w: usize, image_h: usize, net_w: usize, net_h: usize) -> (usize, usize) {
+pub fn letterbox_size(
+    image_w: usize,
+    image_h: usize,
+    net_w: usize,
+    net_h: usize,
+) -> (usize, usize) {
     if (net_w as f32 / image_w as f32) < (net_h as f32 / image_h as f32) {
         (net_w, ((image_h * net_w) / image_w).max(1))
     } else {
@@ -167,7 +188,12 @@ impl ImageMapping {
     pub fn to_image(&self, b: crate::decode::RelativeBox) -> crate::decode::RelativeBox {
         let (netw, neth) = (self.net_width as i64, self.net_height as i64);
         let (new_w, new_h) = if self.letterbox {
-            let (nw, nh) = letterbox_size(self.image_width, self.image_height, self.net_width, self.net_height);
+            let (nw, nh) = letterbox_size(
+                self.image_width,
+                self.image_height,
+                self.net_width,
+                self.net_height,
+            );
             (nw as i64, nh as i64)
         } else {
             (netw, neth)
@@ -177,8 +203,10 @@ impl ImageMapping {
         let ratiow = new_w as f32 / netw as f32;
         let ratioh = new_h as f32 / neth as f32;
         crate::decode::RelativeBox {
-            x: ((f64::from(b.x) - f64::from(deltaw) / 2.0 / netw as f64) / f64::from(ratiow)) as f32,
-            y: ((f64::from(b.y) - f64::from(deltah) / 2.0 / neth as f64) / f64::from(ratioh)) as f32,
+            x: ((f64::from(b.x) - f64::from(deltaw) / 2.0 / netw as f64) / f64::from(ratiow))
+                as f32,
+            y: ((f64::from(b.y) - f64::from(deltah) / 2.0 / neth as f64) / f64::from(ratioh))
+                as f32,
             w: b.w * (1.0 / ratiow),
             h: b.h * (1.0 / ratioh),
         }
@@ -186,8 +214,17 @@ impl ImageMapping {
 }
 
 /// Fits `image` to a `net_w x net_h` network input with `letterbox` or stretch.
-pub fn fit_to_network(image: &PlanarImage, net_w: usize, net_h: usize, letterbox: bool) -> (PlanarImage, ImageMapping) {
-    let fitted = if letterbox { image.letterbox(net_w, net_h) } else { image.resize(net_w, net_h) };
+pub fn fit_to_network(
+    image: &PlanarImage,
+    net_w: usize,
+    net_h: usize,
+    letterbox: bool,
+) -> (PlanarImage, ImageMapping) {
+    let fitted = if letterbox {
+        image.letterbox(net_w, net_h)
+    } else {
+        image.resize(net_w, net_h)
+    };
     let mapping = ImageMapping {
         image_width: image.width,
         image_height: image.height,
@@ -204,12 +241,22 @@ mod tests {
 
     fn ramp(w: usize, h: usize) -> PlanarImage {
         let data = (0..3 * w * h).map(|i| (i % 97) as f32 / 97.0).collect();
-        PlanarImage { width: w, height: h, channels: 3, data }
+        PlanarImage {
+            width: w,
+            height: h,
+            channels: 3,
+            data,
+        }
     }
 
     #[test]
     fn resize_keeps_corners_and_interpolates_linearly() {
-        let img = PlanarImage { width: 3, height: 2, channels: 1, data: vec![0., 1., 2., 10., 11., 12.] };
+        let img = PlanarImage {
+            width: 3,
+            height: 2,
+            channels: 1,
+            data: vec![0., 1., 2., 10., 11., 12.],
+        };
         let r = img.resize(5, 3);
         // Aligned corners: corners copied exactly.
         assert_eq!(r.at(0, 0, 0), 0.0);
@@ -225,7 +272,12 @@ mod tests {
     fn resize_to_same_size_is_identity_and_one_pixel_replicates() {
         let img = ramp(7, 5);
         assert_eq!(img.resize(7, 5), img);
-        let one = PlanarImage { width: 1, height: 1, channels: 1, data: vec![0.25] };
+        let one = PlanarImage {
+            width: 1,
+            height: 1,
+            channels: 1,
+            data: vec![0.25],
+        };
         assert!(one.resize(4, 3).data.iter().all(|&v| v == 0.25));
     }
 
@@ -238,9 +290,20 @@ mod tests {
         assert_eq!(boxed.at(10, 0, 0), 0.5);
         assert_eq!(boxed.at(10, 63, 2), 0.5);
         assert_ne!(boxed.at(10, 16, 0), 0.5);
-        let m = ImageMapping { image_width: 200, image_height: 100, net_width: 64, net_height: 64, letterbox: true };
+        let m = ImageMapping {
+            image_width: 200,
+            image_height: 100,
+            net_width: 64,
+            net_height: 64,
+            letterbox: true,
+        };
         // A box covering the whole content area maps to the whole image.
-        let b = m.to_image(crate::decode::RelativeBox { x: 0.5, y: 0.5, w: 1.0, h: 0.5 });
+        let b = m.to_image(crate::decode::RelativeBox {
+            x: 0.5,
+            y: 0.5,
+            w: 1.0,
+            h: 0.5,
+        });
         assert!((b.x - 0.5).abs() < 1e-6 && (b.y - 0.5).abs() < 1e-6);
         assert!((b.w - 1.0).abs() < 1e-6 && (b.h - 1.0).abs() < 1e-6);
     }
@@ -248,7 +311,13 @@ mod tests {
     #[test]
     fn empty_image_is_an_error() {
         let img = DynamicImage::new_rgb8(0, 0);
-        assert_eq!(PlanarImage::from_image(&img), Err(InputError::EmptyImage { width: 0, height: 0 }));
+        assert_eq!(
+            PlanarImage::from_image(&img),
+            Err(InputError::EmptyImage {
+                width: 0,
+                height: 0
+            })
+        );
     }
 
     #[test]
@@ -257,7 +326,14 @@ mod tests {
         let p = PlanarImage::from_image(&grey).unwrap();
         assert_eq!(p.channels, 3);
         assert!(p.data.iter().all(|&v| v == 0.2));
-        let rgba = DynamicImage::ImageRgba8(image::RgbaImage::from_pixel(1, 1, image::Rgba([255, 0, 51, 7])));
-        assert_eq!(PlanarImage::from_image(&rgba).unwrap().data, vec![1.0, 0.0, 0.2]);
+        let rgba = DynamicImage::ImageRgba8(image::RgbaImage::from_pixel(
+            1,
+            1,
+            image::Rgba([255, 0, 51, 7]),
+        ));
+        assert_eq!(
+            PlanarImage::from_image(&rgba).unwrap().data,
+            vec![1.0, 0.0, 0.2]
+        );
     }
 }

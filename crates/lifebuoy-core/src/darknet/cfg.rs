@@ -86,7 +86,10 @@ pub fn parse_cfg(text: &str) -> Result<Vec<CfgSection>, CfgError> {
                 });
             };
             if name.is_empty() {
-                return Err(CfgError::Syntax { line, message: "empty section name `[]`".into() });
+                return Err(CfgError::Syntax {
+                    line,
+                    message: "empty section name `[]`".into(),
+                });
             }
             sections.push(CfgSection {
                 name: name.to_ascii_lowercase(),
@@ -106,7 +109,10 @@ pub fn parse_cfg(text: &str) -> Result<Vec<CfgSection>, CfgError> {
             });
         };
         if key.is_empty() {
-            return Err(CfgError::Syntax { line, message: format!("option `{stripped}` has no key") });
+            return Err(CfgError::Syntax {
+                line,
+                message: format!("option `{stripped}` has no key"),
+            });
         }
         let Some(section) = sections.last_mut() else {
             return Err(CfgError::Syntax {
@@ -114,7 +120,11 @@ pub fn parse_cfg(text: &str) -> Result<Vec<CfgSection>, CfgError> {
                 message: format!("option `{key}` appears before the first [section]"),
             });
         };
-        section.options.push(CfgOption { key: key.to_string(), value: value.to_string(), line });
+        section.options.push(CfgOption {
+            key: key.to_string(),
+            value: value.to_string(),
+            line,
+        });
     }
     if sections.is_empty() {
         return Err(CfgError::Empty);
@@ -162,15 +172,30 @@ mod tests {
                 message: "expected `key=value` or `[section]`, found `width`".into()
             })
         );
-        assert!(matches!(parse_cfg("width=3\n"), Err(CfgError::Syntax { line: 1, .. })));
-        assert!(matches!(parse_cfg("[net\n"), Err(CfgError::Syntax { line: 1, .. })));
-        assert!(matches!(parse_cfg("[net]\n=3\n"), Err(CfgError::Syntax { line: 2, .. })));
+        assert!(matches!(
+            parse_cfg("width=3\n"),
+            Err(CfgError::Syntax { line: 1, .. })
+        ));
+        assert!(matches!(
+            parse_cfg("[net\n"),
+            Err(CfgError::Syntax { line: 1, .. })
+        ));
+        assert!(matches!(
+            parse_cfg("[net]\n=3\n"),
+            Err(CfgError::Syntax { line: 2, .. })
+        ));
         assert_eq!(parse_cfg("# nothing\n\n"), Err(CfgError::Empty));
     }
 
     #[test]
     fn binary_garbage_is_rejected() {
-        assert_eq!(parse_cfg_bytes(b"[net]\nwidth=1\n\x00\x01"), Err(CfgError::Binary { line: 3 }));
-        assert_eq!(parse_cfg_bytes(b"[net]\n\xff\xfe"), Err(CfgError::Binary { line: 2 }));
+        assert_eq!(
+            parse_cfg_bytes(b"[net]\nwidth=1\n\x00\x01"),
+            Err(CfgError::Binary { line: 3 })
+        );
+        assert_eq!(
+            parse_cfg_bytes(b"[net]\n\xff\xfe"),
+            Err(CfgError::Binary { line: 2 })
+        );
     }
 }

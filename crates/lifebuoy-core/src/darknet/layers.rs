@@ -411,11 +411,17 @@ impl NetworkSpec {
     }
 
     /// Builds the spec from parsed sections.
-    pub fn from_sections(sections: &[CfgSection], options: &ParseOptions) -> Result<Self, CfgError> {
+    pub fn from_sections(
+        sections: &[CfgSection],
+        options: &ParseOptions,
+    ) -> Result<Self, CfgError> {
         let limits = &options.limits;
         let (first, rest) = sections.split_first().ok_or(CfgError::Empty)?;
         if first.name != "net" && first.name != "network" {
-            return Err(CfgError::MissingNet { line: first.line, found: first.name.clone() });
+            return Err(CfgError::MissingNet {
+                line: first.line,
+                found: first.name.clone(),
+            });
         }
         let mut unused = Vec::new();
         let net = parse_net(first, options, &mut unused)?;
@@ -425,13 +431,21 @@ impl NetworkSpec {
         let mut layers: Vec<Layer> = Vec::with_capacity(rest.len());
         let mut parameters: u64 = 0;
         let mut activations: u64 = 0;
-        let mut input = Shape { c: net.channels, h: net.height, w: net.width };
+        let mut input = Shape {
+            c: net.channels,
+            h: net.height,
+            w: net.width,
+        };
         for (index, section) in rest.iter().enumerate() {
             let mut opts = Options::new(section);
             let layer = parse_layer(index, section, &mut opts, input, &layers, limits)?;
             unused.extend(opts.finish());
             if layer.output.c > limits.max_channels {
-                return Err(limit("layer channels", layer.output.c as u64, limits.max_channels as u64));
+                return Err(limit(
+                    "layer channels",
+                    layer.output.c as u64,
+                    limits.max_channels as u64,
+                ));
             }
             parameters += layer.parameter_count() as u64;
             if parameters > limits.max_parameters {
@@ -439,20 +453,35 @@ impl NetworkSpec {
             }
             activations += layer.output.len() as u64;
             if activations > limits.max_activation_floats {
-                return Err(limit("activation floats", activations, limits.max_activation_floats));
+                return Err(limit(
+                    "activation floats",
+                    activations,
+                    limits.max_activation_floats,
+                ));
             }
             input = layer.output;
             layers.push(layer);
         }
         if layers.is_empty() {
-            return Err(CfgError::Syntax { line: first.line, message: "the cfg has no layers after [net]".into() });
+            return Err(CfgError::Syntax {
+                line: first.line,
+                message: "the cfg has no layers after [net]".into(),
+            });
         }
-        Ok(Self { net, layers, unused_options: unused })
+        Ok(Self {
+            net,
+            layers,
+            unused_options: unused,
+        })
     }
 
     /// Indices of the `[yolo]` layers.
     pub fn yolo_layers(&self) -> Vec<usize> {
-        self.layers.iter().filter(|l| matches!(l.kind, LayerKind::Yolo(_))).map(|l| l.index).collect()
+        self.layers
+            .iter()
+            .filter(|l| matches!(l.kind, LayerKind::Yolo(_)))
+            .map(|l| l.index)
+            .collect()
     }
 
     /// Total floats in the weights file after the header.
@@ -475,7 +504,8 @@ impl NetworkSpec {
 
     /// A layer table like darknet prints when it loads a network.
     pub fn summary(&self) -> String {
-        let mut out = String::from("   layer   filters  size/strd(dil)      input                output\n");
+        let mut out =
+            String::from("   layer   filters  size/strd(dil)      input                output\n");
         for l in &self.layers {
             let body = match &l.kind {
                 LayerKind::Conv(c) => {
@@ -486,30 +516,71 @@ impl NetworkSpec {
                     };
                     format!(
                         "conv   {filters}  {:2} x{:2}/{:2}   {:>16} -> {:>16} {:.3} BF",
-                        c.size, c.size, c.stride_x, l.input.to_string(), l.output.to_string(), l.bflops()
+                        c.size,
+                        c.size,
+                        c.stride_x,
+                        l.input.to_string(),
+                        l.output.to_string(),
+                        l.bflops()
                     )
                 }
                 LayerKind::MaxPool(m) => format!(
                     "max              {:2}x{:2}/{:2}   {:>16} -> {:>16} {:.3} BF",
-                    m.size, m.size, m.stride_x, l.input.to_string(), l.output.to_string(), l.bflops()
+                    m.size,
+                    m.size,
+                    m.stride_x,
+                    l.input.to_string(),
+                    l.output.to_string(),
+                    l.bflops()
                 ),
                 LayerKind::Route(r) => {
                     let ids: Vec<String> = r.layers.iter().map(|i| i.to_string()).collect();
-                    format!("route  {:<28} -> {:>16}", ids.join(" "), l.output.to_string())
+                    format!(
+                        "route  {:<28} -> {:>16}",
+                        ids.join(" "),
+                        l.output.to_string()
+                    )
                 }
                 LayerKind::Shortcut(s) => {
                     let ids: Vec<String> = s.from.iter().map(|i| i.to_string()).collect();
-                    format!("shortcut from {:<21} -> {:>16}", ids.join(","), l.output.to_string())
+                    format!(
+                        "shortcut from {:<21} -> {:>16}",
+                        ids.join(","),
+                        l.output.to_string()
+                    )
                 }
                 LayerKind::Upsample(u) => format!(
                     "upsample          {:2}x       {:>16} -> {:>16}",
-                    u.stride, l.input.to_string(), l.output.to_string()
+                    u.stride,
+                    l.input.to_string(),
+                    l.output.to_string()
                 ),
-                LayerKind::AvgPool => format!("avg                           {:>16} -> {:>16}", l.input.to_string(), l.output.to_string()),
-                LayerKind::ScaleChannels(s) => format!("scale_channels from {:<15} -> {:>16}", s.from, l.output.to_string()),
-                LayerKind::Activation(a) => format!("activation {:<24} -> {:>16}", a.darknet_name(), l.output.to_string()),
-                LayerKind::Dropout => format!("dropout                       {:>16} -> {:>16}", l.input.to_string(), l.output.to_string()),
-                LayerKind::Yolo(y) => format!("yolo   classes {} anchors {}   {:>16}", y.classes, y.anchors.len(), l.output.to_string()),
+                LayerKind::AvgPool => format!(
+                    "avg                           {:>16} -> {:>16}",
+                    l.input.to_string(),
+                    l.output.to_string()
+                ),
+                LayerKind::ScaleChannels(s) => format!(
+                    "scale_channels from {:<15} -> {:>16}",
+                    s.from,
+                    l.output.to_string()
+                ),
+                LayerKind::Activation(a) => format!(
+                    "activation {:<24} -> {:>16}",
+                    a.darknet_name(),
+                    l.output.to_string()
+                ),
+                LayerKind::Dropout => format!(
+                    "dropout                       {:>16} -> {:>16}",
+                    l.input.to_string(),
+                    l.output.to_string()
+                ),
+                LayerKind::Yolo(y) => format!(
+                    "yolo   classes {} anchors {}   {:>16}",
+                    y.classes,
+                    y.anchors.len(),
+                    l.output.to_string()
+                ),
             };
             out.push_str(&format!("{:4} {body}\n", l.index));
         }
@@ -519,7 +590,11 @@ impl NetworkSpec {
 }
 
 fn limit(what: &str, value: u64, limit: u64) -> CfgError {
-    CfgError::Limit { what: what.into(), value, limit }
+    CfgError::Limit {
+        what: what.into(),
+        value,
+        limit,
+    }
 }
 
 /// Option access that records which keys were read.
@@ -530,7 +605,10 @@ struct Options<'a> {
 
 impl<'a> Options<'a> {
     fn new(section: &'a CfgSection) -> Self {
-        Self { section, used: vec![false; section.options.len()] }
+        Self {
+            section,
+            used: vec![false; section.options.len()],
+        }
     }
 
     fn take(&mut self, key: &str) -> Option<&'a CfgOption> {
@@ -582,7 +660,13 @@ impl<'a> Options<'a> {
         Ok(v)
     }
 
-    fn usize_in(&mut self, key: &str, default: usize, min: usize, max: usize) -> Result<usize, CfgError> {
+    fn usize_in(
+        &mut self,
+        key: &str,
+        default: usize,
+        min: usize,
+        max: usize,
+    ) -> Result<usize, CfgError> {
         Ok(self.int_in(key, default as i64, min as i64, max as i64)? as usize)
     }
 
@@ -601,10 +685,15 @@ impl<'a> Options<'a> {
     }
 
     fn int_list(&mut self, key: &str) -> Result<Option<(Vec<i64>, &'a CfgOption)>, CfgError> {
-        let Some(o) = self.take(key) else { return Ok(None) };
+        let Some(o) = self.take(key) else {
+            return Ok(None);
+        };
         let mut out = Vec::new();
         for part in o.value.split(',').filter(|p| !p.is_empty()) {
-            out.push(parse_int(part).ok_or_else(|| self.bad(o, format!("`{part}` is not an integer")))?);
+            out.push(
+                parse_int(part)
+                    .ok_or_else(|| self.bad(o, format!("`{part}` is not an integer")))?,
+            );
         }
         if out.is_empty() {
             return Err(self.bad(o, "empty list"));
@@ -613,7 +702,9 @@ impl<'a> Options<'a> {
     }
 
     fn float_list(&mut self, key: &str) -> Result<Option<(Vec<f32>, &'a CfgOption)>, CfgError> {
-        let Some(o) = self.take(key) else { return Ok(None) };
+        let Some(o) = self.take(key) else {
+            return Ok(None);
+        };
         let mut out = Vec::new();
         for part in o.value.split(',').filter(|p| !p.is_empty()) {
             match part.parse::<f32>() {
@@ -627,8 +718,9 @@ impl<'a> Options<'a> {
     fn activation(&mut self, default: Activation) -> Result<Activation, CfgError> {
         match self.take("activation") {
             None => Ok(default),
-            Some(o) => Activation::from_darknet_name(&o.value)
-                .ok_or_else(|| self.unsupported(o, "unknown activation (darknet would silently use relu)")),
+            Some(o) => Activation::from_darknet_name(&o.value).ok_or_else(|| {
+                self.unsupported(o, "unknown activation (darknet would silently use relu)")
+            }),
         }
     }
 
@@ -665,7 +757,10 @@ impl<'a> Options<'a> {
             .iter()
             .zip(&self.used)
             .filter(|(_, used)| !**used)
-            .map(|(o, _)| UnusedOption { section: self.section.name.clone(), option: o.clone() })
+            .map(|(o, _)| UnusedOption {
+                section: self.section.name.clone(),
+                option: o.clone(),
+            })
             .collect()
     }
 }
@@ -682,18 +777,77 @@ fn parse_int(s: &str) -> Option<i64> {
 }
 
 const NET_TRAINING_KEYS: &[&str] = &[
-    "batch", "subdivisions", "momentum", "decay", "angle", "saturation", "exposure", "hue",
-    "learning_rate", "burn_in", "max_batches", "policy", "steps", "scales", "step", "gamma",
-    "power", "mosaic", "mosaic_bound", "cutmix", "mixup", "blur", "gaussian_noise", "flip",
-    "aspect", "jitter", "max_chart_loss", "track", "time_steps", "augment_speed", "sequential_subdivisions",
-    "try_fix_nan", "loss_scale", "dynamic_minibatch", "optimized_memory", "workspace_size_limit_MB",
-    "adam", "B1", "B2", "eps", "min_crop", "max_crop", "center", "label_smooth_eps", "resize_step",
-    "attention", "adversarial_lr", "contrastive", "unsupervised", "seq_scales", "num_boxes",
-    "train_images_num", "inputs", "max", "min", "letter_box_train", "burn_in_power", "random",
-    "cosine_restart", "skip_steps", "equidistant_point", "rgb", "steps_ratio", "max_dist",
+    "batch",
+    "subdivisions",
+    "momentum",
+    "decay",
+    "angle",
+    "saturation",
+    "exposure",
+    "hue",
+    "learning_rate",
+    "burn_in",
+    "max_batches",
+    "policy",
+    "steps",
+    "scales",
+    "step",
+    "gamma",
+    "power",
+    "mosaic",
+    "mosaic_bound",
+    "cutmix",
+    "mixup",
+    "blur",
+    "gaussian_noise",
+    "flip",
+    "aspect",
+    "jitter",
+    "max_chart_loss",
+    "track",
+    "time_steps",
+    "augment_speed",
+    "sequential_subdivisions",
+    "try_fix_nan",
+    "loss_scale",
+    "dynamic_minibatch",
+    "optimized_memory",
+    "workspace_size_limit_MB",
+    "adam",
+    "B1",
+    "B2",
+    "eps",
+    "min_crop",
+    "max_crop",
+    "center",
+    "label_smooth_eps",
+    "resize_step",
+    "attention",
+    "adversarial_lr",
+    "contrastive",
+    "unsupervised",
+    "seq_scales",
+    "num_boxes",
+    "train_images_num",
+    "inputs",
+    "max",
+    "min",
+    "letter_box_train",
+    "burn_in_power",
+    "random",
+    "cosine_restart",
+    "skip_steps",
+    "equidistant_point",
+    "rgb",
+    "steps_ratio",
+    "max_dist",
 ];
 
-fn parse_net(section: &CfgSection, options: &ParseOptions, unused: &mut Vec<UnusedOption>) -> Result<NetSpec, CfgError> {
+fn parse_net(
+    section: &CfgSection,
+    options: &ParseOptions,
+    unused: &mut Vec<UnusedOption>,
+) -> Result<NetSpec, CfgError> {
     let limits = &options.limits;
     let mut o = Options::new(section);
     let side = limits.max_input_side as i64;
@@ -709,26 +863,55 @@ fn parse_net(section: &CfgSection, options: &ParseOptions, unused: &mut Vec<Unus
     if width <= 0 || height <= 0 || channels <= 0 {
         return Err(CfgError::Syntax {
             line: section.line,
-            message: format!("[net] needs positive width, height and channels (got {width}x{height}x{channels})"),
+            message: format!(
+                "[net] needs positive width, height and channels (got {width}x{height}x{channels})"
+            ),
         });
     }
     if width > side || height > side {
-        return Err(limit("network input side", width.max(height) as u64, side as u64));
+        return Err(limit(
+            "network input side",
+            width.max(height) as u64,
+            side as u64,
+        ));
     }
     if channels > limits.max_input_channels as i64 {
-        return Err(limit("input channels", channels as u64, limits.max_input_channels as u64));
+        return Err(limit(
+            "input channels",
+            channels as u64,
+            limits.max_input_channels as u64,
+        ));
     }
     unused.extend(o.finish());
-    Ok(NetSpec { width: width as usize, height: height as usize, channels: channels as usize, letter_box })
+    Ok(NetSpec {
+        width: width as usize,
+        height: height as usize,
+        channels: channels as usize,
+        letter_box,
+    })
 }
 
 fn layer_error(index: usize, section: &CfgSection, message: impl Into<String>) -> CfgError {
-    CfgError::Layer { index, section: section.name.clone(), line: section.line, message: message.into() }
+    CfgError::Layer {
+        index,
+        section: section.name.clone(),
+        line: section.line,
+        message: message.into(),
+    }
 }
 
 /// Resolves a darknet layer reference: negative values count back from `index`.
-fn resolve_ref(index: usize, value: i64, section: &CfgSection, key: &str) -> Result<usize, CfgError> {
-    let abs = if value < 0 { index as i64 + value } else { value };
+fn resolve_ref(
+    index: usize,
+    value: i64,
+    section: &CfgSection,
+    key: &str,
+) -> Result<usize, CfgError> {
+    let abs = if value < 0 {
+        index as i64 + value
+    } else {
+        value
+    };
     if abs < 0 || abs >= index as i64 {
         return Err(layer_error(
             index,
@@ -772,39 +955,95 @@ fn parse_layer(
             }
             let activation = o.activation(Activation::Logistic)?;
             o.reject_unless("xnor", &["0"], "XNOR convolutions")?;
-            o.reject_unless("antialiasing", &["0"], "anti-aliased (blur-pool) convolutions")?;
+            o.reject_unless(
+                "antialiasing",
+                &["0"],
+                "anti-aliased (blur-pool) convolutions",
+            )?;
             o.reject_unless("share_index", &[], "weights shared with another layer")?;
             o.reject_unless("flipped", &["0"], "transposed kernels")?;
             // No effect on AlexeyAB's CPU forward pass (training-time or GPU-only options).
             o.ignore(&[
-                "binary", "bin_output", "sway", "rotate", "stretch", "stretch_sway", "dot", "angle",
-                "grad_centr", "reverse", "coordconv", "stream", "wait_stream", "assisted_excitation",
-                "stopbackward", "train_only_bn", "learning_rate", "deform",
+                "binary",
+                "bin_output",
+                "sway",
+                "rotate",
+                "stretch",
+                "stretch_sway",
+                "dot",
+                "angle",
+                "grad_centr",
+                "reverse",
+                "coordconv",
+                "stream",
+                "wait_stream",
+                "assisted_excitation",
+                "stopbackward",
+                "train_only_bn",
+                "learning_rate",
+                "deform",
             ]);
             if input.c % groups != 0 {
-                return Err(layer_error(index, section, format!("groups={groups} does not divide the {} input channels", input.c)));
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!(
+                        "groups={groups} does not divide the {} input channels",
+                        input.c
+                    ),
+                ));
             }
             if filters % groups != 0 {
-                return Err(layer_error(index, section, format!("groups={groups} does not divide filters={filters}")));
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!("groups={groups} does not divide filters={filters}"),
+                ));
             }
             // darknet sizes the output as (in + 2 pad - size) / stride + 1 but pads the dilated
             // kernel by pad * dilation; the two agree only when the dilated kernel is "same".
             let out_w = conv_out(input.w, padding, size, stride_x);
             let out_h = conv_out(input.h, padding, size, stride_y);
             let (Some(w), Some(h)) = (out_w, out_h) else {
-                return Err(layer_error(index, section, format!("a {size}x{size} kernel does not fit the {input} input")));
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!("a {size}x{size} kernel does not fit the {input} input"),
+                ));
             };
             let span = dilation * (size - 1) + 1;
-            if dilation > 1 && (conv_out(input.w, padding * dilation, span, stride_x) != Some(w) || conv_out(input.h, padding * dilation, span, stride_y) != Some(h)) {
-                return Err(layer_error(index, section, format!(
-                    "dilation={dilation} with padding={padding} is inconsistent in darknet itself (its output size ignores dilation)")));
+            if dilation > 1
+                && (conv_out(input.w, padding * dilation, span, stride_x) != Some(w)
+                    || conv_out(input.h, padding * dilation, span, stride_y) != Some(h))
+            {
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!(
+                        "dilation={dilation} with padding={padding} is inconsistent in darknet itself (its output size ignores dilation)"
+                    ),
+                ));
             }
-            let spec = ConvSpec { filters, size, stride_x, stride_y, dilation, padding: padding * dilation, groups, batch_normalize, activation };
+            let spec = ConvSpec {
+                filters,
+                size,
+                stride_x,
+                stride_y,
+                dilation,
+                padding: padding * dilation,
+                groups,
+                batch_normalize,
+                activation,
+            };
             (LayerKind::Conv(spec), input, Shape { c: filters, h, w })
         }
         "route" => {
             let Some((refs, _)) = o.int_list("layers")? else {
-                return Err(CfgError::MissingOption { line: section.line, section: section.name.clone(), key: "layers".into() });
+                return Err(CfgError::MissingOption {
+                    line: section.line,
+                    section: section.name.clone(),
+                    key: "layers".into(),
+                });
             };
             let groups = o.usize_in("groups", 1, 1, max_ch)?;
             let group_id = o.usize_in("group_id", 0, 0, groups - 1)?;
@@ -817,37 +1056,75 @@ fn parse_layer(
             for &r in &resolved {
                 let s = layers[r].output;
                 if s.w != first.w || s.h != first.h {
-                    return Err(layer_error(index, section, format!(
-                        "route inputs differ in size: layer {} is {} but layer {r} is {s}", resolved[0], first)));
+                    return Err(layer_error(
+                        index,
+                        section,
+                        format!(
+                            "route inputs differ in size: layer {} is {} but layer {r} is {s}",
+                            resolved[0], first
+                        ),
+                    ));
                 }
                 if s.c % groups != 0 {
-                    return Err(layer_error(index, section, format!("groups={groups} does not divide the {} channels of layer {r}", s.c)));
+                    return Err(layer_error(
+                        index,
+                        section,
+                        format!(
+                            "groups={groups} does not divide the {} channels of layer {r}",
+                            s.c
+                        ),
+                    ));
                 }
                 c += s.c / groups;
             }
-            (LayerKind::Route(RouteSpec { layers: resolved, groups, group_id }), first, Shape { c, ..first })
+            (
+                LayerKind::Route(RouteSpec {
+                    layers: resolved,
+                    groups,
+                    group_id,
+                }),
+                first,
+                Shape { c, ..first },
+            )
         }
         "shortcut" => {
             let Some((refs, _)) = o.int_list("from")? else {
-                return Err(CfgError::MissingOption { line: section.line, section: section.name.clone(), key: "from".into() });
+                return Err(CfgError::MissingOption {
+                    line: section.line,
+                    section: section.name.clone(),
+                    key: "from".into(),
+                });
             };
             let activation = o.activation(Activation::Linear)?;
             o.reject_unless("weights_type", &["none"], "weighted shortcuts")?;
             o.ignore(&["weights_normalization"]);
             if index == 0 {
-                return Err(layer_error(index, section, "a shortcut cannot be the first layer"));
+                return Err(layer_error(
+                    index,
+                    section,
+                    "a shortcut cannot be the first layer",
+                ));
             }
             let mut from = Vec::with_capacity(refs.len());
             for r in refs {
                 let abs = resolve_ref(index, r, section, "from")?;
                 let s = layers[abs].output;
                 if s != input {
-                    return Err(layer_error(index, section, format!(
-                        "shortcut adds layer {abs} ({s}) to the previous layer's output ({input}): shapes differ")));
+                    return Err(layer_error(
+                        index,
+                        section,
+                        format!(
+                            "shortcut adds layer {abs} ({s}) to the previous layer's output ({input}): shapes differ"
+                        ),
+                    ));
                 }
                 from.push(abs);
             }
-            (LayerKind::Shortcut(ShortcutSpec { from, activation }), input, input)
+            (
+                LayerKind::Shortcut(ShortcutSpec { from, activation }),
+                input,
+                input,
+            )
         }
         "maxpool" | "max" => {
             let stride = o.usize_in("stride", 1, 1, 1 << 10)?;
@@ -861,26 +1138,67 @@ fn parse_layer(
             let w = pool_out(input.w, padding, size, stride_x);
             let h = pool_out(input.h, padding, size, stride_y);
             let (Some(w), Some(h)) = (w, h) else {
-                return Err(layer_error(index, section, format!("a {size}x{size} window does not fit the {input} input")));
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!("a {size}x{size} window does not fit the {input} input"),
+                ));
             };
-            (LayerKind::MaxPool(MaxPoolSpec { size, stride_x, stride_y, padding }), input, Shape { c: input.c, h, w })
+            (
+                LayerKind::MaxPool(MaxPoolSpec {
+                    size,
+                    stride_x,
+                    stride_y,
+                    padding,
+                }),
+                input,
+                Shape { c: input.c, h, w },
+            )
         }
-        "avgpool" | "avg" => (LayerKind::AvgPool, input, Shape { c: input.c, h: 1, w: 1 }),
+        "avgpool" | "avg" => (
+            LayerKind::AvgPool,
+            input,
+            Shape {
+                c: input.c,
+                h: 1,
+                w: 1,
+            },
+        ),
         "upsample" => {
             let stride = o.int_in("stride", 2, -(1 << 10), 1 << 10)?;
             let scale = o.float("scale", 1.0)?;
             if stride == 0 {
-                let opt = section.find("stride").cloned().unwrap_or(CfgOption { key: "stride".into(), value: "0".into(), line: section.line });
+                let opt = section.find("stride").cloned().unwrap_or(CfgOption {
+                    key: "stride".into(),
+                    value: "0".into(),
+                    line: section.line,
+                });
                 return Err(o.bad(&opt, "must not be 0"));
             }
             let s = stride.unsigned_abs() as usize;
             let reverse = stride < 0;
-            let (h, w) = if reverse { (input.h / s, input.w / s) } else { (input.h * s, input.w * s) };
-            (LayerKind::Upsample(UpsampleSpec { stride: s, scale, reverse }), input, Shape { c: input.c, h, w })
+            let (h, w) = if reverse {
+                (input.h / s, input.w / s)
+            } else {
+                (input.h * s, input.w * s)
+            };
+            (
+                LayerKind::Upsample(UpsampleSpec {
+                    stride: s,
+                    scale,
+                    reverse,
+                }),
+                input,
+                Shape { c: input.c, h, w },
+            )
         }
         "scale_channels" | "sam" => {
             let Some((refs, _)) = o.int_list("from")? else {
-                return Err(CfgError::MissingOption { line: section.line, section: section.name.clone(), key: "from".into() });
+                return Err(CfgError::MissingOption {
+                    line: section.line,
+                    section: section.name.clone(),
+                    key: "from".into(),
+                });
             };
             let from = resolve_ref(index, refs[0], section, "from")?;
             let per_position = o.int_in("scale_wh", 0, 0, 1)? == 1;
@@ -894,10 +1212,17 @@ fn parse_layer(
                 input.h == 1 && input.w == 1 && input.c == target.c
             };
             if !fits {
-                return Err(layer_error(index, section, format!(
-                    "the previous output ({input}) cannot scale layer {from} ({target})")));
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!("the previous output ({input}) cannot scale layer {from} ({target})"),
+                ));
             }
-            (LayerKind::ScaleChannels(ScaleChannelsSpec { from, activation }), input, target)
+            (
+                LayerKind::ScaleChannels(ScaleChannelsSpec { from, activation }),
+                input,
+                target,
+            )
         }
         "activation" => {
             let activation = o.activation(Activation::Linear)?;
@@ -905,7 +1230,12 @@ fn parse_layer(
         }
         "empty" | "silence" => (LayerKind::Dropout, input, input),
         "dropout" => {
-            o.ignore(&["probability", "dropblock", "dropblock_size_rel", "dropblock_size_abs"]);
+            o.ignore(&[
+                "probability",
+                "dropblock",
+                "dropblock_size_rel",
+                "dropblock_size_abs",
+            ]);
             (LayerKind::Dropout, input, input)
         }
         "yolo" => {
@@ -914,7 +1244,10 @@ fn parse_layer(
             let anchors_all = match o.float_list("anchors")? {
                 Some((a, opt)) => {
                     if a.len() != 2 * num {
-                        return Err(o.bad(opt, format!("needs 2 x num = {} values, found {}", 2 * num, a.len())));
+                        return Err(o.bad(
+                            opt,
+                            format!("needs 2 x num = {} values, found {}", 2 * num, a.len()),
+                        ));
                     }
                     a
                 }
@@ -948,27 +1281,86 @@ fn parse_layer(
             };
             let beta_nms = o.float("beta_nms", 0.6)?;
             o.ignore(&[
-                "jitter", "ignore_thresh", "truth_thresh", "random", "iou_normalizer", "obj_normalizer",
-                "cls_normalizer", "delta_normalizer", "iou_loss", "iou_thresh_kind", "max_delta",
-                "label_smooth_eps", "focal_loss", "counters_per_class", "iou_thresh", "resize",
-                "objectness_smooth", "map", "embedding_layer", "track_history_size", "sim_thresh",
-                "dets_for_track", "dets_for_show", "track_ciou_norm", "show_details", "rescore", "max",
+                "jitter",
+                "ignore_thresh",
+                "truth_thresh",
+                "random",
+                "iou_normalizer",
+                "obj_normalizer",
+                "cls_normalizer",
+                "delta_normalizer",
+                "iou_loss",
+                "iou_thresh_kind",
+                "max_delta",
+                "label_smooth_eps",
+                "focal_loss",
+                "counters_per_class",
+                "iou_thresh",
+                "resize",
+                "objectness_smooth",
+                "map",
+                "embedding_layer",
+                "track_history_size",
+                "sim_thresh",
+                "dets_for_track",
+                "dets_for_show",
+                "track_ciou_norm",
+                "show_details",
+                "rescore",
+                "max",
             ]);
             let expected = mask.len() * (classes + 5);
             if input.c != expected {
-                return Err(layer_error(index, section, format!(
-                    "the previous layer has {} channels, a yolo layer with {} anchors and {classes} classes needs {} x ({classes} + 5) = {expected}",
-                    input.c, mask.len(), mask.len())));
+                return Err(layer_error(
+                    index,
+                    section,
+                    format!(
+                        "the previous layer has {} channels, a yolo layer with {} anchors and {classes} classes needs {} x ({classes} + 5) = {expected}",
+                        input.c,
+                        mask.len(),
+                        mask.len()
+                    ),
+                ));
             }
-            let anchors = mask.iter().map(|&m| (anchors_all[2 * m], anchors_all[2 * m + 1])).collect();
-            (LayerKind::Yolo(YoloSpec { classes, anchors, mask, scale_x_y, new_coords, nms_kind, beta_nms }), input, input)
+            let anchors = mask
+                .iter()
+                .map(|&m| (anchors_all[2 * m], anchors_all[2 * m + 1]))
+                .collect();
+            (
+                LayerKind::Yolo(YoloSpec {
+                    classes,
+                    anchors,
+                    mask,
+                    scale_x_y,
+                    new_coords,
+                    nms_kind,
+                    beta_nms,
+                }),
+                input,
+                input,
+            )
         }
-        _ => return Err(CfgError::UnknownSection { line: section.line, name: section.name.clone() }),
+        _ => {
+            return Err(CfgError::UnknownSection {
+                line: section.line,
+                name: section.name.clone(),
+            });
+        }
     };
     if output.is_empty() {
-        return Err(layer_error(index, section, format!("the output {output} is empty")));
+        return Err(layer_error(
+            index,
+            section,
+            format!("the output {output} is empty"),
+        ));
     }
-    Ok(Layer { index, line: section.line, kind, input: layer_input, output })
+    Ok(Layer {
+        index,
+        line: section.line,
+        kind,
+        input: layer_input,
+        output,
+    })
 }
 
 /// `(in + 2 pad - span) / stride + 1`, or `None` if the kernel does not fit.
@@ -992,98 +1384,185 @@ mod tests {
     }
 
     fn conv(filters: usize, size: usize, stride: usize) -> String {
-        format!("[convolutional]\nbatch_normalize=1\nfilters={filters}\nsize={size}\nstride={stride}\npad=1\nactivation=leaky\n")
+        format!(
+            "[convolutional]\nbatch_normalize=1\nfilters={filters}\nsize={size}\nstride={stride}\npad=1\nactivation=leaky\n"
+        )
     }
 
     #[test]
     fn shapes_of_every_layer_kind() {
         let body = [
-            conv(8, 3, 2),                                   // 0: 16x8x8
-            "[maxpool]\nsize=2\nstride=2\n".into(),          // 1: 8x4x8
-            "[upsample]\nstride=2\n".into(),                 // 2: 16x8x8
-            "[route]\nlayers=-1,0\n".into(),                 // 3: 16x8x16
-            "[route]\nlayers=3\ngroups=2\ngroup_id=1\n".into(), // 4: 16x8x8
+            conv(8, 3, 2),                                                     // 0: 16x8x8
+            "[maxpool]\nsize=2\nstride=2\n".into(),                            // 1: 8x4x8
+            "[upsample]\nstride=2\n".into(),                                   // 2: 16x8x8
+            "[route]\nlayers=-1,0\n".into(),                                   // 3: 16x8x16
+            "[route]\nlayers=3\ngroups=2\ngroup_id=1\n".into(),                // 4: 16x8x8
             "[shortcut]\nfrom=-4\nactivation=linear\n".into(), // 5: 16x8x8 (adds 2)? -> 1
-            "[avgpool]\n".into(),                            // 6: 1x1x8
-            "[scale_channels]\nfrom=-2\n".into(),            // 7: 16x8x8
-            "[dropout]\nprobability=.1\n".into(),            // 8
-            "[upsample]\nstride=-2\n".into(),                // 9: 8x4x8
+            "[avgpool]\n".into(),                              // 6: 1x1x8
+            "[scale_channels]\nfrom=-2\n".into(),              // 7: 16x8x8
+            "[dropout]\nprobability=.1\n".into(),              // 8
+            "[upsample]\nstride=-2\n".into(),                  // 9: 8x4x8
             "[convolutional]\nfilters=21\nsize=1\nactivation=linear\n".into(), // 10: 8x4x21
-            "[yolo]\nmask=0,1,2\nanchors=1,2,3,4,5,6,7,8\nnum=4\nclasses=2\nnms_kind=greedynms\n".into(),
+            "[yolo]\nmask=0,1,2\nanchors=1,2,3,4,5,6,7,8\nnum=4\nclasses=2\nnms_kind=greedynms\n"
+                .into(),
         ]
         .concat();
         let spec = parse(&body.replace("from=-4", "from=-3")).unwrap();
-        let shapes: Vec<(usize, usize, usize)> = spec.layers.iter().map(|l| (l.output.w, l.output.h, l.output.c)).collect();
+        let shapes: Vec<(usize, usize, usize)> = spec
+            .layers
+            .iter()
+            .map(|l| (l.output.w, l.output.h, l.output.c))
+            .collect();
         assert_eq!(
             shapes,
-            vec![(16, 8, 8), (8, 4, 8), (16, 8, 8), (16, 8, 16), (16, 8, 8), (16, 8, 8), (1, 1, 8), (16, 8, 8), (16, 8, 8), (8, 4, 8), (8, 4, 21), (8, 4, 21)]
+            vec![
+                (16, 8, 8),
+                (8, 4, 8),
+                (16, 8, 8),
+                (16, 8, 16),
+                (16, 8, 8),
+                (16, 8, 8),
+                (1, 1, 8),
+                (16, 8, 8),
+                (16, 8, 8),
+                (8, 4, 8),
+                (8, 4, 21),
+                (8, 4, 21)
+            ]
         );
-        let LayerKind::Yolo(y) = &spec.layers[11].kind else { panic!() };
+        let LayerKind::Yolo(y) = &spec.layers[11].kind else {
+            panic!()
+        };
         assert_eq!(y.anchors, vec![(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
         assert_eq!(spec.darknet_nms().0, DarknetNmsKind::Greedy);
         // conv 0: 8 * (4 + 3*9) params; conv 10: 21 + 21*8.
-        assert_eq!(spec.parameter_count(), (8 * 4 + 8 * 27 + 21 + 21 * 8) as u64);
+        assert_eq!(
+            spec.parameter_count(),
+            (8 * 4 + 8 * 27 + 21 + 21 * 8) as u64
+        );
         assert!(spec.summary().contains("Total BFLOPS"));
     }
 
     #[test]
     fn darknet_defaults() {
         let spec = parse("[convolutional]\nfilters=4\n").unwrap();
-        let LayerKind::Conv(c) = &spec.layers[0].kind else { panic!() };
-        assert_eq!((c.size, c.stride_x, c.padding, c.groups, c.activation), (1, 1, 0, 1, Activation::Logistic));
+        let LayerKind::Conv(c) = &spec.layers[0].kind else {
+            panic!()
+        };
+        assert_eq!(
+            (c.size, c.stride_x, c.padding, c.groups, c.activation),
+            (1, 1, 0, 1, Activation::Logistic)
+        );
         let spec = parse("[maxpool]\nstride=2\n").unwrap();
-        let LayerKind::MaxPool(m) = &spec.layers[0].kind else { panic!() };
+        let LayerKind::MaxPool(m) = &spec.layers[0].kind else {
+            panic!()
+        };
         assert_eq!((m.size, m.padding), (2, 1));
     }
 
     #[test]
     fn bad_cfgs_give_typed_errors_naming_line_and_layer() {
         let err = parse(&format!("{}[route]\nlayers=-200\n", conv(4, 3, 1))).unwrap_err();
-        assert!(matches!(err, CfgError::Layer { index: 1, line: 12, .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                CfgError::Layer {
+                    index: 1,
+                    line: 12,
+                    ..
+                }
+            ),
+            "{err}"
+        );
         assert!(err.to_string().contains("layer 1"), "{err}");
         let err = parse("[route]\nlayers=0\n").unwrap_err();
-        assert!(matches!(err, CfgError::Layer { index: 0, .. }), "self reference: {err}");
-        let err = parse(&format!("{}[convolutional]\nfilters=6\ngroups=4\nsize=1\n", conv(6, 3, 1))).unwrap_err();
+        assert!(
+            matches!(err, CfgError::Layer { index: 0, .. }),
+            "self reference: {err}"
+        );
+        let err = parse(&format!(
+            "{}[convolutional]\nfilters=6\ngroups=4\nsize=1\n",
+            conv(6, 3, 1)
+        ))
+        .unwrap_err();
         assert!(err.to_string().contains("does not divide"), "{err}");
-        let err = parse(&format!("{}{}[shortcut]\nfrom=-2\n", conv(4, 3, 1), conv(4, 3, 2))).unwrap_err();
+        let err = parse(&format!(
+            "{}{}[shortcut]\nfrom=-2\n",
+            conv(4, 3, 1),
+            conv(4, 3, 2)
+        ))
+        .unwrap_err();
         assert!(err.to_string().contains("shapes differ"), "{err}");
         let err = parse("[convolutional]\nfilters=0\n").unwrap_err();
         assert!(matches!(err, CfgError::BadValue { line: 6, .. }), "{err}");
         let err = parse("[convolutional]\nfilters=-3\n").unwrap_err();
         assert!(matches!(err, CfgError::BadValue { .. }), "{err}");
         let err = parse("[convolutional]\nsize=abc\n").unwrap_err();
-        assert!(err.to_string().contains("line 6") && err.to_string().contains("size=abc"), "{err}");
+        assert!(
+            err.to_string().contains("line 6") && err.to_string().contains("size=abc"),
+            "{err}"
+        );
         let err = parse("[convolutional]\nfilters=4\nsize=65\n").unwrap_err();
         assert!(err.to_string().contains("does not fit"), "{err}");
         let err = parse("[convolutional]\nactivation=leakyy\n").unwrap_err();
         assert!(matches!(err, CfgError::Unsupported { .. }), "{err}");
         let err = parse("[convolutional]\nxnor=1\n").unwrap_err();
-        assert!(matches!(err, CfgError::Unsupported { line: 6, .. }), "{err}");
+        assert!(
+            matches!(err, CfgError::Unsupported { line: 6, .. }),
+            "{err}"
+        );
         let err = parse("[lstm]\n").unwrap_err();
-        assert_eq!(err, CfgError::UnknownSection { line: 5, name: "lstm".into() });
-        let err = parse("[convolutional]\nfilters=20\nsize=1\n[yolo]\nmask=0\nanchors=1,2\nnum=1\nclasses=80\n").unwrap_err();
+        assert_eq!(
+            err,
+            CfgError::UnknownSection {
+                line: 5,
+                name: "lstm".into()
+            }
+        );
+        let err = parse(
+            "[convolutional]\nfilters=20\nsize=1\n[yolo]\nmask=0\nanchors=1,2\nnum=1\nclasses=80\n",
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("needs 1 x (80 + 5) = 85"), "{err}");
         let err = NetworkSpec::from_cfg("[convolutional]\nfilters=2\n").unwrap_err();
         assert!(matches!(err, CfgError::MissingNet { .. }));
-        let err = NetworkSpec::from_cfg("[net]\nwidth=0\nheight=4\nchannels=3\n[dropout]\n").unwrap_err();
+        let err =
+            NetworkSpec::from_cfg("[net]\nwidth=0\nheight=4\nchannels=3\n[dropout]\n").unwrap_err();
         assert!(err.to_string().contains("positive width"), "{err}");
     }
 
     #[test]
     fn limits_reject_huge_networks_before_allocation() {
-        let err = NetworkSpec::from_cfg("[net]\nwidth=1000000\nheight=1000000\nchannels=3\n[dropout]\n").unwrap_err();
+        let err =
+            NetworkSpec::from_cfg("[net]\nwidth=1000000\nheight=1000000\nchannels=3\n[dropout]\n")
+                .unwrap_err();
         assert!(matches!(err, CfgError::Limit { .. }), "{err}");
         let err = parse("[convolutional]\nfilters=1000000000\n").unwrap_err();
         assert!(matches!(err, CfgError::BadValue { .. }), "{err}");
-        let options = ParseOptions { limits: Limits { max_parameters: 100, ..Limits::default() }, ..Default::default() };
-        let err = NetworkSpec::from_cfg_with(format!("{NET}{}", conv(64, 3, 1)).as_bytes(), &options).unwrap_err();
+        let options = ParseOptions {
+            limits: Limits {
+                max_parameters: 100,
+                ..Limits::default()
+            },
+            ..Default::default()
+        };
+        let err =
+            NetworkSpec::from_cfg_with(format!("{NET}{}", conv(64, 3, 1)).as_bytes(), &options)
+                .unwrap_err();
         assert!(matches!(err, CfgError::Limit { .. }), "{err}");
     }
 
     #[test]
     fn input_size_override_and_unused_options() {
-        let options = ParseOptions { input_size: Some((64, 48)), ..Default::default() };
-        let spec = NetworkSpec::from_cfg_with(format!("{NET}typo_key=1\n{}", conv(4, 3, 2)).as_bytes(), &options).unwrap();
+        let options = ParseOptions {
+            input_size: Some((64, 48)),
+            ..Default::default()
+        };
+        let spec = NetworkSpec::from_cfg_with(
+            format!("{NET}typo_key=1\n{}", conv(4, 3, 2)).as_bytes(),
+            &options,
+        )
+        .unwrap();
         assert_eq!((spec.net.width, spec.net.height), (64, 48));
         assert_eq!(spec.layers[0].output, Shape { c: 4, h: 24, w: 32 });
         assert_eq!(spec.unused_options.len(), 1);

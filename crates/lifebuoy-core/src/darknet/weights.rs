@@ -36,17 +36,26 @@ pub struct WeightsHeader {
 impl WeightsHeader {
     /// Header for files this library writes: version 0.2.5, as current darknet writes.
     pub fn current(seen: u64) -> Self {
-        Self { major: 0, minor: 2, revision: 5, seen }
+        Self {
+            major: 0,
+            minor: 2,
+            revision: 5,
+            seen,
+        }
     }
 
     /// Whether `seen` is stored in 8 bytes (darknet's rule).
     pub fn wide_seen(major: i32, minor: i32) -> bool {
-        major * 10 + minor >= 2 && major < 1000 && minor < 1000
+        i64::from(major) * 10 + i64::from(minor) >= 2 && major < 1000 && minor < 1000
     }
 
     /// Header length in bytes: 20 or 16.
     pub fn len(&self) -> usize {
-        if Self::wide_seen(self.major, self.minor) { 20 } else { 16 }
+        if Self::wide_seen(self.major, self.minor) {
+            20
+        } else {
+            16
+        }
     }
 
     /// Always false: a header has at least 16 bytes.
@@ -56,22 +65,45 @@ impl WeightsHeader {
 
     /// Parses the header from the start of `bytes`.
     pub fn parse(bytes: &[u8]) -> Result<Self, WeightsError> {
-        let too_short = |needed: u64| WeightsError::ShortHeader { len: bytes.len() as u64, needed };
+        let too_short = |needed: u64| WeightsError::ShortHeader {
+            len: bytes.len() as u64,
+            needed,
+        };
         let int = |i: usize| -> Result<i32, WeightsError> {
-            let b: [u8; 4] = bytes.get(4 * i..4 * i + 4).and_then(|s| s.try_into().ok()).ok_or(too_short(16))?;
+            let b: [u8; 4] = bytes
+                .get(4 * i..4 * i + 4)
+                .and_then(|s| s.try_into().ok())
+                .ok_or(too_short(16))?;
             Ok(i32::from_le_bytes(b))
         };
         let (major, minor, revision) = (int(0)?, int(1)?, int(2)?);
         if !(0..1000).contains(&major) || !(0..1000).contains(&minor) || revision < 0 {
-            return Err(WeightsError::BadHeader { major, minor, revision });
+            return Err(WeightsError::BadHeader {
+                major,
+                minor,
+                revision,
+            });
         }
         let seen = if Self::wide_seen(major, minor) {
-            let b: [u8; 8] = bytes.get(12..20).and_then(|s| s.try_into().ok()).ok_or(too_short(20))?;
+            let b: [u8; 8] = bytes
+                .get(12..20)
+                .and_then(|s| s.try_into().ok())
+                .ok_or(too_short(20))?;
             u64::from_le_bytes(b)
         } else {
-            u64::from(u32::from_le_bytes(bytes.get(12..16).and_then(|s| s.try_into().ok()).ok_or(too_short(16))?))
+            u64::from(u32::from_le_bytes(
+                bytes
+                    .get(12..16)
+                    .and_then(|s| s.try_into().ok())
+                    .ok_or(too_short(16))?,
+            ))
         };
-        Ok(Self { major, minor, revision, seen })
+        Ok(Self {
+            major,
+            minor,
+            revision,
+            seen,
+        })
     }
 
     /// The header's bytes.
@@ -117,15 +149,23 @@ impl ConvWeights {
     /// `kernel' = kernel * scale / sqrt(var + 1e-5)`.
     pub fn fold(self) -> FoldedConv {
         let Some((scales, means, variances)) = self.batch_norm else {
-            return FoldedConv { kernel: self.kernel, bias: self.biases };
+            return FoldedConv {
+                kernel: self.kernel,
+                bias: self.biases,
+            };
         };
         let filters = self.biases.len();
-        let per_filter = if filters == 0 { 0 } else { self.kernel.len() / filters };
+        let per_filter = if filters == 0 {
+            0
+        } else {
+            self.kernel.len() / filters
+        };
         let mut kernel = self.kernel;
         let mut bias = self.biases;
         for f in 0..filters {
             let denom = (f64::from(variances[f]) + BATCH_NORM_EPSILON).sqrt();
-            bias[f] = (f64::from(bias[f]) - f64::from(scales[f]) * f64::from(means[f]) / denom) as f32;
+            bias[f] =
+                (f64::from(bias[f]) - f64::from(scales[f]) * f64::from(means[f]) / denom) as f32;
             let factor = f64::from(scales[f]) / denom;
             for w in &mut kernel[f * per_filter..(f + 1) * per_filter] {
                 *w = (f64::from(*w) * factor) as f32;
@@ -140,61 +180,158 @@ pub fn expected_len(spec: &NetworkSpec, header_len: usize) -> u64 {
     header_len as u64 + 4 * spec.parameter_count()
 }
 
-/// Reads the convolution parameters of `spec` from a weights stream of known total length,
-/// one layer at a time, handing each to `sink` (so at most one layer's raw floats are held).
-/// The stream is checked to be exactly as long as the cfg implies before any layer is read.
-pub fn read_conv_weights<R: Read>(
-    spec: &NetworkSpec,
-    mut reader: R,
+/// Reads a weights stream of known total length conv layer by conv layer, in the order of a
+/// [`NetworkSpec`]. The header is read and the total length checked against the cfg when the
+/// reader is created, before any layer is read; each [`ConvWeightsReader::next_conv`] then
+/// reads and validates one layer, so at most one layer's raw floats are held at a time.
+pub struct ConvWeightsReader<'s, R: Read> {
+    spec: &'s NetworkSpec,
+    reader: R,
+    header: WeightsHeader,
     file_len: u64,
-    mut sink: impl FnMut(&ConvSpec, ConvWeights) -> Result<(), WeightsError>,
-) -> Result<WeightsHeader, WeightsError> {
-    let mut head = [0u8; 20];
-    let first = read_up_to(&mut reader, &mut head[..16])?;
-    if first < 16 {
-        return Err(WeightsError::ShortHeader { len: file_len.min(first as u64), needed: 16 });
-    }
-    let probe = WeightsHeader::parse(&head[..16]).or_else(|e| match e {
-        WeightsError::ShortHeader { .. } => Ok(WeightsHeader { major: 0, minor: 2, revision: 0, seen: 0 }),
-        other => Err(other),
-    })?;
-    let wide = WeightsHeader::wide_seen(probe.major, probe.minor);
-    if wide {
-        let got = read_up_to(&mut reader, &mut head[16..20])?;
-        if got < 4 {
-            return Err(WeightsError::ShortHeader { len: 16 + got as u64, needed: 20 });
+    expected_len: u64,
+    offset: u64,
+    /// Index into `spec.layers` of the next layer to look at.
+    next_layer: usize,
+}
+
+impl<'s, R: Read> ConvWeightsReader<'s, R> {
+    /// Reads the header and checks the file length against the cfg.
+    pub fn new(spec: &'s NetworkSpec, mut reader: R, file_len: u64) -> Result<Self, WeightsError> {
+        let mut head = [0u8; 20];
+        let first = read_up_to(&mut reader, &mut head[..16]);
+        if first < 16 {
+            return Err(WeightsError::ShortHeader {
+                len: file_len.min(first as u64),
+                needed: 16,
+            });
         }
+        let ints = |i: usize| {
+            i32::from_le_bytes([
+                head[4 * i],
+                head[4 * i + 1],
+                head[4 * i + 2],
+                head[4 * i + 3],
+            ])
+        };
+        let wide = WeightsHeader::wide_seen(ints(0), ints(1));
+        if wide {
+            let got = read_up_to(&mut reader, &mut head[16..20]);
+            if got < 4 {
+                return Err(WeightsError::ShortHeader {
+                    len: 16 + got as u64,
+                    needed: 20,
+                });
+            }
+        }
+        let header = WeightsHeader::parse(&head[..if wide { 20 } else { 16 }])?;
+        let expected = expected_len(spec, header.len());
+        if file_len > expected {
+            let excess = file_len - expected;
+            return Err(WeightsError::TrailingBytes {
+                excess,
+                excess_floats: excess / 4,
+                file_len,
+                expected_len: expected,
+            });
+        }
+        if file_len < expected {
+            // Name the layer where the data runs out, before reading any of it.
+            let mut offset = header.len() as u64;
+            for layer in &spec.layers {
+                let needed = 4 * layer.parameter_count() as u64;
+                if needed > 0 && offset + needed > file_len {
+                    return Err(WeightsError::Truncated {
+                        layer: layer.index,
+                        kind: layer.kind.short_name().into(),
+                        line: layer.line,
+                        offset,
+                        needed,
+                        available: file_len.saturating_sub(offset),
+                        file_len,
+                        expected_len: expected,
+                    });
+                }
+                offset += needed;
+            }
+        }
+        Ok(Self {
+            spec,
+            reader,
+            header,
+            file_len,
+            expected_len: expected,
+            offset: header.len() as u64,
+            next_layer: 0,
+        })
     }
-    let header = WeightsHeader::parse(&head[..if wide { 20 } else { 16 }])?;
-    let header_len = header.len() as u64;
-    let expected = expected_len(spec, header.len());
-    if file_len > expected {
-        let excess = file_len - expected;
-        return Err(WeightsError::TrailingBytes { excess, excess_floats: excess / 4, file_len, expected_len: expected });
+
+    /// The file header.
+    pub fn header(&self) -> WeightsHeader {
+        self.header
     }
-    let mut offset = header_len;
-    for layer in &spec.layers {
-        let LayerKind::Conv(conv) = &layer.kind else { continue };
+
+    /// Reads the next conv layer's parameters. Errors if the cfg has no further conv layer, if
+    /// `expected` (the block the caller is building) differs from it, or if data runs out.
+    pub fn next_conv(
+        &mut self,
+        expected: Option<(&ConvSpec, usize)>,
+    ) -> Result<(usize, ConvWeights), WeightsError> {
+        let layers = &self.spec.layers;
+        while self.next_layer < layers.len()
+            && !matches!(layers[self.next_layer].kind, LayerKind::Conv(_))
+        {
+            self.next_layer += 1;
+        }
+        let Some(layer) = layers.get(self.next_layer) else {
+            return Err(WeightsError::Mismatch {
+                layer: self.next_layer,
+                message: "the network asks for more conv layers than the cfg has".into(),
+            });
+        };
+        let LayerKind::Conv(conv) = &layer.kind else {
+            unreachable!()
+        };
+        if let Some((want, in_c)) = expected {
+            if want != conv || in_c != layer.input.c {
+                return Err(WeightsError::Mismatch {
+                    layer: layer.index,
+                    message: format!(
+                        "the network builds {want:?} on {in_c} channels, the cfg has {conv:?} on {}",
+                        layer.input.c
+                    ),
+                });
+            }
+        }
+        self.next_layer += 1;
         let needed = 4 * layer.parameter_count() as u64;
-        let available = file_len.saturating_sub(offset);
-        let truncated = || WeightsError::Truncated {
+        let available = self.file_len.saturating_sub(self.offset);
+        let truncated = WeightsError::Truncated {
             layer: layer.index,
             kind: "conv".into(),
             line: layer.line,
-            offset,
+            offset: self.offset,
             needed,
             available,
-            file_len,
-            expected_len: expected,
+            file_len: self.file_len,
+            expected_len: self.expected_len,
         };
         if available < needed {
-            return Err(truncated());
+            return Err(truncated);
         }
         let n = conv.filters;
+        let (index, line) = (layer.index, layer.line);
+        let reader = &mut self.reader;
         let mut read = |count: usize, what: &'static str| -> Result<Vec<f32>, WeightsError> {
-            let v = read_f32s(&mut reader, count).map_err(|_| truncated())?;
+            let v = read_f32s(reader, count).map_err(|_| truncated.clone())?;
             if let Some(position) = v.iter().position(|x| !x.is_finite()) {
-                return Err(WeightsError::NonFinite { layer: layer.index, line: layer.line, what, position, value: v[position] });
+                return Err(WeightsError::NonFinite {
+                    layer: index,
+                    line,
+                    what,
+                    position,
+                    value: v[position],
+                });
             }
             Ok(v)
         };
@@ -204,20 +341,65 @@ pub fn read_conv_weights<R: Read>(
             let mean = read(n, "rolling_mean")?;
             let var = read(n, "rolling_variance")?;
             if let Some(position) = var.iter().position(|&v| v < 0.0) {
-                return Err(WeightsError::NegativeVariance { layer: layer.index, line: layer.line, position, value: var[position] });
+                return Err(WeightsError::NegativeVariance {
+                    layer: index,
+                    line,
+                    position,
+                    value: var[position],
+                });
             }
             Some((scales, mean, var))
         } else {
             None
         };
         let kernel = read(conv.kernel_len(layer.input.c), "weights")?;
-        sink(conv, ConvWeights { layer: layer.index, biases, batch_norm, kernel })?;
-        offset += needed;
+        self.offset += needed;
+        Ok((
+            layer.input.c,
+            ConvWeights {
+                layer: index,
+                biases,
+                batch_norm,
+                kernel,
+            },
+        ))
     }
-    Ok(header)
+
+    /// Checks that every conv layer of the cfg was read.
+    pub fn finish(mut self) -> Result<WeightsHeader, WeightsError> {
+        let layers = &self.spec.layers;
+        while self.next_layer < layers.len() {
+            if matches!(layers[self.next_layer].kind, LayerKind::Conv(_)) {
+                return Err(WeightsError::Mismatch {
+                    layer: self.next_layer,
+                    message: "the network did not use every conv layer of the cfg".into(),
+                });
+            }
+            self.next_layer += 1;
+        }
+        Ok(self.header)
+    }
 }
 
-fn read_up_to<R: Read>(reader: &mut R, buf: &mut [u8]) -> Result<usize, WeightsError> {
+/// Reads every conv layer of `spec` from a weights stream of known total length, handing each
+/// to `sink` with its input channel count (so at most one layer's raw floats are held).
+pub fn read_conv_weights<R: Read>(
+    spec: &NetworkSpec,
+    reader: R,
+    file_len: u64,
+    mut sink: impl FnMut(&ConvSpec, usize, ConvWeights) -> Result<(), WeightsError>,
+) -> Result<WeightsHeader, WeightsError> {
+    let mut r = ConvWeightsReader::new(spec, reader, file_len)?;
+    for layer in &spec.layers {
+        if let LayerKind::Conv(conv) = &layer.kind {
+            let (in_c, w) = r.next_conv(None)?;
+            sink(conv, in_c, w)?;
+        }
+    }
+    r.finish()
+}
+
+fn read_up_to<R: Read>(reader: &mut R, buf: &mut [u8]) -> usize {
     let mut filled = 0;
     while filled < buf.len() {
         match reader.read(&mut buf[filled..]) {
@@ -227,20 +409,26 @@ fn read_up_to<R: Read>(reader: &mut R, buf: &mut [u8]) -> Result<usize, WeightsE
             Err(_) => break,
         }
     }
-    Ok(filled)
+    filled
 }
 
 fn read_f32s<R: Read>(reader: &mut R, count: usize) -> std::io::Result<Vec<f32>> {
     let mut bytes = vec![0u8; count * 4];
     reader.read_exact(&mut bytes)?;
-    Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    Ok(bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
 }
 
 /// Serialises parameters in darknet order (used to write test fixtures and random models).
 pub fn write_weights(header: &WeightsHeader, layers: &[ConvWeights]) -> Vec<u8> {
     let mut out = header.to_bytes();
     for l in layers {
-        let mut put = |v: &[f32]| v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+        let mut put = |v: &[f32]| {
+            v.iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes()))
+        };
         put(&l.biases);
         if let Some((s, m, v)) = &l.batch_norm {
             put(s);
@@ -267,16 +455,25 @@ mod tests {
             ConvWeights {
                 layer: 0,
                 biases: vec![0.1, 0.2, 0.3, 0.4],
-                batch_norm: Some((vec![1.0, 2.0, 0.5, 1.5], vec![0.0, 0.5, -0.5, 1.0], vec![1.0, 4.0, 0.25, 2.0])),
+                batch_norm: Some((
+                    vec![1.0, 2.0, 0.5, 1.5],
+                    vec![0.0, 0.5, -0.5, 1.0],
+                    vec![1.0, 4.0, 0.25, 2.0],
+                )),
                 kernel: (0..4 * 3 * 9).map(|i| i as f32 * 0.01).collect(),
             },
-            ConvWeights { layer: 1, biases: vec![1.0, -1.0], batch_norm: None, kernel: (0..8).map(|i| i as f32).collect() },
+            ConvWeights {
+                layer: 1,
+                biases: vec![1.0, -1.0],
+                batch_norm: None,
+                kernel: (0..8).map(|i| i as f32).collect(),
+            },
         ]
     }
 
     fn read_all(bytes: &[u8]) -> Result<(WeightsHeader, Vec<ConvWeights>), WeightsError> {
         let mut got = Vec::new();
-        let h = read_conv_weights(&spec(), bytes, bytes.len() as u64, |_, w| {
+        let h = read_conv_weights(&spec(), bytes, bytes.len() as u64, |_, _, w| {
             got.push(w);
             Ok(())
         })?;
@@ -296,7 +493,12 @@ mod tests {
 
     #[test]
     fn narrow_seen_for_old_versions() {
-        let header = WeightsHeader { major: 0, minor: 1, revision: 0, seen: 7 };
+        let header = WeightsHeader {
+            major: 0,
+            minor: 1,
+            revision: 0,
+            seen: 7,
+        };
         let bytes = write_weights(&header, &layers());
         assert_eq!(header.len(), 16);
         let (h, _) = read_all(&bytes).unwrap();
@@ -307,7 +509,11 @@ mod tests {
     fn fold_matches_closed_form() {
         let folded = layers().remove(0).fold();
         for f in 0..4 {
-            let (s, m, v) = ([1.0, 2.0, 0.5, 1.5][f], [0.0, 0.5, -0.5, 1.0][f], [1.0f64, 4.0, 0.25, 2.0][f]);
+            let (s, m, v) = (
+                [1.0, 2.0, 0.5, 1.5][f],
+                [0.0, 0.5, -0.5, 1.0][f],
+                [1.0f64, 4.0, 0.25, 2.0][f],
+            );
             let d = (v + 1e-5).sqrt();
             let b = [0.1f32, 0.2, 0.3, 0.4][f];
             assert!((f64::from(folded.bias[f]) - (f64::from(b) - s * m / d)).abs() < 1e-6);
@@ -319,11 +525,23 @@ mod tests {
     #[test]
     fn short_long_and_lying_files_are_rejected() {
         let bytes = write_weights(&WeightsHeader::current(0), &layers());
-        assert!(matches!(read_all(&[]), Err(WeightsError::ShortHeader { .. })));
-        assert!(matches!(read_all(&bytes[..10]), Err(WeightsError::ShortHeader { .. })));
+        assert!(matches!(
+            read_all(&[]),
+            Err(WeightsError::ShortHeader { .. })
+        ));
+        assert!(matches!(
+            read_all(&bytes[..10]),
+            Err(WeightsError::ShortHeader { .. })
+        ));
         // Cut inside layer 1: the error names layer 1 and cfg line 14.
         match read_all(&bytes[..bytes.len() - 4]) {
-            Err(WeightsError::Truncated { layer: 1, line: 14, needed: 40, available: 36, .. }) => {}
+            Err(WeightsError::Truncated {
+                layer: 1,
+                line: 14,
+                needed: 40,
+                available: 36,
+                ..
+            }) => {}
             other => panic!("{other:?}"),
         }
         match read_all(&bytes[..30]) {
@@ -334,15 +552,26 @@ mod tests {
         long.extend_from_slice(&[0; 8]);
         assert_eq!(
             read_all(&long).unwrap_err(),
-            WeightsError::TrailingBytes { excess: 8, excess_floats: 2, file_len: long.len() as u64, expected_len: bytes.len() as u64 }
+            WeightsError::TrailingBytes {
+                excess: 8,
+                excess_floats: 2,
+                file_len: long.len() as u64,
+                expected_len: bytes.len() as u64
+            }
         );
         // A header that claims the old 4-byte `seen` on an 8-byte-seen file: 4 bytes too many.
         let mut lying = bytes.clone();
         lying[4..8].copy_from_slice(&1i32.to_le_bytes());
-        assert!(matches!(read_all(&lying), Err(WeightsError::TrailingBytes { excess: 4, .. })));
+        assert!(matches!(
+            read_all(&lying),
+            Err(WeightsError::TrailingBytes { excess: 4, .. })
+        ));
         let mut absurd = bytes.clone();
         absurd[0..4].copy_from_slice(&i32::MAX.to_le_bytes());
-        assert!(matches!(read_all(&absurd), Err(WeightsError::BadHeader { .. })));
+        assert!(matches!(
+            read_all(&absurd),
+            Err(WeightsError::BadHeader { .. })
+        ));
     }
 
     #[test]
@@ -350,12 +579,27 @@ mod tests {
         let mut l = layers();
         l[1].kernel[3] = f32::NAN;
         let bytes = write_weights(&WeightsHeader::current(0), &l);
-        assert!(matches!(read_all(&bytes), Err(WeightsError::NonFinite { layer: 1, what: "weights", position: 3, .. })));
+        assert!(matches!(
+            read_all(&bytes),
+            Err(WeightsError::NonFinite {
+                layer: 1,
+                what: "weights",
+                position: 3,
+                ..
+            })
+        ));
         let mut l = layers();
         if let Some((_, _, v)) = &mut l[0].batch_norm {
             v[2] = -1.0;
         }
         let bytes = write_weights(&WeightsHeader::current(0), &l);
-        assert!(matches!(read_all(&bytes), Err(WeightsError::NegativeVariance { layer: 0, position: 2, .. })));
+        assert!(matches!(
+            read_all(&bytes),
+            Err(WeightsError::NegativeVariance {
+                layer: 0,
+                position: 2,
+                ..
+            })
+        ));
     }
 }

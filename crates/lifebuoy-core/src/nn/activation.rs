@@ -58,29 +58,72 @@ mod tests {
     fn reference(a: Activation, x: f32) -> f32 {
         match a {
             Activation::Linear => x,
-            Activation::Leaky => if x > 0.0 { x } else { 0.1 * x },
+            Activation::Leaky => {
+                if x > 0.0 {
+                    x
+                } else {
+                    0.1 * x
+                }
+            }
             Activation::Relu => x.max(0.0),
             Activation::Logistic => 1.0 / (1.0 + (-x).exp()),
             Activation::Mish => {
-                let sp = if x > 20.0 { x } else if x < -20.0 { x.exp() } else { x.exp().ln_1p() };
+                let sp = if x > 20.0 {
+                    x
+                } else if x < -20.0 {
+                    x.exp()
+                } else {
+                    x.exp().ln_1p()
+                };
                 x * sp.tanh()
             }
             Activation::Swish => x / (1.0 + (-x).exp()),
             Activation::Tanh => x.tanh(),
             Activation::Relu6 => x.clamp(0.0, 6.0),
-            Activation::Elu => if x > 0.0 { x } else { x.exp() - 1.0 },
-            Activation::Selu => if x >= 0.0 { 1.0507 * x } else { 1.0507 * 1.6732 * (x.exp() - 1.0) },
-            Activation::HardMish => if x > 0.0 { x } else if x > -2.0 { x * x / 2.0 + x } else { 0.0 },
+            Activation::Elu => {
+                if x > 0.0 {
+                    x
+                } else {
+                    x.exp() - 1.0
+                }
+            }
+            Activation::Selu => {
+                if x >= 0.0 {
+                    1.0507 * x
+                } else {
+                    1.0507 * 1.6732 * (x.exp() - 1.0)
+                }
+            }
+            Activation::HardMish => {
+                if x > 0.0 {
+                    x
+                } else if x > -2.0 {
+                    x * x / 2.0 + x
+                } else {
+                    0.0
+                }
+            }
         }
     }
 
     #[test]
     fn activations_match_darknet_formulas() {
         let device = Device::default();
-        let xs: Vec<f32> = (-400..=400).map(|i| i as f32 * 0.25).chain([1e4, -1e4, 88.0, 89.0]).collect();
+        let xs: Vec<f32> = (-400..=400)
+            .map(|i| i as f32 * 0.25)
+            .chain([1e4, -1e4, 88.0, 89.0])
+            .collect();
         let all = [
-            Activation::Linear, Activation::Leaky, Activation::Relu, Activation::Logistic, Activation::Mish,
-            Activation::Swish, Activation::Tanh, Activation::Relu6, Activation::Elu, Activation::Selu,
+            Activation::Linear,
+            Activation::Leaky,
+            Activation::Relu,
+            Activation::Logistic,
+            Activation::Mish,
+            Activation::Swish,
+            Activation::Tanh,
+            Activation::Relu6,
+            Activation::Elu,
+            Activation::Selu,
             Activation::HardMish,
         ];
         for a in all {
@@ -89,7 +132,10 @@ mod tests {
             for (x, y) in xs.iter().zip(got) {
                 let want = reference(a, *x);
                 assert!(y.is_finite(), "{a:?}({x}) = {y}");
-                assert!((y - want).abs() <= 2e-6 * want.abs().max(1.0), "{a:?}({x}) = {y}, want {want}");
+                assert!(
+                    (y - want).abs() <= 2e-6 * want.abs().max(1.0),
+                    "{a:?}({x}) = {y}, want {want}"
+                );
             }
         }
     }

@@ -38,7 +38,13 @@ pub struct ConvBlockConfig {
 
 impl ConvBlockConfig {
     /// darknet's `pad=1` convention: a "same" block of kernel `size` and `stride`.
-    pub fn same(in_channels: usize, filters: usize, size: usize, stride: usize, activation: Activation) -> Self {
+    pub fn same(
+        in_channels: usize,
+        filters: usize,
+        size: usize,
+        stride: usize,
+        activation: Activation,
+    ) -> Self {
         Self::new(in_channels, filters, size)
             .with_stride([stride, stride])
             .with_padding(size / 2)
@@ -47,14 +53,23 @@ impl ConvBlockConfig {
 
     /// Kernel shape `[filters, in_channels / groups, size, size]`.
     pub fn kernel_shape(&self) -> [usize; 4] {
-        [self.filters, self.in_channels / self.groups, self.size, self.size]
+        [
+            self.filters,
+            self.in_channels / self.groups,
+            self.size,
+            self.size,
+        ]
     }
 
     /// A block with small random weights (for tests, benchmarks and shape checks).
     pub fn init(&self, device: &Device) -> ConvBlock {
         let fan_in = (self.in_channels / self.groups * self.size * self.size).max(1) as f64;
         let bound = (1.0 / fan_in).sqrt();
-        let weight = Tensor::random(self.kernel_shape(), Distribution::Uniform(-bound, bound), device);
+        let weight = Tensor::random(
+            self.kernel_shape(),
+            Distribution::Uniform(-bound, bound),
+            device,
+        );
         let bias = Tensor::zeros([self.filters], device);
         self.build(weight, bias)
     }
@@ -64,6 +79,14 @@ impl ConvBlockConfig {
         let weight = Tensor::from_data(TensorData::new(folded.kernel, self.kernel_shape()), device);
         let bias = Tensor::from_data(TensorData::new(folded.bias, [self.filters]), device);
         self.build(weight, bias)
+    }
+
+    /// A block with empty tensors, for code that only needs the module structure.
+    pub(crate) fn placeholder(&self, device: &Device) -> ConvBlock {
+        self.build(
+            Tensor::zeros([0, 0, 0, 0], device),
+            Tensor::zeros([0], device),
+        )
     }
 
     fn build(&self, weight: Tensor<4>, bias: Tensor<1>) -> ConvBlock {
@@ -77,7 +100,10 @@ impl ConvBlockConfig {
             groups: self.groups,
             padding: PaddingConfig2d::Explicit(p, p, p, p),
         };
-        ConvBlock { conv, activation: self.activation }
+        ConvBlock {
+            conv,
+            activation: self.activation,
+        }
     }
 }
 

@@ -4,6 +4,8 @@
 pub mod activation;
 pub mod conv;
 pub mod ops;
+pub mod source;
 
 pub use activation::activate;
 pub use conv::{ConvBlock, ConvBlockConfig};
+pub use source::{ConvSource, DarknetWeights, RandomInit};

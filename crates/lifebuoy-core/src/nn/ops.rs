@@ -9,7 +9,12 @@ use burn::tensor::ops::MaxPoolOptions;
 /// never win (`-FLT_MAX`). Output side `(in + padding - size) / stride + 1`.
 ///
 /// `[batch, c, h, w]` → `[batch, c, h', w']`.
-pub fn darknet_max_pool(x: Tensor<4>, size: usize, stride: [usize; 2], padding: usize) -> Tensor<4> {
+pub fn darknet_max_pool(
+    x: Tensor<4>,
+    size: usize,
+    stride: [usize; 2],
+    padding: usize,
+) -> Tensor<4> {
     if size == 1 && stride == [1, 1] {
         return x;
     }
@@ -130,7 +135,10 @@ mod tests {
     fn route_takes_the_group_of_each_input() {
         let a = t((0..4).map(|i| i as f32).collect(), [1, 4, 1, 1]);
         let b = t((10..12).map(|i| i as f32).collect(), [1, 2, 1, 1]);
-        assert_eq!(v(route(vec![a.clone(), b.clone()], 2, 1)), vec![2., 3., 11.]);
+        assert_eq!(
+            v(route(vec![a.clone(), b.clone()], 2, 1)),
+            vec![2., 3., 11.]
+        );
         assert_eq!(v(route(vec![a, b], 1, 0)), vec![0., 1., 2., 3., 10., 11.]);
     }
 
