@@ -21,3 +21,20 @@ pub use preprocess::ResizeMode;
 
 /// Burn types users need to drive the detector.
 pub use burn::tensor::{Device, Tensor, TensorData};
+
+/// The CPU device this crate was built for: burn-flex by default, or the deprecated
+/// burn-ndarray when built with `--no-default-features --features ndarray`.
+///
+/// Prefer this to `Device::default()`, which picks a GPU backend whenever one is compiled in
+/// (and panics on an unknown `BURN_DEVICE` environment variable).
+#[cfg(feature = "flex")]
+pub fn cpu_device() -> Device {
+    Device::flex()
+}
+
+/// The CPU device this crate was built for (burn-ndarray build).
+#[cfg(all(not(feature = "flex"), feature = "ndarray"))]
+#[allow(deprecated)]
+pub fn cpu_device() -> Device {
+    Device::ndarray()
+}

@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
 use lifebuoy_core::npy::read_npy;
-use lifebuoy_core::{DarknetNetwork, Device, Tensor, TensorData};
+use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
 use sha2::{Digest, Sha256};
 
 fn fixtures() -> PathBuf {
@@ -66,7 +66,7 @@ fn check(name: &str) {
         meta["weights_sha256"].as_str().unwrap(),
         "{name}: the Rust and Python weight streams differ"
     );
-    let device = Device::default();
+    let device = lifebuoy_core::cpu_device();
     let (net, _) = DarknetNetwork::load(spec, &weights[..], weights.len() as u64, &device).unwrap();
     drop(weights);
     let input = uniform_f32(meta["input_seed"].as_u64().unwrap(), 3 * w * h);

@@ -8,10 +8,10 @@ mod support;
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
 use lifebuoy_core::yolov4::YoloV4Config;
-use lifebuoy_core::{DarknetNetwork, Device, Tensor, TensorData, YoloNetwork};
+use lifebuoy_core::{DarknetNetwork, Tensor, TensorData, YoloNetwork};
 
 fn heads_equal(config: YoloV4Config, cfg_text: &str, seed: u64) {
-    let device = Device::default();
+    let device = lifebuoy_core::cpu_device();
     let (w, h) = (config.width, config.height);
     let options = ParseOptions {
         input_size: Some((w, h)),
@@ -74,7 +74,7 @@ fn four_scale_typed_network_equals_its_emitted_cfg() {
 #[test]
 fn weights_for_another_network_are_rejected() {
     // yolov4.cfg weights are too short for the 4-scale network: a typed error, no panic.
-    let device = Device::default();
+    let device = lifebuoy_core::cpu_device();
     let spec = NetworkSpec::from_cfg(
         &std::fs::read_to_string(support::shared("cfg/yolov4-tiny.cfg")).unwrap(),
     )

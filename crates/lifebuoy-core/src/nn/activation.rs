@@ -53,7 +53,7 @@ pub fn activate<const D: usize>(x: Tensor<D>, activation: Activation) -> Tensor<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Device, TensorData};
+    use burn::tensor::TensorData;
 
     fn reference(a: Activation, x: f32) -> f32 {
         match a {
@@ -108,7 +108,7 @@ mod tests {
 
     #[test]
     fn activations_match_darknet_formulas() {
-        let device = Device::default();
+        let device = crate::cpu_device();
         let xs: Vec<f32> = (-400..=400)
             .map(|i| i as f32 * 0.25)
             .chain([1e4, -1e4, 88.0, 89.0])

@@ -89,7 +89,7 @@ mod tests {
     use super::*;
 
     fn t(data: Vec<f32>, shape: [usize; 4]) -> Tensor<4> {
-        Tensor::from_data(TensorData::new(data, shape), &Device::default())
+        Tensor::from_data(TensorData::new(data, shape), &crate::cpu_device())
     }
 
     fn v(x: Tensor<4>) -> Vec<f32> {

@@ -251,7 +251,7 @@ impl YoloV4Config {
     /// The equivalent darknet cfg (train it with darknet, load it with any darknet tool).
     pub fn to_cfg(&self) -> Result<String, Error> {
         self.validate()?;
-        let mut shapes = ShapeOnly(Device::default());
+        let mut shapes = ShapeOnly(crate::cpu_device());
         let (_, cfg) = self.build(&mut shapes)?;
         Ok(cfg)
     }

@@ -1,0 +1,74 @@
+//! Forward-pass time of darknet models on the CPU backend (flex by default).
+//!
+//! `cargo bench --bench forward` — models in `../shared/models` with their real weights, and
+//! yolov4 / yolov4-tiny / the improved 4-head YOLOv4 with deterministic random weights (timing
+//! does not depend on the values). `LIFEBUOY_BENCH_LARGE=0` skips the 416/608 YOLOv4 variants.
+
+#[path = "../tests/support/shared.rs"]
+mod support;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
+use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy::core::yolov4::YoloV4Config;
+use lifebuoy::core::{DarknetNetwork, Tensor, TensorData, cpu_device};
+
+fn random_network(cfg_text: &str, size: usize) -> DarknetNetwork {
+    let options = ParseOptions {
+        input_size: Some((size, size)),
+        ..Default::default()
+    };
+    let spec = NetworkSpec::from_cfg_with(cfg_text.as_bytes(), &options).expect("cfg");
+    let weights = random_weights_file(&spec, 1);
+    DarknetNetwork::load(spec, &weights[..], weights.len() as u64, &cpu_device())
+        .expect("weights")
+        .0
+}
+
+fn bench_network(c: &mut Criterion, name: &str, net: &DarknetNetwork) {
+    let device = cpu_device();
+    let n = &net.spec().net;
+    let (w, h) = (n.width, n.height);
+    let input = uniform_f32(2, 3 * w * h);
+    let bflops = net.spec().bflops();
+    let mut group = c.benchmark_group("forward");
+    group.sample_size(10);
+    group.bench_function(format!("{name} {w}x{h} ({bflops:.1} BFLOPs)"), |b| {
+        b.iter(|| {
+            let x = Tensor::from_data(TensorData::new(input.clone(), [1, 3, h, w]), &device);
+            let heads = net.forward(x).expect("forward");
+            // Read the results back, as a detector must.
+            heads
+                .into_iter()
+                .map(|t| t.into_data().bytes.len())
+                .sum::<usize>()
+        })
+    });
+    group.finish();
+}
+
+fn forward(c: &mut Criterion) {
+    let device = cpu_device();
+    for (name, cfg, weights, _) in support::shared_models() {
+        let net = DarknetNetwork::from_files(&cfg, &weights, &ParseOptions::default(), &device)
+            .expect("model");
+        bench_network(c, name, &net);
+    }
+    let tiny = std::fs::read_to_string(support::shared("cfg/yolov4-tiny.cfg")).expect("cfg");
+    bench_network(c, "yolov4-tiny", &random_network(&tiny, 416));
+    if std::env::var("LIFEBUOY_BENCH_LARGE").as_deref() != Ok("0") {
+        let v4 = std::fs::read_to_string(support::shared("cfg/yolov4.cfg")).expect("cfg");
+        let lifebuoy = YoloV4Config::lifebuoy().to_cfg().expect("cfg");
+        for size in [416, 608] {
+            bench_network(c, "yolov4", &random_network(&v4, size));
+            bench_network(
+                c,
+                "yolov4-lifebuoy (4 heads)",
+                &random_network(&lifebuoy, size),
+            );
+        }
+    }
+}
+
+criterion_group!(benches, forward);
+criterion_main!(benches);
