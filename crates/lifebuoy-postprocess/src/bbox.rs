@@ -1,0 +1,401 @@
+//! Axis-aligned boxes in pixel `xyxy` and the overlap measures the NMS family uses.
+//!
+//! Darknet keeps boxes as centre/size (`x, y, w, h`) in relative (0-1) image coordinates
+//! (darknet `src/box.c`, `src/yolo_layer.c`); this crate keeps corners in pixels of the image the
+//! box refers to and converts where darknet's arithmetic is reproduced (see
+//! [`BBox::to_relative`] and [`NmsConfig::reference_size`](crate::NmsConfig::reference_size)).
+
+use core::fmt;
+
+/// An axis-aligned box: corners `(xmin, ymin)`-`(xmax, ymax)` in pixels of the image it refers to
+/// (the original image for the pipeline's detections), `x` to the right, `y` down.
+///
+/// A *valid* box (see [`BBox::validate`]) has finite corners within
+/// ±[`BBox::MAX_ABS_COORD`] and `xmin <= xmax`, `ymin <= ymax`; zero width or height is valid
+/// (such a box has area 0, IoU 0 with everything, and so never suppresses nor is suppressed).
+/// The overlap measures below are finite for any input, but only meaningful for valid boxes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BBox {
+    /// Left edge, pixels.
+    pub xmin: f32,
+    /// Top edge, pixels.
+    pub ymin: f32,
+    /// Right edge, pixels.
+    pub xmax: f32,
+    /// Bottom edge, pixels.
+    pub ymax: f32,
+}
+
+/// Why [`BBox::validate`] rejected a box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoxDefect {
+    /// A coordinate is NaN or infinite.
+    NonFinite,
+    /// A coordinate's magnitude exceeds [`BBox::MAX_ABS_COORD`].
+    OutOfRange,
+    /// `xmin > xmax` or `ymin > ymax`.
+    Inverted,
+}
+
+impl fmt::Display for BoxDefect {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            BoxDefect::NonFinite => "a coordinate is NaN or infinite",
+            BoxDefect::OutOfRange => "a coordinate exceeds BBox::MAX_ABS_COORD in magnitude",
+            BoxDefect::Inverted => "inverted corners (xmin > xmax or ymin > ymax)",
+        })
+    }
+}
+
+impl BBox {
+    /// Largest accepted coordinate magnitude, `1e18`. Within it every product the algorithms form
+    /// (areas, squared diagonals) stays finite in `f32`, which is what makes them NaN-free.
+    pub const MAX_ABS_COORD: f32 = 1e18;
+
+    /// A box from its corners.
+    #[must_use]
+    pub const fn new(xmin: f32, ymin: f32, xmax: f32, ymax: f32) -> Self {
+        Self {
+            xmin,
+            ymin,
+            xmax,
+            ymax,
+        }
+    }
+
+    /// A box from darknet's centre/size form (`box.x, box.y, box.w, box.h`, darknet
+    /// `src/box.c`), in whatever unit the inputs have.
+    #[must_use]
+    pub fn from_center_size(cx: f32, cy: f32, w: f32, h: f32) -> Self {
+        Self::new(cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0)
+    }
+
+    /// `xmax - xmin` (negative for an inverted box).
+    #[must_use]
+    pub fn width(&self) -> f32 {
+        self.xmax - self.xmin
+    }
+
+    /// `ymax - ymin` (negative for an inverted box).
+    #[must_use]
+    pub fn height(&self) -> f32 {
+        self.ymax - self.ymin
+    }
+
+    /// Area, with negative extents counted as 0 (so never negative and never NaN for NaN
+    /// extents).
+    #[must_use]
+    pub fn area(&self) -> f32 {
+        self.width().max(0.0) * self.height().max(0.0)
+    }
+
+    /// Centre `(x, y)`.
+    #[must_use]
+    pub fn center(&self) -> (f32, f32) {
+        ((self.xmin + self.xmax) * 0.5, (self.ymin + self.ymax) * 0.5)
+    }
+
+    /// Checks the box is usable by the NMS family (see the type's documentation).
+    ///
+    /// # Errors
+    /// The first [`BoxDefect`] found: non-finite, then out of range, then inverted.
+    pub fn validate(&self) -> Result<(), BoxDefect> {
+        let c = [self.xmin, self.ymin, self.xmax, self.ymax];
+        if c.iter().any(|v| !v.is_finite()) {
+            Err(BoxDefect::NonFinite)
+        } else if c.iter().any(|v| v.abs() > Self::MAX_ABS_COORD) {
+            Err(BoxDefect::OutOfRange)
+        } else if self.xmin > self.xmax || self.ymin > self.ymax {
+            Err(BoxDefect::Inverted)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// The box in coordinates relative to an image of `width` x `height` (darknet's 0-1 image
+    /// coordinates, as `get_network_boxes(..., relative = 1, ...)` returns them, darknet
+    /// `src/yolo_layer.c`).
+    #[must_use]
+    pub fn to_relative(&self, width: f32, height: f32) -> Self {
+        Self::new(
+            self.xmin / width,
+            self.ymin / height,
+            self.xmax / width,
+            self.ymax / height,
+        )
+    }
+
+    /// The smallest box enclosing both.
+    #[must_use]
+    pub fn hull(&self, other: &Self) -> Self {
+        Self::new(
+            self.xmin.min(other.xmin),
+            self.ymin.min(other.ymin),
+            self.xmax.max(other.xmax),
+            self.ymax.max(other.ymax),
+        )
+    }
+
+    /// Whether `other` lies within this box (edges included).
+    #[must_use]
+    pub fn contains(&self, other: &Self) -> bool {
+        other.xmin >= self.xmin
+            && other.ymin >= self.ymin
+            && other.xmax <= self.xmax
+            && other.ymax <= self.ymax
+    }
+
+    /// Intersection over union, in `[0, 1]`; 0 when the boxes do not overlap with positive area
+    /// (darknet `src/box.c` `box_iou`: `if (I == 0 || U == 0) return 0;`).
+    #[must_use]
+    pub fn iou(&self, other: &Self) -> f32 {
+        finite_or_zero(Geom::new(self).iou(&Geom::new(other)))
+    }
+
+    /// Distance-IoU (Zheng et al., AAAI 2020), `IoU - rho^2 / c^2`, with `rho` the distance
+    /// between the centres and `c` the diagonal of the enclosing box; in `[-1, 1]`.
+    /// Returns the IoU when the enclosing box has zero diagonal (as darknet does).
+    #[must_use]
+    pub fn diou(&self, other: &Self) -> f32 {
+        finite_or_zero(Geom::new(self).diou(&Geom::new(other)))
+    }
+
+    /// Darknet's `box_diou` (darknet `src/box.c`): `IoU - (d / c)^0.6`, with `d` the squared
+    /// centre distance and `c` the squared enclosing diagonal, the exponent 0.6 hard-coded and
+    /// `pow` evaluated in double precision as C does. This is what `nms_kind=greedynms` compares
+    /// to the NMS threshold. Darknet evaluates it on relative (0-1) coordinates: pass boxes
+    /// through [`BBox::to_relative`] to get its number for a non-square image.
+    #[must_use]
+    pub fn darknet_diou(&self, other: &Self) -> f32 {
+        finite_or_zero(Geom::new(self).darknet_diou(&Geom::new(other), DARKNET_GREEDY_EXPONENT))
+    }
+
+    /// Darknet's `box_diounms(a, b, beta1)` (darknet `src/box.c`): `IoU - (d / c)^beta`, used by
+    /// `nms_kind=diounms` with `beta = beta_nms` (darknet `src/parser.c`, default 0.6). `beta = 1`
+    /// gives the plain [`BBox::diou`] up to rounding.
+    #[must_use]
+    pub fn darknet_diounms(&self, other: &Self, beta: f32) -> f32 {
+        finite_or_zero(Geom::new(self).darknet_diou(&Geom::new(other), f64::from(beta)))
+    }
+}
+
+/// The exponent darknet's `box_diou` hard-codes (`pow(d / c, 0.6)`, a C double literal).
+pub(crate) const DARKNET_GREEDY_EXPONENT: f64 = 0.6;
+
+fn finite_or_zero(v: f32) -> f32 {
+    if v.is_finite() { v } else { 0.0 }
+}
+
+/// A box prepared for repeated overlap tests: corners plus precomputed area and centre.
+/// The one implementation of the overlap arithmetic; [`BBox`]'s methods wrap it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Geom {
+    pub(crate) x0: f32,
+    pub(crate) y0: f32,
+    pub(crate) x1: f32,
+    pub(crate) y1: f32,
+    pub(crate) area: f32,
+    pub(crate) cx: f32,
+    pub(crate) cy: f32,
+}
+
+impl Geom {
+    #[inline]
+    pub(crate) fn new(b: &BBox) -> Self {
+        let (cx, cy) = b.center();
+        Self {
+            x0: b.xmin,
+            y0: b.ymin,
+            x1: b.xmax,
+            y1: b.ymax,
+            area: b.area(),
+            cx,
+            cy,
+        }
+    }
+
+    /// Intersection area; 0 unless both overlaps are positive (darknet `src/box.c`
+    /// `box_intersection`: `if (w < 0 || h < 0) return 0;`, and a zero overlap gives area 0).
+    #[inline]
+    fn intersection(&self, o: &Self) -> f32 {
+        let w = self.x1.min(o.x1) - self.x0.max(o.x0);
+        if !(w > 0.0) {
+            return 0.0;
+        }
+        let h = self.y1.min(o.y1) - self.y0.max(o.y0);
+        if !(h > 0.0) {
+            return 0.0;
+        }
+        w * h
+    }
+
+    /// Darknet `src/box.c` `box_iou`: `I / U`, 0 when `I == 0 || U == 0`.
+    #[inline]
+    pub(crate) fn iou(&self, o: &Self) -> f32 {
+        let i = self.intersection(o);
+        if !(i > 0.0) {
+            return 0.0;
+        }
+        let u = self.area + o.area - i;
+        if !(u > 0.0) {
+            return 0.0;
+        }
+        i / u
+    }
+
+    /// `(d, c)`: squared centre distance and squared diagonal of the enclosing box (darknet
+    /// `src/box.c` `box_c` and `box_diou`).
+    #[inline]
+    fn distance_terms(&self, o: &Self) -> (f32, f32) {
+        let w = self.x1.max(o.x1) - self.x0.min(o.x0);
+        let h = self.y1.max(o.y1) - self.y0.min(o.y0);
+        let c = w * w + h * h;
+        let dx = self.cx - o.cx;
+        let dy = self.cy - o.cy;
+        (dx * dx + dy * dy, c)
+    }
+
+    /// Plain DIoU, `IoU - d / c`; the IoU alone when `c == 0`.
+    #[inline]
+    pub(crate) fn diou(&self, o: &Self) -> f32 {
+        let iou = self.iou(o);
+        let (d, c) = self.distance_terms(o);
+        if !(c > 0.0) {
+            return iou;
+        }
+        iou - d / c
+    }
+
+    /// Darknet's `box_diou` / `box_diounms`: `IoU - pow(d / c, exponent)`, `pow` in double as in
+    /// C (`d / c` is a float promoted to double, the result stored back into a float); the IoU
+    /// alone when `c == 0` (darknet `src/box.c`).
+    #[inline]
+    pub(crate) fn darknet_diou(&self, o: &Self, exponent: f64) -> f32 {
+        self.darknet_diou_with_iou(o, self.iou(o), exponent)
+    }
+
+    /// [`Geom::darknet_diou`] with the IoU already computed.
+    #[inline]
+    pub(crate) fn darknet_diou_with_iou(&self, o: &Self, iou: f32, exponent: f64) -> f32 {
+        let (d, c) = self.distance_terms(o);
+        if !(c > 0.0) {
+            return iou;
+        }
+        let ratio = d / c;
+        if !(ratio >= 0.0) {
+            // Only reachable for non-finite input (inf - inf); valid boxes give 0 <= d/c <~ 1.
+            return iou;
+        }
+        let term = libm::pow(f64::from(ratio), exponent) as f32;
+        iou - term
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f32, b: f32) -> bool {
+        (a - b).abs() <= 1e-6
+    }
+
+    #[test]
+    fn iou_of_known_pairs() {
+        let a = BBox::new(0.0, 0.0, 2.0, 2.0);
+        let b = BBox::new(1.0, 1.0, 3.0, 3.0);
+        assert!(close(a.iou(&b), 1.0 / 7.0));
+        assert!(close(a.iou(&a), 1.0));
+        // Touching edges: zero intersection.
+        assert_eq!(a.iou(&BBox::new(2.0, 0.0, 4.0, 2.0)), 0.0);
+        // Disjoint.
+        assert_eq!(a.iou(&BBox::new(5.0, 5.0, 6.0, 6.0)), 0.0);
+        // Containment.
+        assert!(close(a.iou(&BBox::new(0.0, 0.0, 1.0, 1.0)), 0.25));
+    }
+
+    #[test]
+    fn diou_of_known_pairs() {
+        let a = BBox::new(0.0, 0.0, 2.0, 2.0);
+        let b = BBox::new(1.0, 1.0, 3.0, 3.0);
+        // d = 1 + 1 = 2, c = 3^2 + 3^2 = 18.
+        assert!(close(a.diou(&b), 1.0 / 7.0 - 2.0 / 18.0));
+        let expected = 1.0 / 7.0 - libm::pow(2.0 / 18.0, 0.6) as f32;
+        assert!(close(a.darknet_diou(&b), expected));
+        assert!(close(a.darknet_diounms(&b, 1.0), a.diou(&b)));
+        // Identical boxes: d = 0.
+        assert!(close(a.darknet_diou(&a), 1.0));
+        // Disjoint boxes: negative.
+        assert!(a.diou(&BBox::new(10.0, 0.0, 12.0, 2.0)) < 0.0);
+    }
+
+    #[test]
+    fn degenerate_boxes_give_finite_numbers() {
+        let point = BBox::new(1.0, 1.0, 1.0, 1.0);
+        let a = BBox::new(0.0, 0.0, 2.0, 2.0);
+        assert_eq!(point.area(), 0.0);
+        assert_eq!(point.iou(&a), 0.0);
+        // c == 0: two identical points, darknet returns the IoU.
+        assert_eq!(point.darknet_diou(&point), 0.0);
+        assert_eq!(point.diou(&point), 0.0);
+        let inverted = BBox::new(2.0, 2.0, 0.0, 0.0);
+        assert_eq!(inverted.area(), 0.0);
+        assert_eq!(inverted.iou(&a), 0.0);
+        let nan = BBox::new(f32::NAN, 0.0, 1.0, 1.0);
+        let inf = BBox::new(f32::NEG_INFINITY, 0.0, f32::INFINITY, 1.0);
+        for x in [nan, inf] {
+            for v in [
+                x.iou(&a),
+                x.diou(&a),
+                x.darknet_diou(&a),
+                a.darknet_diounms(&x, 0.6),
+                x.iou(&x),
+                x.diou(&x),
+            ] {
+                assert!(v.is_finite(), "{x:?}: {v}");
+            }
+            assert!(!x.area().is_nan());
+        }
+    }
+
+    #[test]
+    fn validate_reports_the_defect() {
+        assert_eq!(BBox::new(0.0, 0.0, 0.0, 0.0).validate(), Ok(()));
+        assert_eq!(
+            BBox::new(f32::NAN, 0.0, 1.0, 1.0).validate(),
+            Err(BoxDefect::NonFinite)
+        );
+        assert_eq!(
+            BBox::new(0.0, 0.0, f32::INFINITY, 1.0).validate(),
+            Err(BoxDefect::NonFinite)
+        );
+        assert_eq!(
+            BBox::new(0.0, 0.0, 2e18, 1.0).validate(),
+            Err(BoxDefect::OutOfRange)
+        );
+        assert_eq!(
+            BBox::new(1.0, 0.0, 0.0, 1.0).validate(),
+            Err(BoxDefect::Inverted)
+        );
+    }
+
+    #[test]
+    fn extreme_valid_boxes_stay_finite() {
+        let m = BBox::MAX_ABS_COORD;
+        let a = BBox::new(-m, -m, m, m);
+        let b = BBox::new(0.0, 0.0, m, m);
+        assert!(a.area().is_finite());
+        for v in [a.iou(&b), a.diou(&b), a.darknet_diou(&b)] {
+            assert!(v.is_finite() && (-1.0..=1.0).contains(&v), "{v}");
+        }
+    }
+
+    #[test]
+    fn center_size_round_trip_and_relative() {
+        let b = BBox::from_center_size(10.0, 20.0, 4.0, 6.0);
+        assert_eq!(b, BBox::new(8.0, 17.0, 12.0, 23.0));
+        assert_eq!(b.center(), (10.0, 20.0));
+        let r = b.to_relative(20.0, 40.0);
+        assert_eq!(r, BBox::new(0.4, 0.425, 0.6, 0.575));
+        assert!(b.hull(&BBox::new(0.0, 30.0, 1.0, 31.0)).contains(&b));
+    }
+}
