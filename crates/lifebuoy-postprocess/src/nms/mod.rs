@@ -287,3 +287,307 @@ fn hard<C: Criterion>(
         &mut KeepSink { at, out },
     );
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbox::{BBox, BoxDefect};
+    use crate::config::Weighting;
+    use alloc::vec;
+
+    fn c(x0: f32, y0: f32, x1: f32, y1: f32, score: f32, class: usize) -> Candidate {
+        Candidate::new(BBox::new(x0, y0, x1, y1), score, class)
+    }
+
+    fn run(cands: &[Candidate], config: &NmsConfig) -> Vec<Detection> {
+        match nms(cands, config) {
+            Ok(d) => d,
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    fn indices(d: &[Detection]) -> Vec<usize> {
+        d.iter().map(|d| d.index).collect()
+    }
+
+    fn close(a: &BBox, b: &BBox) -> bool {
+        [
+            (a.xmin, b.xmin),
+            (a.ymin, b.ymin),
+            (a.xmax, b.xmax),
+            (a.ymax, b.ymax),
+        ]
+        .iter()
+        .all(|(u, v)| (u - v).abs() < 1e-4)
+    }
+
+    /// The closed-form case: three overlapping boxes, two above the score threshold.
+    /// The third (0.2 <= 0.25) takes no part, so the output is the mean of the first two.
+    fn three_boxes() -> [Candidate; 3] {
+        [
+            c(10.0, 10.0, 50.0, 90.0, 0.9, 0),
+            c(12.0, 8.0, 54.0, 86.0, 0.6, 0),
+            c(11.0, 12.0, 49.0, 92.0, 0.2, 0),
+        ]
+    }
+
+    #[test]
+    fn weighted_mean_of_the_two_boxes_above_threshold() {
+        let config = NmsConfig::with_method(NmsMethod::weighted_diou());
+        let d = run(&three_boxes(), &config);
+        assert_eq!(indices(&d), [0]);
+        // ((10 + 12) / 2, (10 + 8) / 2, (50 + 54) / 2, (90 + 86) / 2)
+        assert!(
+            close(&d[0].bbox, &BBox::new(11.0, 9.0, 52.0, 88.0)),
+            "{d:?}"
+        );
+        assert_eq!(d[0].score, 0.9);
+        // The kept set is DarknetGreedy's (beta 0.6), the box the mean.
+        let plain = run(
+            &three_boxes(),
+            &NmsConfig::with_method(NmsMethod::DarknetGreedy),
+        );
+        assert_eq!(indices(&plain), [0]);
+        assert_eq!(plain[0].bbox, three_boxes()[0].bbox);
+    }
+
+    #[test]
+    fn confidence_weighted_mean() {
+        let config = NmsConfig::with_method(NmsMethod::WeightedDiou {
+            weighting: Weighting::ConfidenceWeighted,
+            beta: 0.6,
+        });
+        let d = run(&three_boxes(), &config);
+        // (0.9 * 10 + 0.6 * 12) / 1.5 = 10.8, (0.9 * 10 + 0.6 * 8) / 1.5 = 9.2,
+        // (0.9 * 50 + 0.6 * 54) / 1.5 = 51.6, (0.9 * 90 + 0.6 * 86) / 1.5 = 88.4.
+        assert!(
+            close(&d[0].bbox, &BBox::new(10.8, 9.2, 51.6, 88.4)),
+            "{d:?}"
+        );
+    }
+
+    #[test]
+    fn lowering_the_threshold_brings_the_third_box_in() {
+        let config = NmsConfig {
+            score_threshold: 0.1,
+            ..NmsConfig::with_method(NmsMethod::weighted_diou())
+        };
+        let d = run(&three_boxes(), &config);
+        assert!(
+            close(&d[0].bbox, &BBox::new(11.0, 10.0, 51.0, 268.0 / 3.0)),
+            "{d:?}"
+        );
+    }
+
+    #[test]
+    fn per_class_and_agnostic() {
+        let same = [
+            c(0.0, 0.0, 10.0, 10.0, 0.9, 0),
+            c(0.0, 0.0, 10.0, 10.0, 0.8, 1),
+            c(0.5, 0.0, 10.5, 10.0, 0.7, 0),
+        ];
+        for method in [
+            NmsMethod::Greedy,
+            NmsMethod::DarknetGreedy,
+            NmsMethod::Diou { beta: 1.0 },
+            NmsMethod::weighted_diou(),
+        ] {
+            let per = run(&same, &NmsConfig::with_method(method));
+            assert_eq!(indices(&per), [0, 1], "{method}");
+            let agn = NmsConfig {
+                class_agnostic: true,
+                ..NmsConfig::with_method(method)
+            };
+            assert_eq!(indices(&run(&same, &agn)), [0], "{method}");
+        }
+    }
+
+    #[test]
+    fn exact_ties_go_to_the_lower_index() {
+        let tied = [
+            c(0.0, 0.0, 10.0, 10.0, 0.5, 0),
+            c(1.0, 0.0, 11.0, 10.0, 0.5, 0),
+            c(100.0, 0.0, 110.0, 10.0, 0.5, 0),
+        ];
+        for method in [NmsMethod::Greedy, NmsMethod::SoftLinear] {
+            let d = run(&tied, &NmsConfig::with_method(method));
+            assert_eq!(d.first().map(|d| d.index), Some(0), "{method}");
+            assert!(
+                d.iter()
+                    .all(|d| d.index != 1 || method == NmsMethod::SoftLinear)
+            );
+        }
+    }
+
+    #[test]
+    fn max_detections_and_empty_inputs() {
+        let cands = [
+            c(0.0, 0.0, 1.0, 1.0, 0.3, 0),
+            c(5.0, 5.0, 6.0, 6.0, 0.9, 1),
+            c(9.0, 9.0, 10.0, 10.0, 0.6, 0),
+        ];
+        let top = |k| {
+            let config = NmsConfig {
+                max_detections: Some(k),
+                ..NmsConfig::default()
+            };
+            indices(&run(&cands, &config))
+        };
+        assert_eq!(top(0), [] as [usize; 0]);
+        assert_eq!(top(1), [1]);
+        assert_eq!(top(2), [1, 2]);
+        assert_eq!(top(9), [1, 2, 0]);
+        assert!(run(&[], &NmsConfig::default()).is_empty());
+        let below = [
+            c(0.0, 0.0, 1.0, 1.0, 0.25, 0),
+            c(0.0, 0.0, 1.0, 1.0, -3.0, 0),
+        ];
+        assert!(run(&below, &NmsConfig::default()).is_empty());
+    }
+
+    #[test]
+    fn zero_area_boxes_are_kept_and_suppress_nothing() {
+        let cands = [
+            c(5.0, 5.0, 5.0, 5.0, 0.9, 0),
+            c(0.0, 0.0, 10.0, 10.0, 0.8, 0),
+            c(5.0, 0.0, 5.0, 10.0, 0.7, 0),
+        ];
+        for method in [
+            NmsMethod::Greedy,
+            NmsMethod::DarknetGreedy,
+            NmsMethod::SoftGaussian { sigma: 0.5 },
+            NmsMethod::weighted_diou(),
+        ] {
+            let config = NmsConfig {
+                iou_threshold: 0.0,
+                ..NmsConfig::with_method(method)
+            };
+            let d = run(&cands, &config);
+            assert_eq!(indices(&d), [0, 1, 2], "{method}");
+            assert!(d.iter().all(|d| d.score == cands[d.index].score));
+        }
+    }
+
+    #[test]
+    fn invalid_candidates_are_rejected_or_skipped() {
+        let good = c(0.0, 0.0, 1.0, 1.0, 0.9, 0);
+        let cases = [
+            (
+                c(0.0, 0.0, 1.0, 1.0, f32::NAN, 0),
+                NmsError::InvalidScore {
+                    index: 1,
+                    score: f32::NAN,
+                },
+            ),
+            (
+                c(2.0, 0.0, 1.0, 1.0, 0.9, 0),
+                NmsError::InvalidBox {
+                    index: 1,
+                    bbox: BBox::new(2.0, 0.0, 1.0, 1.0),
+                    defect: BoxDefect::Inverted,
+                },
+            ),
+            (
+                c(0.0, f32::INFINITY, 1.0, 1.0, 0.9, 0),
+                NmsError::InvalidBox {
+                    index: 1,
+                    bbox: BBox::new(0.0, f32::INFINITY, 1.0, 1.0),
+                    defect: BoxDefect::NonFinite,
+                },
+            ),
+            (
+                // Invalid even though below the score threshold.
+                c(0.0, 0.0, 1e19, 1.0, 0.01, 0),
+                NmsError::InvalidBox {
+                    index: 1,
+                    bbox: BBox::new(0.0, 0.0, 1e19, 1.0),
+                    defect: BoxDefect::OutOfRange,
+                },
+            ),
+        ];
+        for (bad, want) in cases {
+            let cands = [good, bad, good];
+            match nms(&cands, &NmsConfig::default()) {
+                // NaN != NaN: compare the variant and index for the score case.
+                Err(NmsError::InvalidScore { index, score }) => {
+                    assert!(matches!(want, NmsError::InvalidScore { .. }));
+                    assert_eq!(index, 1);
+                    assert!(score.is_nan());
+                }
+                other => assert_eq!(other, Err(want)),
+            }
+            let skip = NmsConfig {
+                invalid_input: InvalidInput::Skip,
+                ..NmsConfig::default()
+            };
+            assert_eq!(indices(&run(&cands, &skip)), [0]);
+        }
+    }
+
+    #[test]
+    fn darknet_multilabel_box_keeps_both_classes() {
+        // Box 0 is a "dog" 0.9 and a "cat" 0.6 (darknet's dog.jpg case); box 1, nearly the same,
+        // is a "cat" 0.8. Per class: dog keeps box 0; cat keeps box 1, which suppresses box 0's
+        // cat entry, exactly as diounms_sort zeroes dets[0].prob[cat].
+        let dets = [
+            (BBox::new(100.0, 200.0, 300.0, 400.0), [0.9f32, 0.6]),
+            (BBox::new(102.0, 198.0, 304.0, 401.0), [0.1, 0.8]),
+        ];
+        let mut cands = Vec::new();
+        let mut origin = Vec::new();
+        for (d, (b, p)) in dets.iter().enumerate() {
+            for cand in crate::expand_multilabel(*b, p, 0.25) {
+                origin.push((d, cand.class_id));
+                cands.push(cand);
+            }
+        }
+        assert_eq!(origin, [(0, 0), (0, 1), (1, 1)]);
+        let config = match NmsConfig::darknet("greedynms", 0.6, (768.0, 576.0)) {
+            Ok(c) => c,
+            Err(e) => panic!("{e}"),
+        };
+        let kept: Vec<_> = run(&cands, &config)
+            .iter()
+            .map(|d| origin[d.index])
+            .collect();
+        assert_eq!(kept, [(0, 0), (1, 1)]);
+    }
+
+    #[test]
+    fn scratch_reuse_matches_fresh_runs() {
+        let mut scratch = NmsScratch::default();
+        let mut out = vec![];
+        let big: Vec<Candidate> = (0..300)
+            .map(|i| {
+                let x = (i % 20) as f32 * 7.0;
+                let y = (i / 20) as f32 * 9.0;
+                c(
+                    x,
+                    y,
+                    x + 12.0,
+                    y + 15.0,
+                    0.3 + (i % 17) as f32 * 0.04,
+                    i % 2,
+                )
+            })
+            .collect();
+        for method in [
+            NmsMethod::Greedy,
+            NmsMethod::SoftGaussian { sigma: 0.5 },
+            NmsMethod::weighted_diou(),
+        ] {
+            for cands in [&big[..], &three_boxes()[..], &big[..50]] {
+                let config = NmsConfig::with_method(method);
+                assert!(nms_into(cands, &config, &mut scratch, &mut out).is_ok());
+                assert_eq!(out, run(cands, &config));
+            }
+        }
+        // A failing call leaves `out` empty.
+        let bad = NmsConfig {
+            iou_threshold: 2.0,
+            ..NmsConfig::default()
+        };
+        assert!(nms_into(&big, &bad, &mut scratch, &mut out).is_err());
+        assert!(out.is_empty());
+    }
+}
