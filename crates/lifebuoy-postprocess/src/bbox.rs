@@ -246,7 +246,7 @@ impl Geom {
     /// `(d, c)`: squared centre distance and squared diagonal of the enclosing box (darknet
     /// `src/box.c` `box_c` and `box_diou`).
     #[inline]
-    fn distance_terms(&self, o: &Self) -> (f32, f32) {
+    pub(crate) fn distance_terms(&self, o: &Self) -> (f32, f32) {
         let w = self.x1.max(o.x1) - self.x0.min(o.x0);
         let h = self.y1.max(o.y1) - self.y0.min(o.y0);
         let c = w * w + h * h;

@@ -51,6 +51,7 @@ fn crate_root_is_no_std() {
         ("error.rs", include_str!("../src/error.rs")),
         ("nms/mod.rs", include_str!("../src/nms/mod.rs")),
         ("nms/grid.rs", include_str!("../src/nms/grid.rs")),
+        ("nms/order.rs", include_str!("../src/nms/order.rs")),
         ("nms/greedy.rs", include_str!("../src/nms/greedy.rs")),
         ("nms/diou.rs", include_str!("../src/nms/diou.rs")),
         ("nms/soft.rs", include_str!("../src/nms/soft.rs")),

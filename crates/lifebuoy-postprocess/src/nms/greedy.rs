@@ -47,7 +47,7 @@ pub(crate) trait Sink {
 /// Stops after `limit` kept boxes (their clusters are complete by then).
 pub(crate) fn suppress<C: Criterion, S: Sink>(
     geoms: &[Geom],
-    grid: &Grid,
+    grid: &mut Grid,
     fate: &mut [Fate],
     criterion: &C,
     limit: usize,
@@ -63,15 +63,18 @@ pub(crate) fn suppress<C: Criterion, S: Sink>(
             _ => continue,
         }
         kept += 1;
+        grid.remove(pos);
         sink.begin(pos);
-        grid.for_each_near(g, |p| {
-            if let (Some(f), Some(h)) = (fate.get_mut(p), geoms.get(p))
-                && *f == Fate::Pending
-                && criterion.suppresses(g, h)
-            {
-                *f = Fate::Gone;
+        // The grid only yields pending boxes that overlap; a suppressed one leaves it.
+        grid.for_each_overlapping(g, |p, h| {
+            let gone = criterion.suppresses(g, h);
+            if gone {
+                if let Some(f) = fate.get_mut(p) {
+                    *f = Fate::Gone;
+                }
                 sink.absorb(pos, p);
             }
+            gone
         });
         sink.end(pos);
     }

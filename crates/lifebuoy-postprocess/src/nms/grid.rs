@@ -1,95 +1,210 @@
-//! A multi-level uniform grid over one bucket's boxes, answering "which boxes can overlap this
-//! one with positive area?" without scanning them all.
+//! A multi-level uniform grid over one bucket's boxes, answering "which pending boxes overlap
+//! this one with positive area?" without scanning them all.
 //!
 //! Every suppression rule of this crate needs a positive-area overlap (`IoU > 0`): with a
 //! threshold `t >= 0`, `IoU > t` and `IoU - term > t` (`term >= 0`) both imply it, and the soft
-//! decays are 1 for `IoU = 0`. So a query may return any superset of the overlapping boxes and
-//! the result is exactly that of the all-pairs scan (a property test checks it).
+//! decays are 1 for `IoU = 0`. So visiting exactly the overlapping boxes gives the result of the
+//! all-pairs scan (a property test checks it against a naive implementation).
 //!
-//! Each box goes to the level whose cell size `s0 * 2^L` is at least its larger side, in the
+//! Each box goes to the level whose cell size `s0 * 4^L` exceeds its larger side, in the
 //! cell of its *min corner*. A box `j` overlapping box `i` has `xmin_j < xmax_i` and
 //! `xmin_j > xmin_i - w_j >= xmin_i - max_w(L)`, so per level the query is the cell rectangle
 //! covering `[xmin_i - max_w(L), xmax_i] x [ymin_i - max_h(L), ymax_i]`; the cell index is a
 //! monotonic function of the coordinate, so no rounding can lose a box (a small relative margin
-//! covers the rounding of the bound itself). Cells are stored as one CSR array (counting sort),
-//! each query row being one contiguous slice.
+//! covers the rounding of the bound itself). Cells are one CSR array (counting sort) whose slots
+//! hold the boxes themselves, so a query scans contiguous memory, one slice per cell row, and
+//! tests the exact overlap inline before calling back.
 //!
 //! The level-0 cell size `s0 = max(sqrt(A / m), max(ex, ey) / m)` (`A = ex * ey` the extent of
 //! the min corners, `m` boxes) bounds the level-0 grid at `3m + 1` cells, so memory is `O(m)`.
+//! Small buckets get a single cell (a plain scan).
+//!
+//! The index only holds boxes still *pending*: kept and suppressed boxes are marked dead,
+//! queries skip them, and a level whose live boxes fall below half of what it indexes is
+//! compacted before its next query. So the boxes of a suppressed cluster are not scanned again
+//! by every later query, and each removal costs `O(1)` amortised.
 
 use alloc::vec::Vec;
 
 use crate::bbox::Geom;
 
-/// Below this many boxes a plain scan is cheaper than building the grid.
+/// Up to this many boxes the grid is one cell: a plain scan is cheaper.
 const SCAN_MAX: usize = 48;
+/// A level is compacted when fewer than half of its indexed boxes are alive, once it has this
+/// many.
+const COMPACT_MIN: usize = 16;
+/// `Slot::pos` of a removed box.
+const DEAD: u32 = u32::MAX;
 
 #[derive(Clone, Copy, Debug)]
 struct Level {
-    /// `L`: the cell size is `s0 * 2^L`.
-    exp: i32,
-    /// `1 / cell size`.
+    /// `1 / cell size` (the cell size is `s0 * 2^L` for level exponent `L`) (0 for the single-cell grid: every coordinate maps to cell 0).
     inv: f64,
     ncx: usize,
     ncy: usize,
-    /// Index of this level's first cell in `offsets`.
+    /// Index of this level's first cell in `offsets` (each level has `ncx * ncy + 1` entries:
+    /// its cells and its own end sentinel).
     base: usize,
+    /// Start of this level's region of `slots`.
+    slot_base: usize,
+    /// Boxes in the level's region (alive or not) and boxes still alive.
+    indexed: usize,
+    live: usize,
     /// Largest width / height of the level's boxes.
     max_w: f64,
     max_h: f64,
 }
 
-/// Reusable spatial index (all buffers are kept between builds).
+impl Level {
+    fn new(inv: f64, ncx: usize, ncy: usize) -> Self {
+        Self {
+            inv,
+            ncx,
+            ncy,
+            base: 0,
+            slot_base: 0,
+            indexed: 0,
+            live: 0,
+            max_w: 0.0,
+            max_h: 0.0,
+        }
+    }
+}
+
+/// A box in its cell: its geometry, inline, and its bucket position (`DEAD` once removed).
+#[derive(Clone, Copy, Debug, Default)]
+struct Slot {
+    g: Geom,
+    pos: u32,
+}
+
+/// Reusable spatial index of the pending boxes; all buffers are kept between builds.
 #[derive(Debug, Default)]
 pub(crate) struct Grid {
-    /// `None`: scan everything (small bucket); `Some(len)`: grid built.
-    built: bool,
-    len: usize,
     ox: f64,
     oy: f64,
     levels: Vec<Level>,
-    /// CSR: cell `k` holds `items[offsets[k]..offsets[k + 1]]`.
+    /// CSR: cell `k` holds `slots[offsets[k]..offsets[k + 1]]`.
     offsets: Vec<u32>,
-    items: Vec<u32>,
-    /// Per box: its level index, then its global cell id.
+    slots: Vec<Slot>,
+    /// Per position: its slot, its level, its cell (index in `offsets`).
+    slot_of: Vec<u32>,
+    level_of: Vec<u32>,
     cell_of: Vec<usize>,
+    tmp: Vec<Slot>,
+    /// Per-row scratch of [`Grid::for_each_overlapping`] (as long as the largest bucket).
+    hits: Vec<u32>,
 }
 
+/// Cell index of coordinate `v`: `floor((v - origin) / size)` clamped to `0..n`; monotonic
+/// in `v`, which is all the query needs.
 #[inline]
 fn cell(v: f64, origin: f64, inv: f64, n: usize) -> usize {
-    let c = libm::floor((v - origin) * inv);
+    let c = (v - origin) * inv;
     if c >= 0.0 {
-        // `as` saturates; `min` keeps it on the grid.
-        (c as usize).min(n - 1)
+        // Truncation is floor for c >= 0; `as` saturates; `min` keeps it on the grid.
+        (c as usize).min(n.saturating_sub(1))
     } else {
         0
     }
 }
 
-/// Smallest `L >= 0` with `s0 * 2^L >= size`.
-fn level_exponent(size: f64, s0: f64) -> i32 {
-    if size <= s0 {
+/// `2^e` for `e` in the normal range (clamped to it).
+#[inline]
+fn pow2(e: i32) -> f64 {
+    f64::from_bits(((e.clamp(-1022, 1023) + 1023) as u64) << 52)
+}
+
+/// Largest level exponent: cells of `s0 * 4^63` are far beyond any real extent.
+const MAX_EXP: usize = 63;
+
+/// The level of a box whose larger side is `r` cell sizes of level 0: the smallest `L` with
+/// `4^L > r` (so the level's cell, `s0 * 4^L`, is larger than the box; factor-4 levels measured
+/// faster than factor 2, fewer levels per query outweighing the looser margins), 0 for
+/// `r <= 1`, at most `MAX_EXP`. Only efficiency depends on it: the query margins use each
+/// level's actual largest box.
+#[inline]
+fn level_exponent(r: f64) -> usize {
+    if !(r > 1.0) {
         return 0;
     }
-    let mut e = libm::ceil(libm::log2(size / s0)).clamp(0.0, 2000.0) as i32;
-    while e < 2000 && libm::ldexp(s0, e) < size {
-        e += 1;
-    }
-    while e > 0 && libm::ldexp(s0, e - 1) >= size {
-        e -= 1;
-    }
-    e
+    let floor_log2 = ((r.to_bits() >> 52) & 0x7ff) as usize - 1023;
+    (floor_log2 / 2 + 1).min(MAX_EXP)
 }
 
 impl Grid {
-    /// Indexes `geoms` (positions `0..geoms.len()`).
+    /// Indexes `geoms` (positions `0..geoms.len()`, fewer than `u32::MAX`), all pending.
     pub(crate) fn build(&mut self, geoms: &[Geom]) {
         let m = geoms.len();
-        self.len = m;
-        self.built = false;
-        if m <= SCAN_MAX {
-            return;
+        if !(m > SCAN_MAX && self.plan_levels(geoms)) {
+            self.single_cell(m);
         }
+        // One counting sort by cell id over all levels (each level's cells are contiguous and
+        // end with an empty sentinel cell, so level regions follow each other): inclusive
+        // prefix sums, then a reverse fill that leaves every offset at its cell's start and
+        // positions ascending within a cell.
+        self.cell_of.clear();
+        for (g, &li) in geoms.iter().zip(&self.level_of) {
+            let id = self.levels.get(li as usize).map_or(0, |l| {
+                let cx = cell(f64::from(g.x0), self.ox, l.inv, l.ncx);
+                let cy = cell(f64::from(g.y0), self.oy, l.inv, l.ncy);
+                l.base + cy * l.ncx + cx
+            });
+            if let Some(c) = self.offsets.get_mut(id) {
+                *c += 1;
+            }
+            self.cell_of.push(id);
+        }
+        let mut acc = 0u32;
+        for c in &mut self.offsets {
+            acc += *c;
+            *c = acc;
+        }
+        self.slots.clear();
+        self.slots.resize(m, Slot::default());
+        self.slot_of.clear();
+        self.slot_of.resize(m, 0);
+        if self.hits.len() < m {
+            self.hits.resize(m, 0);
+        }
+        for (pos, (g, &id)) in geoms.iter().zip(&self.cell_of).enumerate().rev() {
+            let Some(end) = self.offsets.get_mut(id) else {
+                continue;
+            };
+            *end -= 1;
+            if let Some(s) = self.slots.get_mut(*end as usize) {
+                *s = Slot {
+                    g: *g,
+                    pos: pos as u32,
+                };
+            }
+            if let Some(so) = self.slot_of.get_mut(pos) {
+                *so = *end;
+            }
+        }
+        for l in &mut self.levels {
+            l.slot_base = self.offsets.get(l.base).map_or(0, |&o| o as usize);
+        }
+    }
+
+    /// The whole bucket in one cell.
+    fn single_cell(&mut self, m: usize) {
+        self.ox = 0.0;
+        self.oy = 0.0;
+        self.levels.clear();
+        let mut l = Level::new(0.0, 1, 1);
+        l.indexed = m;
+        l.live = m;
+        self.levels.push(l);
+        self.level_of.clear();
+        self.level_of.resize(m, 0);
+        self.offsets.clear();
+        self.offsets.resize(2, 0);
+    }
+
+    /// Chooses the levels; `false` when the grid would be too large (then: one cell).
+    fn plan_levels(&mut self, geoms: &[Geom]) -> bool {
+        let m = geoms.len();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for g in geoms {
             let (x, y) = (f64::from(g.x0), f64::from(g.y0));
@@ -106,114 +221,216 @@ impl Grid {
         }
         self.ox = x0;
         self.oy = y0;
-
-        // Levels and their largest boxes.
-        self.levels.clear();
-        self.cell_of.clear();
+        // Level exponent of every box (clamped to `MAX_EXP`: the level's margins use its
+        // actual largest box, so a clamped box is still found), and per-exponent extremes.
+        let inv_s0 = 1.0 / s0;
+        let mut count = [0usize; MAX_EXP + 1];
+        let mut max_w = [0f64; MAX_EXP + 1];
+        let mut max_h = [0f64; MAX_EXP + 1];
+        self.level_of.clear();
         for g in geoms {
             let w = f64::from(g.x1) - f64::from(g.x0);
             let h = f64::from(g.y1) - f64::from(g.y0);
-            let exp = level_exponent(w.max(h), s0);
-            let li = match self.levels.iter().position(|l| l.exp == exp) {
-                Some(li) => li,
-                None => {
-                    let size = libm::ldexp(s0, exp);
-                    let inv = 1.0 / size;
-                    self.levels.push(Level {
-                        exp,
-                        inv,
-                        ncx: cell(x1, x0, inv, usize::MAX) + 1,
-                        ncy: cell(y1, y0, inv, usize::MAX) + 1,
-                        base: 0,
-                        max_w: 0.0,
-                        max_h: 0.0,
-                    });
-                    self.levels.len() - 1
-                }
-            };
-            if let Some(l) = self.levels.get_mut(li) {
-                l.max_w = l.max_w.max(w);
-                l.max_h = l.max_h.max(h);
+            let e = level_exponent(w.max(h) * inv_s0);
+            if let (Some(c), Some(mw), Some(mh)) =
+                (count.get_mut(e), max_w.get_mut(e), max_h.get_mut(e))
+            {
+                *c += 1;
+                *mw = mw.max(w);
+                *mh = mh.max(h);
             }
-            self.cell_of.push(li);
+            self.level_of.push(e as u32);
         }
-        let mut total = 0usize;
-        for l in &mut self.levels {
-            l.base = total;
-            total = total.saturating_add(l.ncx.saturating_mul(l.ncy));
-        }
-        // Positions and offsets are u32; beyond that (or an absurd grid) just scan.
-        if total >= u32::MAX as usize || m >= u32::MAX as usize || total > 8 * m + 64 {
-            return;
-        }
-
-        // Global cell id of every box, and the per-cell counts.
-        self.offsets.clear();
-        self.offsets.resize(total + 1, 0);
-        for (g, slot) in geoms.iter().zip(self.cell_of.iter_mut()) {
-            let Some(l) = self.levels.get(*slot) else {
-                return;
+        // Non-empty exponents become the levels; `level_of` is remapped to level indices.
+        let mut level_at = [0u32; MAX_EXP + 1];
+        self.levels.clear();
+        for e in 0..=MAX_EXP {
+            let (Some(&c), Some(&mw), Some(&mh)) = (count.get(e), max_w.get(e), max_h.get(e))
+            else {
+                continue;
             };
-            let cx = cell(f64::from(g.x0), x0, l.inv, l.ncx);
-            let cy = cell(f64::from(g.y0), y0, l.inv, l.ncy);
-            let id = l.base + cy * l.ncx + cx;
-            *slot = id;
-            if let Some(c) = self.offsets.get_mut(id) {
+            if c == 0 {
+                continue;
+            }
+            let inv = 1.0 / (s0 * pow2(2 * e as i32));
+            let ncx = cell(x1, x0, inv, usize::MAX).saturating_add(1);
+            let ncy = cell(y1, y0, inv, usize::MAX).saturating_add(1);
+            let mut l = Level::new(inv, ncx, ncy);
+            l.indexed = c;
+            l.live = c;
+            l.max_w = mw;
+            l.max_h = mh;
+            if let Some(a) = level_at.get_mut(e) {
+                *a = self.levels.len() as u32;
+            }
+            self.levels.push(l);
+        }
+        for li in &mut self.level_of {
+            *li = level_at.get(*li as usize).copied().unwrap_or(0);
+        }
+        let mut cells = 0usize;
+        for l in &mut self.levels {
+            l.base = cells;
+            cells = cells.saturating_add(l.ncx.saturating_mul(l.ncy).saturating_add(1));
+        }
+        // The level-0 grid has at most 3m + 1 cells and each further level about a quarter of
+        // the previous plus a row and a column: beyond a generous bound (or u32 offsets),
+        // something is degenerate and a scan is the safe choice.
+        if cells >= u32::MAX as usize || cells > 8 * m + 4 * self.levels.len() + 64 {
+            return false;
+        }
+        self.offsets.clear();
+        self.offsets.resize(cells, 0);
+        true
+    }
+
+    /// Counting-sorts level `li`'s live boxes into its cells, at the start of its region.
+    fn rebuild(&mut self, li: usize) {
+        let Some(l) = self.levels.get(li).copied() else {
+            return;
+        };
+        let cells = l.ncx * l.ncy;
+        self.tmp.clear();
+        if let Some(region) = self.slots.get(l.slot_base..l.slot_base + l.indexed) {
+            self.tmp
+                .extend(region.iter().copied().filter(|s| s.pos != DEAD));
+        }
+        let Some(offsets) = self.offsets.get_mut(l.base..=l.base + cells) else {
+            return;
+        };
+        offsets.fill(0);
+        let cell_of = &self.cell_of;
+        let local = |s: &Slot| cell_of.get(s.pos as usize).map(|&id| id - l.base);
+        for s in &self.tmp {
+            if let Some(c) = local(s).and_then(|k| offsets.get_mut(k)) {
                 *c += 1;
             }
         }
-        // Inclusive prefix sums: offsets[k] = end of cell k; the reverse fill then moves each to
-        // its start, leaving offsets[total] = m as the sentinel.
-        let mut acc = 0u32;
-        for c in &mut self.offsets {
+        // Inclusive prefix sums (end of each cell, the sentinel = end of the live boxes); the
+        // reverse fill then moves each entry to its cell's start and keeps positions ascending
+        // within a cell.
+        let mut acc = l.slot_base as u32;
+        for c in offsets.iter_mut() {
             acc += *c;
             *c = acc;
         }
-        self.items.clear();
-        self.items.resize(m, 0);
-        for (pos, &id) in self.cell_of.iter().enumerate().rev() {
-            if let Some(end) = self.offsets.get_mut(id) {
-                *end -= 1;
-                if let Some(it) = self.items.get_mut(*end as usize) {
-                    *it = pos as u32;
-                }
+        for s in self.tmp.iter().rev() {
+            let Some(end) = local(s).and_then(|k| offsets.get_mut(k)) else {
+                continue;
+            };
+            *end -= 1;
+            if let Some(slot) = self.slots.get_mut(*end as usize) {
+                *slot = *s;
+            }
+            if let Some(so) = self.slot_of.get_mut(s.pos as usize) {
+                *so = *end;
             }
         }
-        self.built = true;
+        if let Some(l) = self.levels.get_mut(li) {
+            l.indexed = self.tmp.len();
+            l.live = self.tmp.len();
+        }
     }
 
-    /// Calls `visit` with every position whose box may overlap `g` with positive area (a
-    /// superset: also `g`'s own position, far boxes of the same cells, processed boxes).
+    /// Removes `pos` from the index (it was kept or suppressed).
     #[inline]
-    pub(crate) fn for_each_near(&self, g: &Geom, mut visit: impl FnMut(usize)) {
-        if !self.built {
-            (0..self.len).for_each(visit);
+    pub(crate) fn remove(&mut self, pos: usize) {
+        let Some(&k) = self.slot_of.get(pos) else {
             return;
+        };
+        if let Some(s) = self.slots.get_mut(k as usize)
+            && s.pos as usize == pos
+        {
+            s.pos = DEAD;
+            let li = self.level_of.get(pos).copied().unwrap_or(u32::MAX) as usize;
+            if let Some(l) = self.levels.get_mut(li) {
+                l.live -= 1;
+            }
+        }
+    }
+
+    /// Calls `visit(pos, geom)` for every pending box that overlaps `g` with positive area;
+    /// `visit` returns `true` to remove it.
+    #[inline]
+    pub(crate) fn for_each_overlapping(
+        &mut self,
+        g: &Geom,
+        mut visit: impl FnMut(usize, &Geom) -> bool,
+    ) {
+        for li in 0..self.levels.len() {
+            if self
+                .levels
+                .get(li)
+                .is_some_and(|l| l.indexed >= COMPACT_MIN && 2 * l.live < l.indexed)
+            {
+                self.rebuild(li);
+            }
         }
         let (gx0, gy0) = (f64::from(g.x0), f64::from(g.y0));
         let (gx1, gy1) = (f64::from(g.x1), f64::from(g.y1));
-        for l in &self.levels {
+        let Grid {
+            ox,
+            oy,
+            levels,
+            offsets,
+            slots,
+            hits,
+            ..
+        } = self;
+        for l in levels.iter_mut() {
+            if l.live == 0 {
+                continue;
+            }
             // `xmin_j > xmin_i - w_j >= xmin_i - max_w`, with a margin for the rounding of this
-            // subtraction and of the f64 widths.
+            // subtraction and of the f64 widths. (The single-cell grid maps everything to cell
+            // 0 whatever the bounds.)
             let lo_x = gx0 - l.max_w * (1.0 + 1e-9) - (gx0.abs() + l.max_w) * 1e-12;
             let lo_y = gy0 - l.max_h * (1.0 + 1e-9) - (gy0.abs() + l.max_h) * 1e-12;
-            let cx0 = cell(lo_x, self.ox, l.inv, l.ncx);
-            let cx1 = cell(gx1, self.ox, l.inv, l.ncx);
-            let cy0 = cell(lo_y, self.oy, l.inv, l.ncy);
-            let cy1 = cell(gy1, self.oy, l.inv, l.ncy);
+            let cx0 = cell(lo_x, *ox, l.inv, l.ncx);
+            let cx1 = cell(gx1, *ox, l.inv, l.ncx);
+            let cy0 = cell(lo_y, *oy, l.inv, l.ncy);
+            let cy1 = cell(gy1, *oy, l.inv, l.ncy);
+            let mut removed = 0usize;
             for cy in cy0..=cy1 {
                 let row = l.base + cy * l.ncx;
                 let (Some(&start), Some(&end)) =
-                    (self.offsets.get(row + cx0), self.offsets.get(row + cx1 + 1))
+                    (offsets.get(row + cx0), offsets.get(row + cx1 + 1))
                 else {
                     continue;
                 };
-                if let Some(items) = self.items.get(start as usize..end as usize) {
-                    for &p in items {
-                        visit(p as usize);
+                let (start, end) = (start as usize, end as usize);
+                let (Some(row_slots), Some(hits)) =
+                    (slots.get(start..end), hits.get_mut(..end - start))
+                else {
+                    continue;
+                };
+                // Branch-free first pass: the positive-area overlap test (exactly the
+                // intersection test of `Geom::iou`) of the live slots, compacted into `hits`;
+                // only the hits reach `visit`. This keeps the mostly-unpredictable test out
+                // of the branch predictor.
+                let mut n = 0usize;
+                for (k, s) in row_slots.iter().enumerate() {
+                    let o = &s.g;
+                    let hit = (o.x0 < g.x1)
+                        & (o.x1 > g.x0)
+                        & (o.y0 < g.y1)
+                        & (o.y1 > g.y0)
+                        & (s.pos != DEAD);
+                    if let Some(h) = hits.get_mut(n) {
+                        *h = k as u32;
+                    }
+                    n += usize::from(hit);
+                }
+                for &k in hits.iter().take(n) {
+                    if let Some(s) = slots.get_mut(start + k as usize)
+                        && visit(s.pos as usize, &s.g)
+                    {
+                        s.pos = DEAD;
+                        removed += 1;
                     }
                 }
             }
+            l.live -= removed;
         }
     }
 }
@@ -238,15 +455,42 @@ mod tests {
     fn check(geoms: &[Geom]) {
         let mut grid = Grid::default();
         grid.build(geoms);
+        // Remove a third of the boxes (forcing compactions): the rest must be found exactly,
+        // the removed ones never again.
+        let removed = |j: usize| j % 3 == 1;
+        for j in (0..geoms.len()).filter(|&j| removed(j)) {
+            grid.remove(j);
+        }
         for (i, g) in geoms.iter().enumerate() {
             let mut seen = alloc::vec![false; geoms.len()];
-            grid.for_each_near(g, |p| seen[p] = true);
+            grid.for_each_overlapping(g, |p, h| {
+                assert!(!seen[p], "box {p} visited twice");
+                assert_eq!(*h, geoms[p]);
+                seen[p] = true;
+                false
+            });
             for (j, h) in geoms.iter().enumerate() {
-                if overlaps(g, h) {
-                    assert!(seen[j], "box {i} {g:?} missed overlapping box {j} {h:?}");
-                }
+                let want = !removed(j) && overlaps(g, h);
+                assert_eq!(seen[j], want, "query {i} {g:?}, box {j} {h:?}");
             }
         }
+        // Removing during a query: each box is reported once, then gone.
+        let mut count = 0;
+        for g in geoms {
+            grid.for_each_overlapping(g, |_, _| {
+                count += 1;
+                true
+            });
+        }
+        let mut again = 0;
+        for g in geoms {
+            grid.for_each_overlapping(g, |_, _| {
+                again += 1;
+                true
+            });
+        }
+        assert_eq!(again, 0);
+        assert!(count <= geoms.len());
     }
 
     #[test]

@@ -2,9 +2,9 @@
 //!
 //! 1. Validate the config and every candidate; keep those with `score > score_threshold`
 //!    (`O(n)`).
-//! 2. Sort them once by `(class, score descending, input index)` packed in one `u128` key
-//!    (`O(n log n)`); each class is then a contiguous bucket already in score order (one
-//!    bucket for class-agnostic runs).
+//! 2. Sort them once by `(class, score descending, input index)` (a stable radix sort, `O(n)`,
+//!    see `order`); each class is then a contiguous bucket already in score order (one bucket
+//!    for class-agnostic runs).
 //! 3. Per bucket: precompute each box's geometry (area, centre; relative coordinates for the
 //!    DIoU rules when `reference_size` is set), index the bucket in a spatial [`Grid`], and run
 //!    the method, which only ever examines boxes that can overlap the kept one.
@@ -13,6 +13,7 @@
 mod diou;
 mod greedy;
 mod grid;
+mod order;
 mod soft;
 mod weighted;
 
@@ -22,24 +23,26 @@ use alloc::vec::Vec;
 use self::diou::DarknetDiou;
 use self::greedy::{Criterion, Fate, Iou, Sink};
 use self::grid::Grid;
+use self::order::{Order, index_of};
 use self::soft::{Decay, SoftState};
 use self::weighted::WeightedSink;
 use crate::bbox::{DARKNET_GREEDY_EXPONENT, Geom};
 use crate::candidate::{Candidate, Detection};
-use crate::config::{InvalidInput, NmsConfig, NmsMethod};
+use crate::config::{NmsConfig, NmsMethod};
 use crate::error::NmsError;
 
 /// Reusable working memory for [`nms_into`], so that a per-frame pipeline allocates only while
 /// its candidate counts grow. Holds no results; any scratch works with any call.
 #[derive(Debug, Default)]
 pub struct NmsScratch {
-    keys: Vec<u128>,
+    order: Order,
     geoms: Vec<Geom>,
     index: Vec<u32>,
     fate: Vec<Fate>,
     grid: Grid,
     current: Vec<f32>,
     heap: BinaryHeap<soft::Entry>,
+    merged: Vec<Detection>,
 }
 
 /// Runs non-maximum suppression and returns the survivors, highest score first (ties: lower
@@ -52,7 +55,7 @@ pub struct NmsScratch {
 /// # Errors
 /// [`NmsError::InvalidParameter`] for a config outside its documented ranges;
 /// [`NmsError::InvalidBox`] / [`NmsError::InvalidScore`] for an unusable candidate (unless
-/// [`InvalidInput::Skip`]); [`NmsError::TooManyCandidates`] beyond `u32::MAX` candidates.
+/// [`InvalidInput::Skip`](crate::InvalidInput::Skip)); [`NmsError::TooManyCandidates`] beyond `u32::MAX` candidates.
 pub fn nms(candidates: &[Candidate], config: &NmsConfig) -> Result<Vec<Detection>, NmsError> {
     let mut out = Vec::new();
     nms_into(candidates, config, &mut NmsScratch::default(), &mut out)?;
@@ -71,33 +74,37 @@ pub fn nms_into(
 ) -> Result<(), NmsError> {
     out.clear();
     config.validate()?;
-    select(candidates, config, &mut scratch.keys)?;
+    scratch.order.select(candidates, config)?;
     let limit = config.max_detections.unwrap_or(usize::MAX);
     if limit == 0 {
         return Ok(());
     }
     let NmsScratch {
-        keys,
+        order,
         geoms,
         index,
         fate,
         grid,
         current,
         heap,
+        merged,
     } = scratch;
+    let mut buckets_with_output = 0usize;
     let relative = match config.method {
         NmsMethod::Diou { .. } | NmsMethod::DarknetGreedy | NmsMethod::WeightedDiou { .. } => {
             config.reference_size
         }
         NmsMethod::Greedy | NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. } => None,
     };
-    for bucket in keys.chunk_by(|a, b| a >> 64 == b >> 64) {
+    let class = |k: &u64| candidates.get(index_of(*k)).map(|c| c.class_id);
+    let same_bucket = |a: &u64, b: &u64| config.class_agnostic || class(a) == class(b);
+    for bucket in order.keys.chunk_by(same_bucket) {
+        let emitted = out.len();
         geoms.clear();
         index.clear();
         for &k in bucket {
-            // The low 32 bits are the input index (see `select`).
-            let i = k as u32;
-            let Some(c) = candidates.get(i as usize) else {
+            let i = index_of(k);
+            let Some(c) = candidates.get(i) else {
                 continue;
             };
             let b = match relative {
@@ -105,7 +112,7 @@ pub fn nms_into(
                 None => c.bbox,
             };
             geoms.push(Geom::new(&b));
-            index.push(i);
+            index.push(i as u32);
         }
         fate.clear();
         fate.resize(geoms.len(), Fate::Pending);
@@ -171,63 +178,13 @@ pub fn nms_into(
                 );
             }
         }
+        buckets_with_output += usize::from(out.len() > emitted);
     }
-    out.sort_unstable_by(|a, b| b.score.total_cmp(&a.score).then(a.index.cmp(&b.index)));
+    // Each bucket emitted its detections in (score desc, index) order; merge the runs.
+    if buckets_with_output > 1 {
+        order.sort_detections(out, merged);
+    }
     out.truncate(limit);
-    Ok(())
-}
-
-/// Validates every candidate and collects the sort keys of those above the score threshold:
-/// `class << 64 | !score_bits << 32 | index` (0 for the class when class-agnostic). Scores that
-/// pass are `> threshold >= 0`, i.e. positive finite, whose IEEE bits order like the values, so
-/// ascending keys are class ascending, score descending, index ascending.
-fn select(
-    candidates: &[Candidate],
-    config: &NmsConfig,
-    keys: &mut Vec<u128>,
-) -> Result<(), NmsError> {
-    keys.clear();
-    if candidates.len() > u32::MAX as usize {
-        return Err(NmsError::TooManyCandidates {
-            count: candidates.len(),
-            max: u32::MAX as usize,
-        });
-    }
-    for (index, c) in candidates.iter().enumerate() {
-        let defect = if !c.score.is_finite() {
-            Some(NmsError::InvalidScore {
-                index,
-                score: c.score,
-            })
-        } else {
-            c.bbox.validate().err().map(|defect| NmsError::InvalidBox {
-                index,
-                bbox: c.bbox,
-                defect,
-            })
-        };
-        if let Some(e) = defect {
-            match config.invalid_input {
-                InvalidInput::Reject => {
-                    keys.clear();
-                    return Err(e);
-                }
-                InvalidInput::Skip => continue,
-            }
-        }
-        if !(c.score > config.score_threshold) {
-            continue;
-        }
-        let class = if config.class_agnostic {
-            0
-        } else {
-            c.class_id as u64
-        };
-        keys.push(
-            (u128::from(class) << 64) | (u128::from(!c.score.to_bits()) << 32) | index as u128,
-        );
-    }
-    keys.sort_unstable();
     Ok(())
 }
 
@@ -271,7 +228,7 @@ impl Sink for KeepSink<'_> {
 
 fn hard<C: Criterion>(
     geoms: &[Geom],
-    grid: &Grid,
+    grid: &mut Grid,
     fate: &mut [Fate],
     criterion: &C,
     limit: usize,
@@ -292,7 +249,7 @@ fn hard<C: Criterion>(
 mod tests {
     use super::*;
     use crate::bbox::{BBox, BoxDefect};
-    use crate::config::Weighting;
+    use crate::config::{InvalidInput, Weighting};
     use alloc::vec;
 
     fn c(x0: f32, y0: f32, x1: f32, y1: f32, score: f32, class: usize) -> Candidate {

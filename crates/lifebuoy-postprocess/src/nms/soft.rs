@@ -85,7 +85,7 @@ pub(crate) struct SoftState<'a> {
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn soft_nms(
     geoms: &[Geom],
-    grid: &Grid,
+    grid: &mut Grid,
     scores: impl Iterator<Item = f32>,
     index: &[u32],
     state: SoftState<'_>,
@@ -125,27 +125,26 @@ pub(crate) fn soft_nms(
         }
         *f = Fate::Kept;
         kept += 1;
+        grid.remove(p);
         emit(p, now);
-        grid.for_each_near(g, |q| {
-            let (Some(fq), Some(sq), Some(h), Some(&iq)) = (
-                fate.get_mut(q),
-                current.get_mut(q),
-                geoms.get(q),
-                index.get(q),
-            ) else {
-                return;
+        // The grid only yields pending boxes that overlap; one dropped below the threshold
+        // leaves it.
+        grid.for_each_overlapping(g, |q, h| {
+            let (Some(fq), Some(sq), Some(&iq)) =
+                (fate.get_mut(q), current.get_mut(q), index.get(q))
+            else {
+                return true;
             };
-            if *fq != Fate::Pending {
-                return;
-            }
             let w = decay.factor(g.iou(h));
             if !(w < 1.0) {
-                return;
+                return false;
             }
             let decayed = *sq * w;
             if !(decayed > threshold) {
                 *fq = Fate::Gone;
-            } else if decayed != *sq {
+                return true;
+            }
+            if decayed != *sq {
                 *sq = decayed;
                 heap.push(Entry {
                     score: decayed,
@@ -153,6 +152,7 @@ pub(crate) fn soft_nms(
                     pos: q as u32,
                 });
             }
+            false
         });
     }
 }
