@@ -49,19 +49,38 @@
 //! threshold) and never suppress anything.
 //!
 //! # Complexity
-//! With `n` candidates, `m` of them above the score threshold and `k` kept: `O(n)` validation,
-//! one `O(m log m)` sort, an `O(m)` spatial grid per class, then each kept box examines only the
-//! boxes in grid cells it can overlap. For YOLO-like candidate sets (clusters of overlapping
-//! boxes) that is `O(m log m)` overall; the worst case (every box overlapping every other
-//! without suppressing it) is the `O(m k)` of the classic algorithm. Soft-NMS adds an
-//! `O(log m)` heap update per decayed score. Memory is `O(m)`.
+//! With `n` candidates, `m` of them above the score threshold and `k` kept:
+//! - `O(n)` validation and one stable radix sort of the `m` scores (`O(m)`, by class with a
+//!   counting sort), so each class is a bucket already in processing order;
+//! - per bucket, an `O(m)` multi-level spatial grid; each kept box then examines only the
+//!   pending boxes in grid cells it can overlap, suppressed boxes leave the grid (amortised
+//!   `O(1)`), so the work is `O(m + k + P)` with `P` the number of (kept, pending) pairs that
+//!   actually overlap, which for YOLO-like sets (clusters of overlapping boxes) is a small
+//!   multiple of `m`;
+//! - the DIoU rules only evaluate darknet's double `pow` for pairs within 0.1% of the threshold
+//!   (a cheap bound decides the others, with the same result);
+//! - soft-NMS adds an `O(log m)` heap update per decayed score.
+//!
+//! The worst case, every box overlapping every other without suppressing it, is the classic
+//! `O(m k)` (`O(m k log m)` for soft-NMS). Memory is `O(n)`, reusable across calls through
+//! [`NmsScratch`]. Measured figures are in the crate's `README.md` (`cargo bench`).
 //!
 //! # Darknet compatibility
-//! Darknet decisions follow AlexeyAB darknet's sources, cited where used: `src/box.c`
-//! (`box_iou`, `box_diou`, `box_diounms`, `do_nms_sort`, `diounms_sort`, `nms_comparator_v3`),
-//! `src/parser.c` (`nms_kind`, `beta_nms`), `src/detector.c` (`test_detector`: NMS threshold
-//! `.45`, `do_nms_sort` vs `diounms_sort`), `src/yolo_layer.c` (`get_yolo_detections`:
-//! `prob > thresh`, relative boxes).
+//! Darknet decisions follow AlexeyAB darknet's sources (the lineage of the Yolo-Fastest fork
+//! that produced the project's reference outputs), cited where used: `src/box.c` (`box_iou`,
+//! `box_diou`, `box_diounms`, `do_nms_sort`, `diounms_sort`, `nms_comparator_v3`),
+//! `src/parser.c` (`parse_yolo`: `nms_kind`, `beta_nms`), `src/detector.c` (`test_detector`:
+//! `float nms = .45`, `do_nms_sort` for `DEFAULT_NMS`, else `diounms_sort` with the last
+//! layer's kind and `beta_nms`), `src/yolo_layer.c` (`get_yolo_detections`: `prob > thresh`,
+//! relative boxes), `src/image.c` (`draw_detections_v3`: one line per class above threshold).
+//! [`NmsConfig::darknet`] sets all of it up. What can differ, by design:
+//! - exactly equal probabilities: darknet's order is whatever `qsort` leaves, this crate's is
+//!   by input index;
+//! - darknet evaluates its formulas on its own relative centre/size boxes, this crate on pixel
+//!   corners divided by [`NmsConfig::reference_size`]: the criterion agrees to `f32` rounding
+//!   (~1e-7), so only a pair within that of the threshold could be decided differently;
+//! - an `nms_kind` darknet does not know is an error here, where darknet silently uses
+//!   `DEFAULT_NMS` ([`NmsMethod::from_darknet_nms_kind`]).
 //!
 //! # Features
 //! `std` (default) only enables `std` integration of the error type; the crate never needs

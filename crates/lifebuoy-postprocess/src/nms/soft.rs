@@ -2,9 +2,11 @@
 //! Line of Code", ICCV 2017): repeatedly pick the box with the highest *current* score, then
 //! decay, instead of remove, the remaining boxes that overlap it.
 //!
-//! Picks come from a max-heap with lazy deletion (a decayed box is pushed again with its new
-//! score; stale entries are skipped), which is the paper's "re-sort after every pick" in
-//! `O(log n)` per update. Only boxes overlapping the pick are decayed (the factor is exactly 1
+//! Picks come from a max-heap holding one entry per pending box, keyed by a score that is at
+//! least its current one: a decay only lowers the current score, and a popped entry whose key
+//! is stale is re-inserted at the current score. The first entry popped with an up-to-date key
+//! is the true maximum, which is the paper's "re-sort after every pick" in `O(log n)` per
+//! surfacing box, with a heap that never outgrows the bucket. Only boxes overlapping the pick are decayed (the factor is exactly 1
 //! at `IoU = 0`), found through the [`Grid`]. A box whose score falls to `<= score_threshold` is
 //! dropped at once: it could only be picked after every box above the threshold, and decays
 //! only lower scores, so it can change nothing (ensemble-boxes keeps decaying such boxes and
@@ -120,19 +122,22 @@ pub(crate) fn soft_nms(
         let (Some(f), Some(&now), Some(g)) = (fate.get_mut(p), current.get(p), geoms.get(p)) else {
             continue;
         };
-        if *f != Fate::Pending || now.to_bits() != top.score.to_bits() {
-            continue; // kept, dropped, or a stale entry of a since-decayed box
+        if *f != Fate::Pending {
+            continue; // dropped below the threshold since it was pushed
+        }
+        if now.to_bits() != top.score.to_bits() {
+            // Decayed since pushed: its key was >= its score, re-insert it at its score.
+            heap.push(Entry { score: now, ..top });
+            continue;
         }
         *f = Fate::Kept;
         kept += 1;
         grid.remove(p);
         emit(p, now);
         // The grid only yields pending boxes that overlap; one dropped below the threshold
-        // leaves it.
+        // leaves it. Decayed boxes keep their (now stale, higher) heap entry.
         grid.for_each_overlapping(g, |q, h| {
-            let (Some(fq), Some(sq), Some(&iq)) =
-                (fate.get_mut(q), current.get_mut(q), index.get(q))
-            else {
+            let (Some(fq), Some(sq)) = (fate.get_mut(q), current.get_mut(q)) else {
                 return true;
             };
             let w = decay.factor(g.iou(h));
@@ -144,14 +149,7 @@ pub(crate) fn soft_nms(
                 *fq = Fate::Gone;
                 return true;
             }
-            if decayed != *sq {
-                *sq = decayed;
-                heap.push(Entry {
-                    score: decayed,
-                    index: iq,
-                    pos: q as u32,
-                });
-            }
+            *sq = decayed;
             false
         });
     }
