@@ -15,8 +15,9 @@
 //! hold the boxes themselves, so a query scans contiguous memory, one slice per cell row, and
 //! tests the exact overlap inline before calling back.
 //!
-//! The level-0 cell size `s0 = max(sqrt(A / m), max(ex, ey) / m)` (`A = ex * ey` the extent of
-//! the min corners, `m` boxes) bounds the level-0 grid at `3m + 1` cells, so memory is `O(m)`.
+//! The level-0 cell size `s0 = 2 max(sqrt(A / m), max(ex, ey) / m)` (`A = ex * ey` the extent
+//! of the min corners, `m` boxes) bounds the level-0 grid at `5m/4 + 1` cells, so memory is
+//! `O(m)`.
 //! Small buckets get a single cell (a plain scan).
 //!
 //! The index only holds boxes still *pending*: kept and suppressed boxes are marked dead,
@@ -215,7 +216,9 @@ impl Grid {
         }
         let (ex, ey) = ((x1 - x0).max(0.0), (y1 - y0).max(0.0));
         let mf = m as f64;
-        let mut s0 = libm::sqrt(ex * ey / mf).max(ex.max(ey) / mf);
+        // Twice the cell size that would give one box per cell: scanning a slot is cheaper than
+        // visiting a row, and this measured fastest (1x-4x tried).
+        let mut s0 = 2.0 * libm::sqrt(ex * ey / mf).max(ex.max(ey) / mf);
         if !(s0 > 0.0 && s0.is_finite()) {
             s0 = 1.0;
         }
@@ -273,7 +276,7 @@ impl Grid {
             l.base = cells;
             cells = cells.saturating_add(l.ncx.saturating_mul(l.ncy).saturating_add(1));
         }
-        // The level-0 grid has at most 3m + 1 cells and each further level about a quarter of
+        // The level-0 grid has at most 5m/4 + 1 cells and each further level about a sixteenth of
         // the previous plus a row and a column: beyond a generous bound (or u32 offsets),
         // something is degenerate and a scan is the safe choice.
         if cells >= u32::MAX as usize || cells > 8 * m + 4 * self.levels.len() + 64 {
