@@ -486,27 +486,20 @@ mod tests {
     #[test]
     fn validation_rejects_out_of_range_parameters() {
         assert_eq!(NmsConfig::default().validate(), Ok(()));
+        let iou = |t| NmsConfig {
+            iou_threshold: t,
+            ..NmsConfig::default()
+        };
+        let score = |s| NmsConfig {
+            score_threshold: s,
+            ..NmsConfig::default()
+        };
         let bad = [
-            NmsConfig {
-                iou_threshold: -0.1,
-                ..NmsConfig::default()
-            },
-            NmsConfig {
-                iou_threshold: f32::NAN,
-                ..NmsConfig::default()
-            },
-            NmsConfig {
-                iou_threshold: 1.5,
-                ..NmsConfig::default()
-            },
-            NmsConfig {
-                score_threshold: -0.01,
-                ..NmsConfig::default()
-            },
-            NmsConfig {
-                score_threshold: f32::INFINITY,
-                ..NmsConfig::default()
-            },
+            iou(-0.1),
+            iou(f32::NAN),
+            iou(1.5),
+            score(-0.01),
+            score(f32::INFINITY),
             NmsConfig::with_method(NmsMethod::SoftGaussian { sigma: 0.0 }),
             NmsConfig::with_method(NmsMethod::SoftGaussian { sigma: -1.0 }),
             NmsConfig::with_method(NmsMethod::Diou { beta: f32::NAN }),

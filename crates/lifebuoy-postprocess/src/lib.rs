@@ -98,6 +98,8 @@ mod candidate;
 mod config;
 mod error;
 mod nms;
+#[cfg(test)]
+mod test_util;
 
 pub use bbox::{BBox, BoxDefect};
 pub use candidate::{Candidate, Detection, expand_multilabel};

@@ -9,50 +9,47 @@ use lifebuoy_postprocess::{NmsConfig, NmsMethod, nms};
 
 const TOL: f64 = 1e-6;
 
-/// Kept indices in order, and scores to 1e-6.
-fn check_kept(case: &Case, config: &NmsConfig, ordered: bool) {
-    let got = nms(&case.cands, config).expect("valid fixture");
-    let mut got: Vec<(usize, f64)> = got.iter().map(|d| (d.index, f64::from(d.score))).collect();
-    let mut want = case.expect.clone();
-    if !ordered {
-        got.sort_by_key(|p| p.0);
-        want.sort_by_key(|p| p.0);
+/// Runs every case of a fixture file: kept indices in output order, scores to 1e-6.
+/// Returns the cases.
+fn check_file(file: &str) -> Vec<Case> {
+    let cases = load(file);
+    for case in &cases {
+        let got = nms(&case.cands, &case.nms_config()).expect("valid fixture");
+        let got: Vec<(usize, f64)> = got.iter().map(|d| (d.index, f64::from(d.score))).collect();
+        let gi: Vec<usize> = got.iter().map(|p| p.0).collect();
+        let wi: Vec<usize> = case.expect.iter().map(|p| p.0).collect();
+        assert_eq!(gi, wi, "{}: kept indices", case.name);
+        for ((i, g), (_, w)) in got.iter().zip(&case.expect) {
+            assert!(
+                (g - w).abs() <= TOL,
+                "{}: candidate {i}: score {g} vs reference {w}",
+                case.name
+            );
+        }
     }
-    let gi: Vec<usize> = got.iter().map(|p| p.0).collect();
-    let wi: Vec<usize> = want.iter().map(|p| p.0).collect();
-    assert_eq!(gi, wi, "{}: kept indices", case.name);
-    for ((i, g), (_, w)) in got.iter().zip(&want) {
-        assert!(
-            (g - w).abs() <= TOL,
-            "{}: candidate {i}: score {g} vs reference {w}",
-            case.name
-        );
-    }
+    cases
 }
 
 #[test]
 fn ensemble_boxes_nms() {
-    for case in load("ensemble_nms.txt") {
-        check_kept(&case, &case.nms_config(), true);
-    }
+    check_file("ensemble_nms.txt");
 }
 
 #[test]
 fn ensemble_boxes_soft_nms_linear_and_gaussian() {
-    let cases = load("ensemble_soft.txt");
-    assert!(cases.iter().any(|c| c.config["method"] == "soft-linear"));
-    assert!(cases.iter().any(|c| c.config["method"] == "soft-gaussian"));
-    for case in cases {
-        check_kept(&case, &case.nms_config(), true);
+    let cases = check_file("ensemble_soft.txt");
+    for method in ["soft-linear", "soft-gaussian"] {
+        assert!(
+            cases.iter().any(|c| c.config["method"] == method),
+            "{method}"
+        );
     }
 }
 
+/// torchvision returns indices by decreasing score: the same order as ours.
 #[test]
 fn torchvision_batched_nms_order() {
-    for case in load("torchvision_batched.txt") {
-        // torchvision returns indices by decreasing score: the same order as ours.
-        check_kept(&case, &case.nms_config(), true);
-    }
+    check_file("torchvision_batched.txt");
 }
 
 /// Darknet detections: expand the multi-label boxes, run per-class NMS, compare the surviving

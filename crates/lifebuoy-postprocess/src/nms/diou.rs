@@ -113,13 +113,8 @@ mod tests {
     /// criterion value (which forces the exact fallback).
     #[test]
     fn fast_decision_is_exact() {
-        let mut s = 0x853c_49e6_748f_ea9bu64;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = crate::test_util::XorShift(0x853c_49e6_748f_ea9b);
+        let mut next = || rng.next_f32();
         for _ in 0..20_000 {
             let a = BBox::new(0.0, 0.0, 1.0 + next(), 1.0 + next());
             let (dx, dy) = (next() * 0.6 - 0.3, next() * 0.6 - 0.3);

@@ -443,14 +443,6 @@ mod tests {
     use super::*;
     use crate::bbox::BBox;
 
-    /// Deterministic xorshift for the tests.
-    fn rng(state: &mut u64) -> f32 {
-        *state ^= *state << 13;
-        *state ^= *state >> 7;
-        *state ^= *state << 17;
-        (*state >> 40) as f32 / (1u64 << 24) as f32
-    }
-
     fn overlaps(a: &Geom, b: &Geom) -> bool {
         a.x1.min(b.x1) > a.x0.max(b.x0) && a.y1.min(b.y1) > a.y0.max(b.y0)
     }
@@ -498,7 +490,7 @@ mod tests {
 
     #[test]
     fn finds_every_overlap_across_scales() {
-        let mut s = 0x9e37_79b9_7f4a_7c15;
+        let mut s = crate::test_util::XorShift(0x9e37_79b9_7f4a_7c15);
         for &(n, extent, max_size) in &[
             (40usize, 100.0f32, 30.0f32),
             (300, 1000.0, 40.0),
@@ -509,10 +501,10 @@ mod tests {
         ] {
             let geoms: Vec<Geom> = (0..n)
                 .map(|_| {
-                    let x = rng(&mut s) * extent;
-                    let y = rng(&mut s) * extent * 0.5;
-                    let w = rng(&mut s) * rng(&mut s) * max_size;
-                    let h = rng(&mut s) * max_size;
+                    let x = s.next_f32() * extent;
+                    let y = s.next_f32() * extent * 0.5;
+                    let w = s.next_f32() * s.next_f32() * max_size;
+                    let h = s.next_f32() * max_size;
                     Geom::new(&BBox::new(x, y, x + w, y + h))
                 })
                 .collect();

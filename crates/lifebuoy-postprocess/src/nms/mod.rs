@@ -256,6 +256,19 @@ mod tests {
         Candidate::new(BBox::new(x0, y0, x1, y1), score, class)
     }
 
+    /// One of each rule family.
+    const METHODS: [NmsMethod; 5] = [
+        NmsMethod::Greedy,
+        NmsMethod::DarknetGreedy,
+        NmsMethod::Diou { beta: 1.0 },
+        NmsMethod::SoftGaussian { sigma: 0.5 },
+        NmsMethod::weighted_diou(),
+    ];
+
+    fn is_soft(m: NmsMethod) -> bool {
+        matches!(m, NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. })
+    }
+
     fn run(cands: &[Candidate], config: &NmsConfig) -> Vec<Detection> {
         match nms(cands, config) {
             Ok(d) => d,
@@ -343,12 +356,7 @@ mod tests {
             c(0.0, 0.0, 10.0, 10.0, 0.8, 1),
             c(0.5, 0.0, 10.5, 10.0, 0.7, 0),
         ];
-        for method in [
-            NmsMethod::Greedy,
-            NmsMethod::DarknetGreedy,
-            NmsMethod::Diou { beta: 1.0 },
-            NmsMethod::weighted_diou(),
-        ] {
+        for method in METHODS.into_iter().filter(|m| !is_soft(*m)) {
             let per = run(&same, &NmsConfig::with_method(method));
             assert_eq!(indices(&per), [0, 1], "{method}");
             let agn = NmsConfig {
@@ -409,12 +417,7 @@ mod tests {
             c(0.0, 0.0, 10.0, 10.0, 0.8, 0),
             c(5.0, 0.0, 5.0, 10.0, 0.7, 0),
         ];
-        for method in [
-            NmsMethod::Greedy,
-            NmsMethod::DarknetGreedy,
-            NmsMethod::SoftGaussian { sigma: 0.5 },
-            NmsMethod::weighted_diou(),
-        ] {
+        for method in METHODS {
             let config = NmsConfig {
                 iou_threshold: 0.0,
                 ..NmsConfig::with_method(method)

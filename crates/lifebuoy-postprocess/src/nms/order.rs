@@ -242,13 +242,8 @@ mod tests {
     /// scores sharing digits, and sparse class ids.
     #[test]
     fn matches_a_comparison_sort() {
-        let mut s = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        };
+        let mut rng = crate::test_util::XorShift(0x2545_f491_4f6c_dd1d);
+        let mut next = || rng.next_u64();
         for &(n, classes, levels) in &[
             (0usize, 1u64, 1000u64),
             (1, 1, 1000),
