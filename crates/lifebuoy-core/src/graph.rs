@@ -217,7 +217,27 @@ impl DarknetNetwork {
         self.run(input, extra)
     }
 
+    /// Runs the network and measures each layer's wall time (meaningful on CPU backends,
+    /// which execute eagerly; GPU backends queue work asynchronously).
+    pub fn forward_timed(
+        &self,
+        input: Tensor<4>,
+    ) -> Result<(Vec<Tensor<4>>, Vec<std::time::Duration>), InputError> {
+        let mut times = Vec::with_capacity(self.plan.spec.layers.len());
+        let heads = self.run_inner(input, &[], Some(&mut times))?;
+        Ok((heads, times))
+    }
+
     fn run(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
+        self.run_inner(input, extra, None)
+    }
+
+    fn run_inner(
+        &self,
+        input: Tensor<4>,
+        extra: &[usize],
+        mut times: Option<&mut Vec<std::time::Duration>>,
+    ) -> Result<Vec<Tensor<4>>, InputError> {
         self.check_input(input.dims())?;
         let plan = &self.plan;
         let n = plan.spec.layers.len();
@@ -225,6 +245,7 @@ impl DarknetNetwork {
         let mut outputs: Vec<Option<Tensor<4>>> = vec![None; n];
         let mut previous = input;
         for layer in &plan.spec.layers {
+            let started = std::time::Instant::now();
             let i = layer.index;
             let take = |outputs: &mut Vec<Option<Tensor<4>>>, j: usize| -> Tensor<4> {
                 match &outputs[j] {
@@ -273,6 +294,9 @@ impl DarknetNetwork {
                 outputs[i] = Some(out.clone());
             }
             previous = out;
+            if let Some(times) = times.as_deref_mut() {
+                times.push(started.elapsed());
+            }
         }
         drop(previous);
         let mut result: Vec<Tensor<4>> = plan

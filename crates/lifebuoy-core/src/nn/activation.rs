@@ -4,6 +4,7 @@ use burn::tensor::Tensor;
 use burn::tensor::activation::{leaky_relu, relu, sigmoid};
 
 use crate::darknet::Activation;
+use crate::nn::cpu;
 
 /// Above this input Mish is the identity in f32 (darknet's softplus threshold is 20, where
 /// `tanh(softplus(x))` already rounds to 1).
@@ -14,7 +15,28 @@ const MISH_CLAMP: f32 = 20.0;
 /// Mish uses the single-exponential form `x * n / (n + 2)` with `n = e^x (e^x + 2)`, which equals
 /// darknet's `x * tanh(softplus(x))` (`tanh(ln(1 + e^x)) = ((1+e^x)^2 - 1) / ((1+e^x)^2 + 1)`)
 /// and is several times faster than composing `softplus` and `tanh`.
+///
+/// On the flex CPU backend, Mish, logistic and swish run as one fused in-place pass
+/// ([`crate::nn::cpu`]); elsewhere they are composed from tensor operations.
 pub fn activate<const D: usize>(x: Tensor<D>, activation: Activation) -> Tensor<D> {
+    let fused = match activation {
+        Activation::Mish => Some(cpu::mish_slice as fn(&mut [f32])),
+        Activation::Logistic => Some(cpu::logistic_slice as fn(&mut [f32])),
+        Activation::Swish => Some(cpu::swish_slice as fn(&mut [f32])),
+        _ => None,
+    };
+    let x = match fused {
+        Some(kernel) => match cpu::map_in_place(x, kernel) {
+            Ok(y) => return y,
+            Err(x) => x,
+        },
+        None => x,
+    };
+    composed(x, activation)
+}
+
+/// `activate` from tensor operations only (any backend).
+pub fn composed<const D: usize>(x: Tensor<D>, activation: Activation) -> Tensor<D> {
     match activation {
         Activation::Linear => x,
         Activation::Leaky => leaky_relu(x, 0.1),
@@ -128,7 +150,17 @@ mod tests {
         ];
         for a in all {
             let t = Tensor::<1>::from_data(TensorData::new(xs.clone(), [xs.len()]), &device);
-            let got = activate(t, a).into_data().try_into_vec::<f32>().unwrap();
+            let fused = activate(t.clone(), a)
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap();
+            let got = composed(t, a).into_data().try_into_vec::<f32>().unwrap();
+            for (x, (f, c)) in xs.iter().zip(fused.iter().zip(&got)) {
+                assert!(
+                    (f - c).abs() <= 2e-6 * c.abs().max(1.0),
+                    "{a:?}({x}): fused {f} vs composed {c}"
+                );
+            }
             for (x, y) in xs.iter().zip(got) {
                 let want = reference(a, *x);
                 assert!(y.is_finite(), "{a:?}({x}) = {y}");

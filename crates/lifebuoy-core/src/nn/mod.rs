@@ -3,6 +3,7 @@
 
 pub mod activation;
 pub mod conv;
+pub mod cpu;
 pub mod ops;
 pub mod source;
 

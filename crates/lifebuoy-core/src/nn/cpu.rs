@@ -1,0 +1,170 @@
+//! Fused element-wise kernels for CPU tensors.
+//!
+//! On the flex backend a uniquely owned, contiguous tensor converts to and from `TensorData`
+//! without copying, so an activation can run as one in-place pass over the floats instead of
+//! the five or six tensor operations (each a full read and write of the feature map) that
+//! composing `exp`, `mul` and `div` takes. The kernels are compiled for AVX-512 and AVX2 and
+//! picked at run time, with a portable fallback; `exp` is a polynomial (Cephes `expf`, relative
+//! error below 2e-7) that vectorises.
+
+use burn::tensor::{DType, Tensor, TensorData};
+use rayon::prelude::*;
+
+/// Elements per parallel task.
+const CHUNK: usize = 1 << 14;
+
+/// Whether `x` lives on the flex CPU backend (where the zero-copy path applies).
+pub fn is_flex<const D: usize>(x: &Tensor<D>) -> bool {
+    #[cfg(feature = "flex")]
+    {
+        x.device() == burn::tensor::Device::flex()
+    }
+    #[cfg(not(feature = "flex"))]
+    {
+        let _ = x;
+        false
+    }
+}
+
+/// Applies `kernel` to the tensor's floats in place, in parallel chunks. Returns `None` (and
+/// gives the tensor back) when the tensor is not an `f32` tensor on flex.
+pub fn map_in_place<const D: usize>(
+    x: Tensor<D>,
+    kernel: fn(&mut [f32]),
+) -> Result<Tensor<D>, Tensor<D>> {
+    if !is_flex(&x) || x.dtype() != DType::F32 {
+        return Err(x);
+    }
+    let device = x.device();
+    let mut data: TensorData = x.into_data();
+    match data.as_mut_slice::<f32>() {
+        Ok(values) => values.par_chunks_mut(CHUNK).for_each(kernel),
+        Err(_) => unreachable!("checked f32 above"),
+    }
+    Ok(Tensor::from_data(data, &device))
+}
+
+/// `e^x` for `x` in [-87.3, 88.7] (callers clamp), Cephes-style: `2^n * p(r)`.
+#[inline(always)]
+fn exp_poly(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let n = (x * LOG2E).round();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.987_569_1e-4_f32;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 0.166_666_66;
+    let p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    f32::from_bits(((n as i32 + 127) as u32) << 23) * y
+}
+
+#[inline(always)]
+fn mish_body(values: &mut [f32]) {
+    for v in values {
+        // x * tanh(softplus(x)) = x * n / (n + 2), n = e^x (e^x + 2); above 20 it is x in f32,
+        // below -87 it is below 1e-35 in magnitude.
+        let x = v.max(-87.0);
+        let e = exp_poly(x.min(20.0));
+        let n = e * (e + 2.0);
+        *v = x * (n / (n + 2.0));
+    }
+}
+
+#[inline(always)]
+fn logistic_body(values: &mut [f32]) {
+    for v in values {
+        let e = exp_poly((-*v).clamp(-87.0, 87.0));
+        *v = 1.0 / (1.0 + e);
+    }
+}
+
+#[inline(always)]
+fn swish_body(values: &mut [f32]) {
+    for v in values {
+        let x = v.max(-87.0);
+        let e = exp_poly((-x).max(-87.0));
+        *v = x / (1.0 + e);
+    }
+}
+
+macro_rules! dispatch {
+    ($name:ident, $body:ident) => {
+        /// The kernel on a slice, with the widest SIMD this CPU has.
+        pub fn $name(values: &mut [f32]) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                fn wide(values: &mut [f32]) {
+                    $body(values)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                fn narrow(values: &mut [f32]) {
+                    $body(values)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports AVX-512F (checked just above).
+                    return unsafe { wide(values) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                    return unsafe { narrow(values) };
+                }
+            }
+            $body(values)
+        }
+    };
+}
+
+dispatch!(mish_slice, mish_body);
+dispatch!(logistic_slice, logistic_body);
+dispatch!(swish_slice, swish_body);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polynomial_exp_is_accurate() {
+        let mut worst = 0f64;
+        for i in -8700..=8800 {
+            let x = i as f32 * 0.01;
+            let rel = (f64::from(exp_poly(x)) - f64::from(x).exp()).abs() / f64::from(x).exp();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 2e-7, "{worst}");
+    }
+
+    #[test]
+    fn kernels_match_reference_formulas() {
+        let xs: Vec<f32> = (-3000..=3000)
+            .map(|i| i as f32 * 0.05)
+            .chain([f32::MAX, f32::MIN, 1e-30, -1e-30])
+            .collect();
+        let mut m = xs.clone();
+        mish_slice(&mut m);
+        let mut l = xs.clone();
+        logistic_slice(&mut l);
+        let mut s = xs.clone();
+        swish_slice(&mut s);
+        for (i, &x) in xs.iter().enumerate() {
+            let x64 = f64::from(x);
+            let sp = if x64 > 20.0 { x64 } else { x64.exp().ln_1p() };
+            let mish = x64 * sp.tanh();
+            let logistic = 1.0 / (1.0 + (-x64).exp());
+            for (got, want) in [(m[i], mish), (l[i], logistic), (s[i], x64 * logistic)] {
+                assert!(got.is_finite(), "x = {x}: {got}");
+                let err = (f64::from(got) - want).abs();
+                assert!(
+                    err <= 1e-6 * want.abs().max(1.0),
+                    "x = {x}: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
