@@ -1,4 +1,47 @@
-//! lifebuoy: drowning detection for an autonomous rescue lifebuoy.
+//! # lifebuoy
+//!
+//! Drowning detection for an autonomous rescue lifebuoy, after "Drowning Detection Algorithm
+//! for Intelligent Lifebuoy": a Darknet YOLO detector in pure Rust on Burn, the NMS family with
+//! the paper's weighted DIoU-NMS, and the paper's ranging — identification (Eq. 4), bearing
+//! (Eq. 5-6), distance (Eq. 7-10), temporal correction (Eq. 11-12 or Kalman) and speed levels.
+//!
+//! ```no_run
+//! use lifebuoy::{PipelineConfig, RescuePipeline, cpu_device};
+//!
+//! # fn main() -> lifebuoy::Result<()> {
+//! let mut pipeline = RescuePipeline::from_files(
+//!     "yolov4-lifebuoy.cfg", "yolov4-lifebuoy.weights", None, PipelineConfig::default(), &cpu_device())?;
+//! let frame = image::open("frame.jpg").expect("image");
+//! let report = pipeline.process(&frame, 2.0, 0.1)?; // own speed 2 m/s, 100 ms since the last frame
+//! if report.identified {
+//!     println!("person at {:?} deg, {:?} m: {:?}", report.bearing_deg, report.distance_filtered_m, report.command);
+//! }
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! The three crates are re-exported as [`core`] (network, Darknet files), [`postprocess`] (NMS)
+//! and [`ranging`]; the items a pipeline user needs are re-exported at the root.
+
+pub mod classes;
+pub mod draw;
+pub mod error;
+pub mod pipeline;
+pub mod report;
+
 pub use lifebuoy_core as core;
 pub use lifebuoy_postprocess as postprocess;
 pub use lifebuoy_ranging as ranging;
+
+pub use classes::ClassNames;
+pub use error::{Error, Result};
+pub use lifebuoy_core::{
+    DarknetNetwork, DetectOptions, Detector, Device, ResizeMode, YoloNetwork, cpu_device,
+};
+pub use lifebuoy_postprocess::{NmsMethod, NmsMethodName};
+pub use lifebuoy_ranging::{
+    Camera, KalmanConfig, RangingConfig, RealSizeTable, SpeedCommand, SpeedConfig, SpeedLevel,
+    TemporalConfig,
+};
+pub use pipeline::{Detection, FrameReport, NmsChoice, PipelineConfig, RescuePipeline};
+pub use report::{DetectionRecord, ImageReport};

@@ -1,0 +1,167 @@
+//! Annotated images for the examples: boxes, labels with confidences, and the frame's bearing
+//! and distance in a banner (like the paper's Fig. 9). Text uses the public-domain 8x8 bitmap
+//! font of the `font8x8` crate, scaled to the image size.
+
+use font8x8::{BASIC_FONTS, LATIN_FONTS, UnicodeFonts};
+use image::{Rgb, RgbImage};
+
+use crate::pipeline::FrameReport;
+
+/// A colour per class id (a fixed, distinguishable palette).
+pub fn class_color(class_id: usize) -> Rgb<u8> {
+    const PALETTE: [[u8; 3]; 10] = [
+        [230, 25, 75],
+        [60, 180, 75],
+        [255, 225, 25],
+        [0, 130, 200],
+        [245, 130, 48],
+        [145, 30, 180],
+        [70, 240, 240],
+        [240, 50, 230],
+        [210, 245, 60],
+        [250, 190, 212],
+    ];
+    Rgb(PALETTE[class_id % PALETTE.len()])
+}
+
+/// Draws an axis-aligned rectangle outline, clipped to the image.
+pub fn draw_rect(image: &mut RgbImage, bbox: [f32; 4], color: Rgb<u8>, thickness: u32) {
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    if w == 0 || h == 0 || !bbox.iter().all(|v| v.is_finite()) {
+        return;
+    }
+    let clamp = |v: f32, max: i64| (v.round() as i64).clamp(0, max - 1);
+    let (x0, y0, x1, y1) = (
+        clamp(bbox[0], w),
+        clamp(bbox[1], h),
+        clamp(bbox[2], w),
+        clamp(bbox[3], h),
+    );
+    for t in 0..thickness as i64 {
+        for x in x0..=x1 {
+            for y in [y0 + t, y1 - t] {
+                if (0..h).contains(&y) {
+                    image.put_pixel(x as u32, y as u32, color);
+                }
+            }
+        }
+        for y in y0..=y1 {
+            for x in [x0 + t, x1 - t] {
+                if (0..w).contains(&x) {
+                    image.put_pixel(x as u32, y as u32, color);
+                }
+            }
+        }
+    }
+}
+
+/// Draws `text` with its top-left corner at (x, y) on a filled background, each font pixel
+/// `scale` image pixels wide; clipped to the image. Returns the text width in pixels.
+pub fn draw_text(
+    image: &mut RgbImage,
+    x: i64,
+    y: i64,
+    text: &str,
+    scale: u32,
+    fg: Rgb<u8>,
+    bg: Rgb<u8>,
+) -> i64 {
+    let s = scale.max(1) as i64;
+    let glyph_w = 8 * s;
+    let width = glyph_w * text.chars().count() as i64;
+    let (iw, ih) = (image.width() as i64, image.height() as i64);
+    let mut put = |px: i64, py: i64, c: Rgb<u8>| {
+        if (0..iw).contains(&px) && (0..ih).contains(&py) {
+            image.put_pixel(px as u32, py as u32, c);
+        }
+    };
+    for (i, ch) in text.chars().enumerate() {
+        let glyph = BASIC_FONTS
+            .get(ch)
+            .or_else(|| LATIN_FONTS.get(ch))
+            .unwrap_or([0; 8]);
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8 {
+                let on = bits >> col & 1 == 1;
+                for dy in 0..s {
+                    for dx in 0..s {
+                        put(
+                            x + i as i64 * glyph_w + col * s + dx,
+                            y + row as i64 * s + dy,
+                            if on { fg } else { bg },
+                        );
+                    }
+                }
+            }
+        }
+    }
+    width
+}
+
+/// Draws a frame report onto a copy of the frame: one box per detection labelled
+/// `name confidence`, and a banner with the identification, bearing and distance.
+pub fn annotate(frame: &RgbImage, report: &FrameReport) -> RgbImage {
+    let mut out = frame.clone();
+    let scale = (out.width().max(out.height()) / 500).max(1);
+    let black = Rgb([0, 0, 0]);
+    for d in &report.detections {
+        let color = class_color(d.class_id);
+        draw_rect(&mut out, d.bbox, color, scale + 1);
+        let label = format!("{} {:.2}", d.class_name, d.confidence);
+        let y = (d.bbox[1] as i64 - 8 * scale as i64).max(0);
+        draw_text(
+            &mut out,
+            d.bbox[0].max(0.0) as i64,
+            y,
+            &label,
+            scale,
+            black,
+            color,
+        );
+    }
+    let banner = match (report.identified, report.bearing_deg, report.distance_m) {
+        (true, Some(b), Some(d)) => format!(
+            "PERSON IN WATER  sum {:.2}  bearing {:+.1}\u{b0}  distance {:.2} m  {}",
+            report.confidence_sum,
+            b,
+            d,
+            report.level_name()
+        ),
+        (true, _, _) => format!("PERSON IN WATER  sum {:.2}", report.confidence_sum),
+        (false, _, _) => format!("no person  sum {:.2}", report.confidence_sum),
+    };
+    draw_text(&mut out, 0, 0, &banner, scale, Rgb([255, 255, 255]), black);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rectangle_and_text_are_drawn_and_clipped() {
+        let mut img = RgbImage::new(40, 30);
+        draw_rect(&mut img, [5.0, 5.0, 20.0, 15.0], Rgb([255, 0, 0]), 1);
+        assert_eq!(img.get_pixel(5, 10), &Rgb([255, 0, 0]));
+        assert_eq!(img.get_pixel(20, 5), &Rgb([255, 0, 0]));
+        assert_eq!(img.get_pixel(10, 10), &Rgb([0, 0, 0]));
+        // Boxes partly or wholly outside, or with NaN, do not panic.
+        draw_rect(&mut img, [-50.0, -50.0, 500.0, 500.0], Rgb([0, 255, 0]), 2);
+        draw_rect(&mut img, [f32::NAN, 0.0, 1.0, 1.0], Rgb([0, 255, 0]), 2);
+        let w = draw_text(
+            &mut img,
+            35,
+            25,
+            "Ab\u{b0}",
+            1,
+            Rgb([1, 2, 3]),
+            Rgb([9, 9, 9]),
+        );
+        assert_eq!(w, 24);
+        // 'A' row 0 of font8x8 is 0x0C: columns 2 and 3 lit.
+        let mut img = RgbImage::new(8, 8);
+        draw_text(&mut img, 0, 0, "A", 1, Rgb([255, 255, 255]), Rgb([0, 0, 0]));
+        assert_eq!(img.get_pixel(2, 0), &Rgb([255, 255, 255]));
+        assert_eq!(img.get_pixel(0, 0), &Rgb([0, 0, 0]));
+    }
+}

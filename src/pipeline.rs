@@ -1,0 +1,360 @@
+//! The rescue loop of the paper's Fig. 2: camera frame → detection (YOLO + NMS) →
+//! identification, bearing and distance (Eq. 4-10) → temporal correction (Eq. 11-12 or a
+//! Kalman filter) → speed level and heading for the controller (§V.C).
+
+use std::path::Path;
+
+use image::DynamicImage;
+use lifebuoy_core::darknet::ParseOptions;
+use lifebuoy_core::{
+    DarknetNetwork, DetectOptions, Detector, Device, ImageCandidates, YoloNetwork,
+};
+use lifebuoy_postprocess::{
+    BBox, Candidate, NmsConfig, NmsMethod, NmsMethodName, expand_multilabel, nms,
+};
+use lifebuoy_ranging::{
+    BoxXyxy, Camera, FrameMeasurement, FrameRanger, PartObservation, RangeFilter, RangingConfig,
+    RealSizeTable, SpeedCommand, SpeedConfig, SpeedController, SpeedLevel, TemporalConfig,
+    TemporalFilter,
+};
+
+use crate::classes::ClassNames;
+use crate::error::{Error, Result};
+
+/// Which NMS the pipeline runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NmsChoice {
+    /// A method by its CLI name; `darknet` follows the cfg's `nms_kind` as darknet does.
+    Named(NmsMethodName),
+    /// A fully specified method.
+    Custom(NmsMethod),
+}
+
+impl Default for NmsChoice {
+    fn default() -> Self {
+        Self::Named(NmsMethodName::Darknet)
+    }
+}
+
+impl From<NmsMethodName> for NmsChoice {
+    fn from(name: NmsMethodName) -> Self {
+        Self::Named(name)
+    }
+}
+
+/// Settings of a [`RescuePipeline`]. `Default` reproduces `darknet detector test -thresh 0.25`
+/// for detection and uses the paper's ranging constants.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineConfig {
+    /// Detection threshold and resize mode.
+    pub detect: DetectOptions,
+    /// NMS method (default: darknet's, from the cfg).
+    pub nms: NmsChoice,
+    /// NMS overlap threshold (darknet: 0.45).
+    pub nms_threshold: f32,
+    /// Suppress across classes instead of per class (darknet: per class).
+    pub class_agnostic_nms: bool,
+    /// Identification, bearing and distance. The camera's field of view is used as given; its
+    /// resolution is taken from each frame. The default real-size table is the paper's Table I
+    /// plus `person` (an assumed 180 cm diagonal, not from the paper), so the public COCO and
+    /// VOC models can drive the demo.
+    pub ranging: RangingConfig,
+    /// Temporal correction of the distance (default: the paper's Eq. 11-12 blend).
+    pub temporal: TemporalConfig,
+    /// Speed levels.
+    pub speed: SpeedConfig,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            detect: DetectOptions::default(),
+            nms: NmsChoice::default(),
+            nms_threshold: 0.45,
+            class_agnostic_nms: false,
+            ranging: RangingConfig {
+                real_sizes: RealSizeTable::with_person(),
+                ..RangingConfig::default()
+            },
+            temporal: TemporalConfig::default(),
+            speed: SpeedConfig::default(),
+        }
+    }
+}
+
+/// One detection after NMS.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// Class index of the detector.
+    pub class_id: usize,
+    /// Class name.
+    pub class_name: String,
+    /// Confidence (`objectness * class probability`, or the decayed score of soft-NMS).
+    pub confidence: f32,
+    /// `[xmin, ymin, xmax, ymax]` in pixels of the original image (not clamped to it, as
+    /// darknet reports boxes).
+    pub bbox: [f32; 4],
+}
+
+/// What one frame gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameReport {
+    /// Frame width, px.
+    pub width: u32,
+    /// Frame height, px.
+    pub height: u32,
+    /// Detections after NMS, highest confidence first.
+    pub detections: Vec<Detection>,
+    /// Eq. 4: whether the body parts' confidences sum above the threshold.
+    pub identified: bool,
+    /// Eq. 4: the sum of the body parts' confidences.
+    pub confidence_sum: f64,
+    /// Eq. 5-6: bearing of the person, degrees, negative = left; `None` unless identified.
+    pub bearing_deg: Option<f64>,
+    /// Eq. 7-10: the distance measured in this frame, m; `None` unless identified.
+    pub distance_m: Option<f64>,
+    /// Eq. 11-12 (or Kalman): the distance after temporal correction, m.
+    pub distance_filtered_m: Option<f64>,
+    /// §V.C: the command for the controller.
+    pub command: SpeedCommand,
+    /// The per-frame ranging details (per-box bearing and distance, vote results).
+    pub measurement: FrameMeasurement,
+}
+
+impl FrameReport {
+    /// The command's level as a word (`full`, `cruise`, `coast`, `search`).
+    pub fn level_name(&self) -> &'static str {
+        level_name(self.command.level)
+    }
+}
+
+/// The name of a speed level.
+pub fn level_name(level: SpeedLevel) -> &'static str {
+    match level {
+        SpeedLevel::Full => "full",
+        SpeedLevel::Cruise => "cruise",
+        SpeedLevel::Coast => "coast",
+        SpeedLevel::Search => "search",
+    }
+}
+
+/// The whole per-frame loop: a detector, NMS, ranging, a temporal filter and the speed-level
+/// controller. [`RescuePipeline::process`] is stateful (filter, hysteresis);
+/// [`RescuePipeline::detect`] is not.
+#[derive(Debug)]
+pub struct RescuePipeline<N: YoloNetwork = DarknetNetwork> {
+    detector: Detector<N>,
+    names: ClassNames,
+    config: PipelineConfig,
+    nms_method: NmsMethod,
+    ranger: Option<FrameRanger>,
+    filter: TemporalFilter,
+    speed: SpeedController,
+}
+
+impl RescuePipeline<DarknetNetwork> {
+    /// Loads a darknet model (`names`: a `.names` file, or the defaults of
+    /// [`ClassNames::default_for`]) onto `device`.
+    pub fn from_files(
+        cfg: impl AsRef<Path>,
+        weights: impl AsRef<Path>,
+        names: Option<&Path>,
+        config: PipelineConfig,
+        device: &Device,
+    ) -> Result<Self> {
+        let detector = Detector::from_files(cfg, weights, &ParseOptions::default(), device)?;
+        let classes = detector.num_classes();
+        let names = match names {
+            Some(path) => ClassNames::from_file(path, classes)?,
+            None => ClassNames::default_for(classes),
+        };
+        Self::new(detector, names, config)
+    }
+}
+
+impl<N: YoloNetwork> RescuePipeline<N> {
+    /// Assembles a pipeline; validates every setting once.
+    pub fn new(detector: Detector<N>, names: ClassNames, config: PipelineConfig) -> Result<Self> {
+        let (kind, beta) = detector.darknet_nms();
+        let nms_method = match config.nms {
+            NmsChoice::Named(name) => name.resolve(kind.darknet_name(), beta)?,
+            NmsChoice::Custom(method) => method,
+        };
+        let t = config.detect.thresh;
+        if !(t.is_finite() && (0.0..1.0).contains(&t)) {
+            return Err(Error::Config(format!(
+                "detection threshold {t} must be in [0, 1)"
+            )));
+        }
+        NmsConfig {
+            method: nms_method,
+            iou_threshold: config.nms_threshold,
+            ..NmsConfig::default()
+        }
+        .validate()?;
+        config.ranging.validate()?;
+        let filter = TemporalFilter::try_new(config.temporal)?;
+        let speed = SpeedController::try_new(config.speed)?;
+        Ok(Self {
+            detector,
+            names,
+            config,
+            nms_method,
+            ranger: None,
+            filter,
+            speed,
+        })
+    }
+
+    /// The detector.
+    pub fn detector(&self) -> &Detector<N> {
+        &self.detector
+    }
+
+    /// The class names.
+    pub fn names(&self) -> &ClassNames {
+        &self.names
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &PipelineConfig {
+        &self.config
+    }
+
+    /// The NMS method in use (with `darknet` resolved from the cfg).
+    pub fn nms_method(&self) -> NmsMethod {
+        self.nms_method
+    }
+
+    /// Detection and NMS on a batch of images (one forward pass); no state changes.
+    pub fn detect_batch(&self, images: &[&DynamicImage]) -> Result<Vec<Vec<Detection>>> {
+        let found = self.detector.detect(images, &self.config.detect)?;
+        found.iter().map(|c| self.suppress(c)).collect()
+    }
+
+    /// Detection and NMS on one image.
+    pub fn detect(&self, image: &DynamicImage) -> Result<Vec<Detection>> {
+        let found = self.detector.detect_one(image, &self.config.detect)?;
+        self.suppress(&found)
+    }
+
+    /// NMS over one image's decoded candidates, in darknet's way: one candidate per class above
+    /// the threshold, per-class suppression, DIoU criteria in relative image coordinates.
+    fn suppress(&self, found: &ImageCandidates) -> Result<Vec<Detection>> {
+        let (w, h) = (
+            found.mapping.image_width as f32,
+            found.mapping.image_height as f32,
+        );
+        let thresh = self.config.detect.thresh;
+        let mut candidates: Vec<Candidate> = Vec::with_capacity(found.candidates.len());
+        for c in &found.candidates {
+            let b = c.bbox;
+            let bbox = BBox::new(
+                (b.x - b.w / 2.0) * w,
+                (b.y - b.h / 2.0) * h,
+                (b.x + b.w / 2.0) * w,
+                (b.y + b.h / 2.0) * h,
+            );
+            candidates.extend(expand_multilabel(bbox, &c.class_probs, thresh));
+        }
+        let config = NmsConfig {
+            method: self.nms_method,
+            iou_threshold: self.config.nms_threshold,
+            score_threshold: thresh,
+            class_agnostic: self.config.class_agnostic_nms,
+            reference_size: Some((w.max(1.0), h.max(1.0))),
+            ..NmsConfig::default()
+        };
+        let kept = nms(&candidates, &config)?;
+        Ok(kept
+            .into_iter()
+            .map(|d| Detection {
+                class_id: d.class_id,
+                class_name: self.names.name(d.class_id),
+                confidence: d.score,
+                bbox: [d.bbox.xmin, d.bbox.ymin, d.bbox.xmax, d.bbox.ymax],
+            })
+            .collect())
+    }
+
+    /// Identification, bearing and distance (Eq. 4-10) for detections in a `width x height`
+    /// frame; no state changes besides caching the ranger for this resolution.
+    pub fn locate(
+        &mut self,
+        width: u32,
+        height: u32,
+        detections: &[Detection],
+    ) -> Result<FrameMeasurement> {
+        let fits = self.ranger.as_ref().is_some_and(|r| {
+            let c = r.config().camera;
+            (c.width_px, c.height_px) == (width, height)
+        });
+        if !fits {
+            let camera = Camera {
+                width_px: width,
+                height_px: height,
+                ..self.config.ranging.camera
+            };
+            self.ranger = Some(FrameRanger::try_new(RangingConfig {
+                camera,
+                ..self.config.ranging.clone()
+            })?);
+        }
+        let Some(ranger) = self.ranger.as_ref() else {
+            unreachable!("set just above")
+        };
+        let observations: Vec<PartObservation<'_>> = detections
+            .iter()
+            .map(|d| PartObservation {
+                class_name: &d.class_name,
+                bbox: BoxXyxy::new(
+                    f64::from(d.bbox[0]),
+                    f64::from(d.bbox[1]),
+                    f64::from(d.bbox[2]),
+                    f64::from(d.bbox[3]),
+                ),
+                confidence: f64::from(d.confidence).clamp(0.0, 1.0),
+            })
+            .collect();
+        Ok(ranger.locate(&observations)?)
+    }
+
+    /// One frame of the rescue loop: detect, locate, correct the distance with the
+    /// lifebuoy's own speed `own_speed_mps` over the `dt_s` seconds since the last frame, and
+    /// derive the command.
+    pub fn process(
+        &mut self,
+        frame: &DynamicImage,
+        own_speed_mps: f64,
+        dt_s: f64,
+    ) -> Result<FrameReport> {
+        let detections = self.detect(frame)?;
+        let (width, height) = (frame.width(), frame.height());
+        let measurement = self.locate(width, height, &detections)?;
+        let distance_filtered_m =
+            self.filter
+                .update(measurement.distance_m, own_speed_mps, dt_s)?;
+        let command = self
+            .speed
+            .update(distance_filtered_m, measurement.bearing_deg)?;
+        Ok(FrameReport {
+            width,
+            height,
+            detections,
+            identified: measurement.identified,
+            confidence_sum: measurement.confidence_sum,
+            bearing_deg: measurement.bearing_deg,
+            distance_m: measurement.distance_m,
+            distance_filtered_m,
+            command,
+            measurement,
+        })
+    }
+
+    /// Forgets the temporal state (a new mission).
+    pub fn reset(&mut self) -> Result<()> {
+        self.filter = TemporalFilter::try_new(self.config.temporal)?;
+        self.speed = SpeedController::try_new(self.config.speed)?;
+        Ok(())
+    }
+}

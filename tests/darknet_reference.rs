@@ -1,0 +1,182 @@
+//! End to end against darknet itself: every model in `../shared/models` on every image in
+//! `../shared/images`, compared with darknet's own detections (`../shared/reference/darknet`,
+//! `darknet detector test ... -thresh 0.25`).
+//!
+//! On the PNGs (exactly the pixels darknet's stb_image decoder produced from the JPEGs) every
+//! reference object must be found — same class, IoU >= 0.9 — with |confidence difference| <=
+//! 0.01, and no detection above 0.27 may be missing from the reference. Measured on 2026-12-14
+//! (flex backend): 95 objects, max |dconf| 2.2e-6, min IoU 0.99998.
+//!
+//! On the JPEGs, decoded by the `image` crate (zune-jpeg) instead of stb_image, pixels differ by
+//! a few grey levels and confidences near the 0.25 threshold may cross it; the test requires
+//! every reference object above 0.30 to be found with |dconf| <= 0.03 and IoU >= 0.85, and every
+//! detection of ours above 0.33 to be in the reference. Measured: 63 objects, max |dconf| 5.9e-3,
+//! min IoU 0.9974, so the bounds hold a 5x margin.
+
+#[path = "support/shared.rs"]
+mod support;
+
+use std::path::Path;
+
+use lifebuoy::{Detection, PipelineConfig, RescuePipeline, cpu_device};
+use serde_json::Value;
+
+struct Reference {
+    class_id: usize,
+    confidence: f32,
+    bbox: [f32; 4],
+}
+
+fn references(model: &str) -> Vec<(String, Vec<Reference>)> {
+    let text = std::fs::read_to_string(support::shared(&format!("reference/darknet/{model}.json")))
+        .unwrap();
+    let frames: Value = serde_json::from_str(&text).unwrap();
+    frames
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let file = Path::new(f["filename"].as_str().unwrap())
+                .file_stem()
+                .unwrap()
+                .to_string_lossy()
+                .to_string();
+            let objects = f["objects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|o| {
+                    let r = &o["relative_coordinates"];
+                    let g = |k: &str| r[k].as_f64().unwrap() as f32;
+                    Reference {
+                        class_id: o["class_id"].as_u64().unwrap() as usize,
+                        confidence: o["confidence"].as_f64().unwrap() as f32,
+                        // relative centre/size, scaled below
+                        bbox: [g("center_x"), g("center_y"), g("width"), g("height")],
+                    }
+                })
+                .collect();
+            (file, objects)
+        })
+        .collect()
+}
+
+fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = iw * ih;
+    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+struct Stats {
+    worst_conf: f32,
+    worst_iou: f32,
+    objects: usize,
+}
+
+/// Checks one image; returns (max |dconf|, min IoU) over matched references.
+fn check_image(
+    what: &str,
+    dets: &[Detection],
+    refs: &[Reference],
+    size: (u32, u32),
+    (min_ref_conf, max_dconf, min_iou, extra_above): (f32, f32, f32, f32),
+    stats: &mut Stats,
+) {
+    let (w, h) = (size.0 as f32, size.1 as f32);
+    let ref_box = |r: &Reference| {
+        let [x, y, bw, bh] = r.bbox;
+        [
+            (x - bw / 2.0) * w,
+            (y - bh / 2.0) * h,
+            (x + bw / 2.0) * w,
+            (y + bh / 2.0) * h,
+        ]
+    };
+    for r in refs.iter().filter(|r| r.confidence > min_ref_conf) {
+        let rb = ref_box(r);
+        let best = dets
+            .iter()
+            .filter(|d| d.class_id == r.class_id)
+            .map(|d| (iou(d.bbox, rb), (d.confidence - r.confidence).abs()))
+            .filter(|(i, _)| *i >= min_iou)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((i, dconf)) = best else {
+            panic!(
+                "{what}: darknet's class {} conf {} at {rb:?} not found; ours: {:?}",
+                r.class_id,
+                r.confidence,
+                dets.iter()
+                    .map(|d| (d.class_id, d.confidence, d.bbox))
+                    .collect::<Vec<_>>()
+            );
+        };
+        assert!(
+            dconf <= max_dconf,
+            "{what}: class {} conf {} vs ours {dconf} off",
+            r.class_id,
+            r.confidence
+        );
+        stats.worst_conf = stats.worst_conf.max(dconf);
+        stats.worst_iou = stats.worst_iou.min(i);
+        stats.objects += 1;
+    }
+    for d in dets.iter().filter(|d| d.confidence > extra_above) {
+        let matched = refs
+            .iter()
+            .any(|r| r.class_id == d.class_id && iou(d.bbox, ref_box(r)) >= min_iou);
+        assert!(
+            matched,
+            "{what}: extra detection {} {} at {:?} not in darknet's output",
+            d.class_name, d.confidence, d.bbox
+        );
+    }
+}
+
+fn run(extension: &str, tolerances: (f32, f32, f32, f32)) {
+    let device = cpu_device();
+    for (name, cfg, weights, names) in support::shared_models() {
+        let pipeline = RescuePipeline::from_files(
+            &cfg,
+            &weights,
+            Some(&names),
+            PipelineConfig::default(),
+            &device,
+        )
+        .unwrap();
+        let mut stats = Stats {
+            worst_conf: 0.0,
+            worst_iou: 1.0,
+            objects: 0,
+        };
+        for (image, refs) in references(name) {
+            let path = support::shared(&format!("images/{image}.{extension}"));
+            let img = image::open(&path).unwrap();
+            let dets = pipeline.detect(&img).unwrap();
+            check_image(
+                &format!("{name} on {image}.{extension}"),
+                &dets,
+                &refs,
+                (img.width(), img.height()),
+                tolerances,
+                &mut stats,
+            );
+        }
+        eprintln!(
+            "{name} ({extension}): {} darknet objects matched, max |dconf| {:.2e}, min IoU {:.5}",
+            stats.objects, stats.worst_conf, stats.worst_iou
+        );
+        assert!(stats.objects > 0);
+    }
+}
+
+#[test]
+fn png_detections_equal_darknets() {
+    run("png", (0.0, 0.01, 0.9, 0.27));
+}
+
+#[test]
+fn jpeg_detections_are_close_to_darknets() {
+    run("jpg", (0.30, 0.03, 0.85, 0.33));
+}
