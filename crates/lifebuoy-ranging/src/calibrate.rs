@@ -122,19 +122,31 @@ pub fn fit_calibration(
         reference_height_px,
     };
     calibration.validate()?;
-    let ss_res: f64 = samples
+    let ss_res = sum_squared_residuals(&calibration, samples);
+    Ok(CalibrationFit {
+        calibration,
+        rmse_m: libm::sqrt(ss_res / n),
+        r_squared: (s_yy > 0.0).then(|| 1.0 - ss_res / s_yy),
+        samples: samples.len(),
+    })
+}
+
+fn sum_squared_residuals(calibration: &Calibration, samples: &[CalibrationSample]) -> f64 {
+    samples
         .iter()
         .map(|s| {
             let residual =
                 s.distance_m - calibration.eq9_distance_m(s.real_size_cm, s.box_diagonal_px);
             residual * residual
         })
-        .sum();
-    Ok(CalibrationFit {
-        calibration,
-        rmse_m: libm::sqrt(ss_res / n),
-        r_squared: (s_yy > 0.0).then(|| 1.0 - ss_res / s_yy),
-        samples: samples.len(),
+        .sum()
+}
+
+/// Root-mean-square error of `calibration`'s Eq. 9 on `samples` (e.g. a held-out test set
+/// taken at the calibration resolution), m; `None` for no samples.
+pub fn rmse_m(calibration: &Calibration, samples: &[CalibrationSample]) -> Option<f64> {
+    (!samples.is_empty()).then(|| {
+        libm::sqrt(sum_squared_residuals(calibration, samples) / samples.len() as f64)
     })
 }
 
@@ -235,6 +247,18 @@ fn parse_row(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn held_out_rmse_is_the_fit_rmse_on_the_fit_samples() {
+        let samples: alloc::vec::Vec<CalibrationSample> = [(30.0, 200.0, 7.0), (30.0, 100.0, 17.5), (70.0, 300.0, 12.0)]
+            .iter()
+            .map(|&(w, d, m)| CalibrationSample { real_size_cm: w, box_diagonal_px: d, distance_m: m })
+            .collect();
+        let fit = fit_calibration(&samples, 1920, 1080).unwrap();
+        let rmse = rmse_m(&fit.calibration, &samples).unwrap();
+        assert!((rmse - fit.rmse_m).abs() < 1e-12);
+        assert_eq!(rmse_m(&fit.calibration, &[]), None);
+    }
 
     fn sample(real_size_cm: f64, box_diagonal_px: f64, distance_m: f64) -> CalibrationSample {
         CalibrationSample {

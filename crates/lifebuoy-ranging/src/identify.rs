@@ -18,7 +18,8 @@ pub struct Identification {
 /// [`RealSizeTable`](crate::RealSizeTable)) are to be passed. An empty input gives a sum of
 /// 0 and `identified == false` for any threshold ≥ 0.
 pub fn identify(confidences: impl IntoIterator<Item = f64>, threshold: f64) -> Identification {
-    let confidence_sum: f64 = confidences.into_iter().sum();
+    // Not `sum()`: the empty f64 sum is -0.0, which would print as "-0.00".
+    let confidence_sum: f64 = confidences.into_iter().fold(0.0, |acc, p| acc + p);
     Identification {
         confidence_sum,
         identified: confidence_sum > threshold,
@@ -51,5 +52,6 @@ mod tests {
             }
         );
         assert!(!identify(core::iter::empty(), 0.0).identified);
+        assert!(none.confidence_sum.is_sign_positive(), "an empty sum is +0.0, not -0.0");
     }
 }

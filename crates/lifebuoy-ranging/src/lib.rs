@@ -82,6 +82,7 @@ pub mod vote;
 pub use bearing::{BearingMapper, BearingModel};
 pub use calibrate::{
     CalibrationFit, CalibrationSample, fit_calibration, fit_calibration_csv, parse_calibration_csv,
+    rmse_m,
 };
 pub use camera::Camera;
 pub use distance::{Calibration, DistanceModel};

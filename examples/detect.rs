@@ -1,0 +1,124 @@
+//! Detects body parts (or people, with the public COCO/VOC models) on images, ranges them as the
+//! lifebuoy would, and writes annotated images and a JSON report.
+//!
+//! ```sh
+//! cargo run --release --example detect -- \
+//!     --cfg ../shared/models/yolo-fastest-1.1/yolo-fastest-1.1.cfg \
+//!     --weights ../shared/models/yolo-fastest-1.1/yolo-fastest-1.1.weights \
+//!     --names ../shared/models/yolo-fastest-1.1/coco.names \
+//!     --json out/detections.json --out-dir out ../shared/images/person.jpg
+//! ```
+//!
+//! `--nms darknet` (the default) follows the cfg's `nms_kind` as darknet does, so with the
+//! default `--thresh 0.25` the detections are darknet's `detector test -thresh 0.25` output.
+//! The JSON is an array with one object per image (see `lifebuoy::report`).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{ArgGroup, Parser};
+use lifebuoy::draw::annotate;
+use lifebuoy::{ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, ResizeMode, cpu_device};
+
+#[derive(Parser)]
+#[command(about = "Detect and range people in the water on images with a darknet model")]
+#[command(group(ArgGroup::new("resize").args(["letterbox", "stretch"])))]
+struct Args {
+    /// Darknet .cfg file.
+    #[arg(long)]
+    cfg: PathBuf,
+    /// Darknet .weights file.
+    #[arg(long)]
+    weights: PathBuf,
+    /// Class names (.names, one per line); default: the paper's six labels for 6 classes.
+    #[arg(long)]
+    names: Option<PathBuf>,
+    /// Detection threshold (darknet's -thresh).
+    #[arg(long, default_value_t = 0.25)]
+    thresh: f32,
+    /// NMS: darknet|greedy|diou|soft-linear|soft-gaussian|weighted-diou.
+    #[arg(long, default_value = "darknet")]
+    nms: NmsMethodName,
+    /// Keep the aspect ratio (darknet's -letter_box).
+    #[arg(long)]
+    letterbox: bool,
+    /// Stretch to the network size (darknet's default).
+    #[arg(long)]
+    stretch: bool,
+    /// Camera horizontal field of view, degrees (the paper's camera: 120).
+    #[arg(long, default_value_t = 120.0)]
+    fov: f64,
+    /// Write the JSON report here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write annotated images into this directory.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+    /// Images to process.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let mut config = PipelineConfig::default();
+    config.detect.thresh = args.thresh;
+    config.detect.resize = match (args.letterbox, args.stretch) {
+        (true, _) => ResizeMode::Letterbox,
+        (_, true) => ResizeMode::Stretch,
+        _ => ResizeMode::FromCfg,
+    };
+    config.nms = NmsChoice::Named(args.nms);
+    config.ranging.camera.fov_deg = args.fov;
+    let mut pipeline = RescuePipeline::from_files(&args.cfg, &args.weights, args.names.as_deref(), config, &cpu_device())
+        .map_err(|e| e.to_string())?;
+    if let Some(dir) = &args.out_dir {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let mut reports = Vec::new();
+    for path in &args.images {
+        let image = image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
+        pipeline.reset().map_err(|e| e.to_string())?;
+        // Each image is its own scene: no own speed, no time since a previous frame.
+        let started = std::time::Instant::now();
+        let report = pipeline.process(&image, 0.0, 1.0).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("{}: {} detections in {:.0} ms", path.display(), report.detections.len(), started.elapsed().as_secs_f64() * 1e3);
+        for d in &report.detections {
+            let [x0, y0, x1, y1] = d.bbox;
+            println!("  {:<12} {:5.1}%  [{x0:.0}, {y0:.0}, {x1:.0}, {y1:.0}]", d.class_name, 100.0 * d.confidence);
+        }
+        match (report.identified, report.bearing_deg, report.distance_m) {
+            (true, Some(b), Some(m)) => println!("  person in the water: bearing {b:+.1} deg, distance {m:.2} m, command {} at {:.1} m/s", report.level_name(), report.command.speed_mps),
+            _ => println!("  no person identified (confidence sum {:.2})", report.confidence_sum),
+        }
+        if let Some(dir) = &args.out_dir {
+            let out = dir.join(annotated_name(path));
+            annotate(&image.to_rgb8(), &report).save(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("  wrote {}", out.display());
+        }
+        reports.push(ImageReport::new(path.display().to_string(), &report));
+    }
+    if let Some(json) = &args.json {
+        if let Some(parent) = json.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| format!("{}: {e}", parent.display()))?;
+        }
+        let text = serde_json::to_string_pretty(&reports).map_err(|e| e.to_string())?;
+        std::fs::write(json, text + "\n").map_err(|e| format!("{}: {e}", json.display()))?;
+        println!("wrote {}", json.display());
+    }
+    Ok(())
+}
+
+fn annotated_name(path: &Path) -> String {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "image".into());
+    format!("{stem}.detections.png")
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
