@@ -18,7 +18,7 @@ use std::process::ExitCode;
 
 use clap::{ArgGroup, Parser};
 use lifebuoy::draw::annotate;
-use lifebuoy::{ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, ResizeMode, cpu_device};
+use lifebuoy::{ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, ResizeMode, cpu_device, decode_image_file, ImageLimits};
 
 #[derive(Parser)]
 #[command(about = "Detect and range people in the water on images with a darknet model")]
@@ -76,7 +76,7 @@ fn run(args: Args) -> Result<(), String> {
     }
     let mut reports = Vec::new();
     for path in &args.images {
-        let image = image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
+        let image = decode_image_file(path, &ImageLimits::default()).map_err(|e| format!("cannot read image {e}"))?;
         pipeline.reset().map_err(|e| e.to_string())?;
         // Each image is its own scene: no own speed, no time since a previous frame.
         let started = std::time::Instant::now();

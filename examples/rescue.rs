@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
-use lifebuoy::{KalmanConfig, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, TemporalConfig, cpu_device};
+use lifebuoy::{KalmanConfig, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, TemporalConfig, cpu_device, decode_image_file, ImageLimits};
 
 #[derive(Clone, Copy, ValueEnum)]
 enum Filter {
@@ -126,7 +126,7 @@ fn run(args: Args) -> Result<(), String> {
         if let Some(&s) = speeds.get(&name) {
             own_speed = s;
         }
-        let image = image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
+        let image = decode_image_file(path, &ImageLimits::default()).map_err(|e| format!("cannot read image {e}"))?;
         let r = pipeline.process(&image, own_speed, dt).map_err(|e| format!("{}: {e}", path.display()))?;
         let fmt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v:.2}{unit}"));
         println!(

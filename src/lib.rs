@@ -6,12 +6,12 @@
 //! (Eq. 5-6), distance (Eq. 7-10), temporal correction (Eq. 11-12 or Kalman) and speed levels.
 //!
 //! ```no_run
-//! use lifebuoy::{PipelineConfig, RescuePipeline, cpu_device};
+//! use lifebuoy::{ImageLimits, PipelineConfig, RescuePipeline, cpu_device, decode_image_file};
 //!
 //! # fn main() -> lifebuoy::Result<()> {
 //! let mut pipeline = RescuePipeline::from_files(
 //!     "yolov4-lifebuoy.cfg", "yolov4-lifebuoy.weights", None, PipelineConfig::default(), &cpu_device())?;
-//! let frame = image::open("frame.jpg").expect("image");
+//! let frame = decode_image_file("frame.jpg", &ImageLimits::default())?; // size-capped decoding
 //! let report = pipeline.process(&frame, 2.0, 0.1)?; // own speed 2 m/s, 100 ms since the last frame
 //! if report.identified {
 //!     println!("person at {:?} deg, {:?} m: {:?}", report.bearing_deg, report.distance_filtered_m, report.command);
@@ -36,7 +36,8 @@ pub use lifebuoy_ranging as ranging;
 pub use classes::ClassNames;
 pub use error::{Error, Result};
 pub use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ResizeMode, YoloNetwork, cpu_device,
+    DarknetNetwork, DetectOptions, Detector, Device, ImageLimits, ResizeMode, YoloNetwork,
+    cpu_device, decode_image, decode_image_file,
 };
 pub use lifebuoy_postprocess::{NmsMethod, NmsMethodName};
 pub use lifebuoy_ranging::{

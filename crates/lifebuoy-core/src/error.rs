@@ -213,6 +213,36 @@ pub enum InputError {
     /// The image could not be decoded.
     #[error("cannot decode image: {0}")]
     Decode(String),
+    /// The bytes are not in an image format this build decodes.
+    #[error("not a PNG or JPEG image")]
+    UnknownFormat,
+    /// The image header announces a size beyond
+    /// [`ImageLimits`](crate::preprocess::ImageLimits)' `max_width` x `max_height`; nothing was
+    /// decoded.
+    #[error(
+        "the image is {width}x{height}, larger than the {max_width}x{max_height} limit (see lifebuoy_core::preprocess::ImageLimits)"
+    )]
+    ImageTooLarge {
+        /// Width in the header.
+        width: u32,
+        /// Height in the header.
+        height: u32,
+        /// The configured limit.
+        max_width: u32,
+        /// The configured limit.
+        max_height: u32,
+    },
+    /// Decoding would need more memory than
+    /// [`ImageLimits::max_alloc`](crate::preprocess::ImageLimits::max_alloc).
+    #[error(
+        "decoding the image needs more than the {max_alloc}-byte limit: {message} (see lifebuoy_core::preprocess::ImageLimits)"
+    )]
+    DecodeLimit {
+        /// The configured limit in bytes.
+        max_alloc: u64,
+        /// What the decoder reported.
+        message: String,
+    },
     /// A tensor of the wrong shape was given to the network.
     #[error(
         "input tensor has shape {found:?}, the network expects [batch, {channels}, {height}, {width}]"

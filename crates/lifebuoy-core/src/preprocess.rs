@@ -5,9 +5,149 @@
 //! Using another resize (half-pixel centres, as OpenCV and most libraries do) moves darknet
 //! models' confidences by up to 0.12, so the exact transcription matters.
 
-use image::DynamicImage;
+use std::io::{BufRead, BufReader, Cursor, Seek};
+use std::path::Path;
 
-use crate::error::InputError;
+use image::{DynamicImage, ImageDecoder, ImageError, ImageReader};
+
+use crate::error::{Error, InputError};
+
+/// Caps on the images [`decode_image`] accepts. The width and height are checked against the
+/// file's header before any pixel is decoded; `max_alloc` bounds the decoder's memory (the
+/// image crate's [`image::Limits::max_alloc`], which counts the decoded pixel buffer).
+///
+/// The defaults, 16384 x 16384 pixels and 512 MiB, admit any camera frame; a 16384 x 16384 RGB
+/// image needs 768 MiB and is refused by `max_alloc`, so the largest 8-bit RGB image that
+/// decodes is about 179 million pixels. [`PlanarImage::from_image`] then needs 12 more bytes per
+/// pixel (three `f32` planes, plus an RGB copy for non-RGB images): size the limits to the
+/// device's memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageLimits {
+    /// Largest accepted width in pixels (default 16384).
+    pub max_width: u32,
+    /// Largest accepted height in pixels (default 16384).
+    pub max_height: u32,
+    /// Largest memory, in bytes, the decoder may allocate, output buffer included (default
+    /// 512 MiB).
+    pub max_alloc: u64,
+}
+
+impl Default for ImageLimits {
+    fn default() -> Self {
+        Self {
+            max_width: 16384,
+            max_height: 16384,
+            max_alloc: 512 * 1024 * 1024,
+        }
+    }
+}
+
+impl ImageLimits {
+    fn to_image_limits(self) -> image::Limits {
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(self.max_width);
+        limits.max_image_height = Some(self.max_height);
+        limits.max_alloc = Some(self.max_alloc);
+        limits
+    }
+}
+
+/// Decodes a PNG or JPEG image from memory under `limits` (format guessed from the content).
+///
+/// Every bit depth and colour type the `image` crate decodes is returned as it is (grey, grey +
+/// alpha, RGB, RGBA, 8 or 16 bits, palette PNGs expanded); [`PlanarImage::from_image`] turns any
+/// of them into RGB.
+///
+/// # Errors
+/// [`InputError::UnknownFormat`] for bytes that are neither PNG nor JPEG (GIF, BMP, ... are
+/// not decoded),
+/// [`InputError::EmptyImage`] for a header announcing zero width or height,
+/// [`InputError::ImageTooLarge`] beyond `max_width` x `max_height` (checked before decoding),
+/// [`InputError::DecodeLimit`] when decoding would exceed `max_alloc`, and
+/// [`InputError::Decode`] for a corrupt or truncated file.
+pub fn decode_image(bytes: &[u8], limits: &ImageLimits) -> Result<DynamicImage, InputError> {
+    decode_image_from(Cursor::new(bytes), limits)
+}
+
+/// [`decode_image`] on a file, read through a buffer (never more than the decoder asks for).
+///
+/// # Errors
+/// [`Error::Io`] when the file cannot be opened or read, [`Error::Input`] (naming the file)
+/// with the errors of [`decode_image`].
+pub fn decode_image_file(
+    path: impl AsRef<Path>,
+    limits: &ImageLimits,
+) -> Result<DynamicImage, Error> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|source| Error::Io {
+        path: path.into(),
+        source,
+    })?;
+    decode_image_from(BufReader::new(file), limits).map_err(|source| Error::Input {
+        path: Some(path.into()),
+        source,
+    })
+}
+
+/// [`decode_image`] from any seekable buffered reader.
+///
+/// # Errors
+/// As [`decode_image`]; an I/O error while reading is [`InputError::Decode`].
+pub fn decode_image_from<R: BufRead + Seek>(
+    reader: R,
+    limits: &ImageLimits,
+) -> Result<DynamicImage, InputError> {
+    let mut reader = ImageReader::new(reader)
+        .with_guessed_format()
+        .map_err(|e| InputError::Decode(e.to_string()))?;
+    // Only the decoders this build has (the `image` crate guesses more formats than that).
+    if !matches!(
+        reader.format(),
+        Some(image::ImageFormat::Png | image::ImageFormat::Jpeg)
+    ) {
+        return Err(InputError::UnknownFormat);
+    }
+    // Width and height are checked here, from the header, to report them; the image crate gets
+    // only the memory limit (its own size check would fail without saying the size).
+    let mut decoder_limits = limits.to_image_limits();
+    decoder_limits.max_image_width = None;
+    decoder_limits.max_image_height = None;
+    reader.limits(decoder_limits);
+    let decoder = reader
+        .into_decoder()
+        .map_err(|e| decode_error(e, limits))?;
+    let (width, height) = decoder.dimensions();
+    if width == 0 || height == 0 {
+        return Err(InputError::EmptyImage { width, height });
+    }
+    if width > limits.max_width || height > limits.max_height {
+        return Err(InputError::ImageTooLarge {
+            width,
+            height,
+            max_width: limits.max_width,
+            max_height: limits.max_height,
+        });
+    }
+    let needed = decoder.total_bytes();
+    if needed > limits.max_alloc {
+        return Err(InputError::DecodeLimit {
+            max_alloc: limits.max_alloc,
+            message: format!("the {width}x{height} pixels take {needed} bytes"),
+        });
+    }
+    DynamicImage::from_decoder(decoder).map_err(|e| decode_error(e, limits))
+}
+
+fn decode_error(error: ImageError, limits: &ImageLimits) -> InputError {
+    match error {
+        ImageError::Limits(e) => InputError::DecodeLimit {
+            max_alloc: limits.max_alloc,
+            message: e.to_string(),
+        },
+        ImageError::Unsupported(e) => InputError::Decode(format!("unsupported: {e}")),
+        other => InputError::Decode(other.to_string()),
+    }
+}
 
 /// How an image is fitted to the network input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -317,6 +457,38 @@ mod tests {
                 width: 0,
                 height: 0
             })
+        );
+    }
+
+    #[test]
+    fn decode_image_reads_png_and_jpeg_and_names_other_bytes() {
+        let image = DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(3, 2, image::Luma([0x3333u16])));
+        for format in [image::ImageFormat::Png, image::ImageFormat::Jpeg] {
+            let mut bytes = Vec::new();
+            let encoded = match format {
+                image::ImageFormat::Jpeg => DynamicImage::ImageLuma8(image.to_luma8()),
+                _ => image.clone(),
+            };
+            encoded.write_to(&mut Cursor::new(&mut bytes), format).unwrap();
+            let decoded = decode_image(&bytes, &ImageLimits::default()).unwrap();
+            assert_eq!((decoded.width(), decoded.height()), (3, 2));
+            let limits = ImageLimits {
+                max_height: 1,
+                ..ImageLimits::default()
+            };
+            assert_eq!(
+                decode_image(&bytes, &limits),
+                Err(InputError::ImageTooLarge {
+                    width: 3,
+                    height: 2,
+                    max_width: 16384,
+                    max_height: 1
+                })
+            );
+        }
+        assert_eq!(
+            decode_image(b"BM not a png", &ImageLimits::default()),
+            Err(InputError::UnknownFormat)
         );
     }
 
