@@ -238,7 +238,9 @@ impl PlanarImage {
                         self.at(iw - 1, r, k)
                     } else {
                         let sx = col as f32 * w_scale;
-                        let ix = sx as usize;
+                        // `min` never binds for sane sizes (sx < iw - 1); it keeps `ix + 1` in
+                        // the image whatever rounding does.
+                        let ix = (sx as usize).min(iw - 2);
                         let dx = sx - ix as f32;
                         (1.0 - dx) * self.at(ix, r, k) + dx * self.at(ix + 1, r, k)
                     };
@@ -250,15 +252,21 @@ impl PlanarImage {
         let mut out = vec![0f32; w * h * c];
         for k in 0..c {
             for r in 0..h {
-                let sy = r as f32 * h_scale;
-                let iy = sy as usize;
-                let dy = sy - iy as f32;
+                // A 1-row output takes the last row, as a 1-column output takes the last column
+                // (darknet computes 0 * inf = NaN here and returns a NaN image).
+                let (iy, dy) = if h == 1 {
+                    (ih - 1, 0.0)
+                } else {
+                    let sy = r as f32 * h_scale;
+                    let iy = (sy as usize).min(ih - 1);
+                    (iy, sy - iy as f32)
+                };
                 let row = &mut out[k * w * h + r * w..k * w * h + (r + 1) * w];
                 let src = &part[k * w * ih + iy * w..k * w * ih + (iy + 1) * w];
                 for (o, s) in row.iter_mut().zip(src) {
                     *o = (1.0 - dy) * s;
                 }
-                if r == h - 1 || ih == 1 {
+                if r == h - 1 || ih == 1 || iy + 1 >= ih {
                     continue;
                 }
                 let next = &part[k * w * ih + (iy + 1) * w..k * w * ih + (iy + 2) * w];
@@ -281,7 +289,7 @@ impl PlanarImage {
         let (new_w, new_h) = letterbox_size(self.width, self.height, w, h);
         let resized = self.resize(new_w, new_h);
         let mut boxed = Self::filled(w, h, self.channels, 0.5);
-        let (dx, dy) = ((w - new_w) / 2, (h - new_h) / 2);
+        let (dx, dy) = ((w - new_w) / 2, (h - new_h) / 2); // letterbox_size fits inside
         for k in 0..self.channels {
             for y in 0..new_h {
                 let src = &resized.data
@@ -295,16 +303,22 @@ impl PlanarImage {
 }
 
 /// The size darknet's letterbox resizes to (`letterbox_image`, `correct_yolo_boxes`).
+///
+/// Always within `net_w x net_h` (darknet's `max(1)` is bounded by the network side, which only
+/// matters for a zero-sized network), and `(net_w, net_h)` for a zero-sized image.
 pub fn letterbox_size(
     image_w: usize,
     image_h: usize,
     net_w: usize,
     net_h: usize,
 ) -> (usize, usize) {
+    if image_w == 0 || image_h == 0 {
+        return (net_w, net_h);
+    }
     if (net_w as f32 / image_w as f32) < (net_h as f32 / image_h as f32) {
-        (net_w, ((image_h * net_w) / image_w).max(1))
+        (net_w, ((image_h * net_w) / image_w).max(1).min(net_h))
     } else {
-        (((image_w * net_h) / image_h).max(1), net_h)
+        (((image_w * net_h) / image_h).max(1).min(net_w), net_h)
     }
 }
 
@@ -446,6 +460,31 @@ mod tests {
         });
         assert!((b.x - 0.5).abs() < 1e-6 && (b.y - 0.5).abs() < 1e-6);
         assert!((b.w - 1.0).abs() < 1e-6 && (b.h - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn one_row_outputs_and_zero_sized_networks_are_finite() {
+        // darknet's formula computes 0 * inf = NaN for a 1-row output (0 / 0 for a 1-row
+        // source): the row is the source's last row, as a 1-column output is its last column.
+        let row = PlanarImage {
+            width: 5,
+            height: 1,
+            channels: 1,
+            data: vec![0.0, 0.25, 0.5, 0.75, 1.0],
+        };
+        assert_eq!(row.resize(3, 1).data, vec![0.0, 0.5, 1.0]);
+        let img = ramp(7, 5);
+        let r = img.resize(4, 1);
+        assert_eq!(r.at(0, 0, 1), img.at(0, 4, 1));
+        assert_eq!(r.at(3, 0, 2), img.at(6, 4, 2));
+        assert!(r.data.iter().all(|v| v.is_finite()));
+        // A 1000 x 1 frame letterboxed into 416 x 416 is resized to 416 x 1.
+        assert_eq!(letterbox_size(1000, 1, 416, 416), (416, 1));
+        let boxed = ramp(1000, 1).letterbox(416, 416);
+        assert!(boxed.data.iter().all(|v| v.is_finite()));
+        // A zero-sized network: darknet's max(1) made the content wider than the canvas.
+        assert_eq!(letterbox_size(5, 5, 0, 0), (0, 0));
+        assert!(img.letterbox(0, 0).data.is_empty());
     }
 
     #[test]
