@@ -412,13 +412,24 @@ fn read_up_to<R: Read>(reader: &mut R, buf: &mut [u8]) -> usize {
     filled
 }
 
+/// Bytes read per step by [`read_f32s`].
+const READ_CHUNK: usize = 1 << 20;
+
+/// Reads `count` little-endian floats. Memory grows with the bytes the stream really delivers
+/// (one [`READ_CHUNK`] at a time), not with `count`: a stream that ends early, whatever length
+/// its caller claimed, costs at most what it held plus one chunk.
 fn read_f32s<R: Read>(reader: &mut R, count: usize) -> std::io::Result<Vec<f32>> {
-    let mut bytes = vec![0u8; count * 4];
-    reader.read_exact(&mut bytes)?;
-    Ok(bytes
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect())
+    let mut out = Vec::with_capacity(count.min(READ_CHUNK / 4));
+    let mut buf = Vec::new();
+    let mut left = count;
+    while left > 0 {
+        let n = left.min(READ_CHUNK / 4);
+        buf.resize(4 * n, 0u8);
+        reader.read_exact(&mut buf)?;
+        out.extend(buf.as_chunks::<4>().0.iter().map(|c| f32::from_le_bytes(*c)));
+        left -= n;
+    }
+    Ok(out)
 }
 
 /// Serialises parameters in darknet order (used to write test fixtures and random models).
