@@ -39,13 +39,13 @@ impl CfgSection {
         self.options.iter().find(|o| o.key == key)
     }
 
-    /// Keys that appear more than once (only the first occurrence is used).
+    /// The repeated occurrences of keys that appear more than once (only the first occurrence
+    /// is used), in file order. Linear in the number of options.
     pub fn duplicate_keys(&self) -> Vec<&CfgOption> {
+        let mut seen = std::collections::HashSet::with_capacity(self.options.len());
         self.options
             .iter()
-            .enumerate()
-            .filter(|(i, o)| self.options[..*i].iter().any(|p| p.key == o.key))
-            .map(|(_, o)| o)
+            .filter(|o| !seen.insert(o.key.as_str()))
             .collect()
     }
 }

@@ -122,9 +122,10 @@ pub struct Shape {
 }
 
 impl Shape {
-    /// Number of floats.
+    /// Number of floats (saturating at `usize::MAX`, so a shape built from a hostile cfg can be
+    /// compared with a limit without overflowing).
     pub fn len(&self) -> usize {
-        self.c * self.h * self.w
+        self.c.saturating_mul(self.h).saturating_mul(self.w)
     }
 
     /// Whether the shape holds no element.
@@ -176,15 +177,20 @@ pub struct ConvSpec {
 }
 
 impl ConvSpec {
-    /// Floats in the kernel: `filters * (in_channels / groups) * size * size`.
+    /// Floats in the kernel: `filters * (in_channels / groups) * size * size` (saturating).
     pub fn kernel_len(&self, in_channels: usize) -> usize {
-        self.filters * (in_channels / self.groups) * self.size * self.size
+        self.filters
+            .saturating_mul(in_channels / self.groups.max(1))
+            .saturating_mul(self.size)
+            .saturating_mul(self.size)
     }
 
-    /// Floats this layer reads from a weights file.
+    /// Floats this layer reads from a weights file (saturating).
     pub fn parameter_count(&self, in_channels: usize) -> usize {
         let per_filter = if self.batch_normalize { 4 } else { 1 };
-        self.filters * per_filter + self.kernel_len(in_channels)
+        self.filters
+            .saturating_mul(per_filter)
+            .saturating_add(self.kernel_len(in_channels))
     }
 }
 
@@ -447,11 +453,11 @@ impl NetworkSpec {
                     limits.max_channels as u64,
                 ));
             }
-            parameters += layer.parameter_count() as u64;
+            parameters = parameters.saturating_add(layer.parameter_count() as u64);
             if parameters > limits.max_parameters {
                 return Err(limit("parameters", parameters, limits.max_parameters));
             }
-            activations += layer.output.len() as u64;
+            activations = activations.saturating_add(layer.output.len() as u64);
             if activations > limits.max_activation_floats {
                 return Err(limit(
                     "activation floats",
@@ -486,7 +492,9 @@ impl NetworkSpec {
 
     /// Total floats in the weights file after the header.
     pub fn parameter_count(&self) -> u64 {
-        self.layers.iter().map(|l| l.parameter_count() as u64).sum()
+        self.layers
+            .iter()
+            .fold(0u64, |sum, l| sum.saturating_add(l.parameter_count() as u64))
     }
 
     /// Total BFLOPs, as darknet's "Total BFLOPS".

@@ -155,19 +155,19 @@ impl ConvWeights {
             };
         };
         let filters = self.biases.len();
-        let per_filter = if filters == 0 {
-            0
-        } else {
-            self.kernel.len() / filters
-        };
+        let per_filter = (self.kernel.len() / filters.max(1)).max(1);
         let mut kernel = self.kernel;
         let mut bias = self.biases;
-        for f in 0..filters {
-            let denom = (f64::from(variances[f]) + BATCH_NORM_EPSILON).sqrt();
-            bias[f] =
-                (f64::from(bias[f]) - f64::from(scales[f]) * f64::from(means[f]) / denom) as f32;
-            let factor = f64::from(scales[f]) / denom;
-            for w in &mut kernel[f * per_filter..(f + 1) * per_filter] {
+        // Filter by filter; arrays shorter than `filters` (only possible for a hand-built
+        // `ConvWeights`) leave the rest unfolded instead of panicking.
+        let per_channel = bias.iter_mut().zip(&scales).zip(&means).zip(&variances);
+        for ((((b, &scale), &mean), &variance), filter) in
+            per_channel.zip(kernel.chunks_mut(per_filter))
+        {
+            let denom = (f64::from(variance) + BATCH_NORM_EPSILON).sqrt();
+            *b = (f64::from(*b) - f64::from(scale) * f64::from(mean) / denom) as f32;
+            let factor = f64::from(scale) / denom;
+            for w in filter {
                 *w = (f64::from(*w) * factor) as f32;
             }
         }
@@ -177,7 +177,7 @@ impl ConvWeights {
 
 /// Expected byte length of a weights file with this header length for `spec`.
 pub fn expected_len(spec: &NetworkSpec, header_len: usize) -> u64 {
-    header_len as u64 + 4 * spec.parameter_count()
+    (header_len as u64).saturating_add(spec.parameter_count().saturating_mul(4))
 }
 
 /// Reads a weights stream of known total length conv layer by conv layer, in the order of a
@@ -206,15 +206,9 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
                 needed: 16,
             });
         }
-        let ints = |i: usize| {
-            i32::from_le_bytes([
-                head[4 * i],
-                head[4 * i + 1],
-                head[4 * i + 2],
-                head[4 * i + 3],
-            ])
-        };
-        let wide = WeightsHeader::wide_seen(ints(0), ints(1));
+        let major = i32::from_le_bytes([head[0], head[1], head[2], head[3]]);
+        let minor = i32::from_le_bytes([head[4], head[5], head[6], head[7]]);
+        let wide = WeightsHeader::wide_seen(major, minor);
         if wide {
             let got = read_up_to(&mut reader, &mut head[16..20]);
             if got < 4 {
@@ -239,8 +233,8 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
             // Name the layer where the data runs out, before reading any of it.
             let mut offset = header.len() as u64;
             for layer in &spec.layers {
-                let needed = 4 * layer.parameter_count() as u64;
-                if needed > 0 && offset + needed > file_len {
+                let needed = (layer.parameter_count() as u64).saturating_mul(4);
+                if needed > 0 && offset.saturating_add(needed) > file_len {
                     return Err(WeightsError::Truncated {
                         layer: layer.index,
                         kind: layer.kind.short_name().into(),
@@ -252,7 +246,7 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
                         expected_len: expected,
                     });
                 }
-                offset += needed;
+                offset = offset.saturating_add(needed);
             }
         }
         Ok(Self {
@@ -278,20 +272,22 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
         expected: Option<(&ConvSpec, usize)>,
     ) -> Result<(usize, ConvWeights), WeightsError> {
         let layers = &self.spec.layers;
-        while self.next_layer < layers.len()
-            && !matches!(layers[self.next_layer].kind, LayerKind::Conv(_))
-        {
-            self.next_layer += 1;
-        }
-        let Some(layer) = layers.get(self.next_layer) else {
+        let next = layers
+            .iter()
+            .enumerate()
+            .skip(self.next_layer)
+            .find_map(|(i, layer)| match &layer.kind {
+                LayerKind::Conv(conv) => Some((i, layer, conv)),
+                _ => None,
+            });
+        let Some((position, layer, conv)) = next else {
+            self.next_layer = layers.len();
             return Err(WeightsError::Mismatch {
                 layer: self.next_layer,
                 message: "the network asks for more conv layers than the cfg has".into(),
             });
         };
-        let LayerKind::Conv(conv) = &layer.kind else {
-            unreachable!()
-        };
+        self.next_layer = position;
         if let Some((want, in_c)) = expected {
             if want != conv || in_c != layer.input.c {
                 return Err(WeightsError::Mismatch {
@@ -304,7 +300,7 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
             }
         }
         self.next_layer += 1;
-        let needed = 4 * layer.parameter_count() as u64;
+        let needed = (layer.parameter_count() as u64).saturating_mul(4);
         let available = self.file_len.saturating_sub(self.offset);
         let truncated = WeightsError::Truncated {
             layer: layer.index,
@@ -353,7 +349,7 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
             None
         };
         let kernel = read(conv.kernel_len(layer.input.c), "weights")?;
-        self.offset += needed;
+        self.offset = self.offset.saturating_add(needed);
         Ok((
             layer.input.c,
             ConvWeights {
@@ -366,16 +362,18 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
     }
 
     /// Checks that every conv layer of the cfg was read.
-    pub fn finish(mut self) -> Result<WeightsHeader, WeightsError> {
-        let layers = &self.spec.layers;
-        while self.next_layer < layers.len() {
-            if matches!(layers[self.next_layer].kind, LayerKind::Conv(_)) {
-                return Err(WeightsError::Mismatch {
-                    layer: self.next_layer,
-                    message: "the network did not use every conv layer of the cfg".into(),
-                });
-            }
-            self.next_layer += 1;
+    pub fn finish(self) -> Result<WeightsHeader, WeightsError> {
+        let unused = self
+            .spec
+            .layers
+            .iter()
+            .skip(self.next_layer)
+            .find(|layer| matches!(layer.kind, LayerKind::Conv(_)));
+        if let Some(layer) = unused {
+            return Err(WeightsError::Mismatch {
+                layer: layer.index,
+                message: "the network did not use every conv layer of the cfg".into(),
+            });
         }
         Ok(self.header)
     }
