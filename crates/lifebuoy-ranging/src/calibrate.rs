@@ -71,7 +71,9 @@ pub struct CalibrationFit {
 /// not finite and positive; [`RangingError::DegenerateCalibration`] with fewer than two
 /// distinct W / w values (the slope is undetermined); [`RangingError::InvalidCalibration`]
 /// when the fitted slope is not positive (the data contradict Eq. 9: bigger boxes farther);
-/// [`RangingError::InvalidResolution`] for a zero reference side.
+/// [`RangingError::InvalidResolution`] for a zero reference side;
+/// [`RangingError::CalibrationOutOfRange`] naming the first sample whose Eq. 9 residual
+/// overflows `f64` (values near `f64::MAX`). A returned fit is finite throughout.
 pub fn fit_calibration(
     samples: &[CalibrationSample],
     reference_width_px: u32,
@@ -103,12 +105,11 @@ pub fn fit_calibration(
         .sum::<f64>()
         / n;
     let mean_y = samples.iter().map(|s| s.distance_m).sum::<f64>() / n;
-    let (mut s_xx, mut s_xy, mut s_yy) = (0.0, 0.0, 0.0);
+    let (mut s_xx, mut s_xy) = (0.0, 0.0);
     for s in samples {
         let (dx, dy) = (s.size_ratio() - mean_x, s.distance_m - mean_y);
         s_xx += dx * dx;
         s_xy += dx * dy;
-        s_yy += dy * dy;
     }
     if s_xx <= 0.0 {
         return Err(degenerate);
@@ -122,31 +123,60 @@ pub fn fit_calibration(
         reference_height_px,
     };
     calibration.validate()?;
-    let ss_res = sum_squared_residuals(&calibration, samples);
+    let residual = |s: &CalibrationSample| {
+        s.distance_m - calibration.eq9_distance_m(s.real_size_cm, s.box_diagonal_px)
+    };
+    if let Some(index) = samples.iter().position(|s| !residual(s).is_finite()) {
+        return Err(RangingError::CalibrationOutOfRange { index });
+    }
+    // Sums of squares with scaling, so that distances near f64::MAX neither overflow the
+    // RMSE nor make R² inf / inf = NaN.
+    let res = ScaledSquares::of(samples.iter().map(residual));
+    let tot = ScaledSquares::of(samples.iter().map(|s| s.distance_m - mean_y));
+    let r_squared = (tot.sum > 0.0).then(|| {
+        let ratio = res.scale / tot.scale * libm::sqrt(res.sum / tot.sum);
+        1.0 - ratio * ratio
+    });
     Ok(CalibrationFit {
         calibration,
-        rmse_m: libm::sqrt(ss_res / n),
-        r_squared: (s_yy > 0.0).then(|| 1.0 - ss_res / s_yy),
+        rmse_m: res.rms(samples.len()),
+        r_squared,
         samples: samples.len(),
     })
 }
 
-fn sum_squared_residuals(calibration: &Calibration, samples: &[CalibrationSample]) -> f64 {
-    samples
-        .iter()
-        .map(|s| {
-            let residual =
-                s.distance_m - calibration.eq9_distance_m(s.real_size_cm, s.box_diagonal_px);
-            residual * residual
-        })
-        .sum()
+/// `Σ v²` as `scale² × sum` with `scale = max |v|`, so every term is at most 1: finite for any
+/// finite values (the plain sum overflows once a value exceeds ~1e154).
+struct ScaledSquares {
+    scale: f64,
+    sum: f64,
+}
+
+impl ScaledSquares {
+    fn of(values: impl Iterator<Item = f64> + Clone) -> Self {
+        let scale = values.clone().fold(0.0, |m: f64, v| m.max(libm::fabs(v)));
+        if !(scale > 0.0) {
+            return Self { scale: 1.0, sum: 0.0 };
+        }
+        let sum = values.map(|v| (v / scale) * (v / scale)).sum();
+        Self { scale, sum }
+    }
+
+    /// `sqrt(Σ v² / n)`.
+    fn rms(&self, n: usize) -> f64 {
+        self.scale * libm::sqrt(self.sum / n as f64)
+    }
 }
 
 /// Root-mean-square error of `calibration`'s Eq. 9 on `samples` (e.g. a held-out test set
-/// taken at the calibration resolution), m; `None` for no samples.
+/// taken at the calibration resolution), m; `None` for no samples. Infinite if a sample's
+/// residual overflows.
 pub fn rmse_m(calibration: &Calibration, samples: &[CalibrationSample]) -> Option<f64> {
     (!samples.is_empty()).then(|| {
-        libm::sqrt(sum_squared_residuals(calibration, samples) / samples.len() as f64)
+        ScaledSquares::of(samples.iter().map(|s| {
+            s.distance_m - calibration.eq9_distance_m(s.real_size_cm, s.box_diagonal_px)
+        }))
+        .rms(samples.len())
     })
 }
 

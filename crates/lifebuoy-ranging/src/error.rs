@@ -176,6 +176,14 @@ pub enum RangingError {
         /// How many samples the set had.
         samples: usize,
     },
+    /// A sample so extreme (values near `f64::MAX`) that its Eq. 9 residual overflows.
+    #[error(
+        "calibration sample {index}: its Eq. 9 residual overflows (distance or W/w near the f64 range)"
+    )]
+    CalibrationOutOfRange {
+        /// Its index in the sample slice.
+        index: usize,
+    },
     /// A calibration CSV line is malformed.
     #[error("calibration CSV line {line}: {issue}")]
     Csv {
