@@ -1,0 +1,259 @@
+//! What each fuzz target does with one input, shared by the fuzz targets (`fuzz/fuzz_targets/`,
+//! which include this file) and the replay tests (`tests/hostile_inputs.rs`), so a committed
+//! input is checked in CI exactly as the fuzzer ran it.
+//!
+//! Every function takes arbitrary bytes and either returns normally (the library answered with
+//! a value or a typed error) or panics: a panic is a bug, in the library or in an invariant
+//! asserted here (an output shape that disagrees with the spec, a NaN pixel, ...).
+
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+
+use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
+use lifebuoy_core::darknet::{LayerKind, Limits, NetworkSpec, ParseOptions};
+use lifebuoy_core::npy::read_npy;
+use lifebuoy_core::preprocess::{ImageLimits, PlanarImage, decode_image, fit_to_network};
+
+/// The fixed cfg of the `weights` target: every weight-carrying variant (BN and plain conv, a
+/// depthwise conv) in 266 floats, so that inputs of the exact length (1084 bytes) are common.
+pub const WEIGHTS_CFG: &str = "\
+[net]
+width=16
+height=16
+channels=3
+
+[convolutional]
+batch_normalize=1
+filters=4
+size=3
+stride=1
+pad=1
+activation=leaky
+
+[convolutional]
+batch_normalize=1
+filters=4
+size=3
+groups=4
+pad=1
+activation=linear
+
+[shortcut]
+from=-2
+
+[maxpool]
+size=2
+stride=2
+
+[convolutional]
+filters=18
+size=1
+activation=linear
+
+[yolo]
+mask=0,1,2
+anchors=2,3, 4,5, 6,7
+classes=1
+num=3
+";
+
+/// Bytes of a weights file for [`WEIGHTS_CFG`]: a 20-byte header and 266 floats.
+pub const WEIGHTS_LEN: usize = 20 + 4 * 266;
+
+/// Networks small enough to run a forward pass on in a fuzz iteration.
+const FORWARD_MAX_PARAMETERS: u64 = 20_000;
+const FORWARD_MAX_ACTIVATIONS: u64 = 100_000;
+const FORWARD_MAX_BFLOPS: f64 = 0.002;
+
+/// Limits for the fuzz targets that build networks: as the defaults, but at most 2^20
+/// parameters and activation floats, so a valid cfg never needs more than a few MiB.
+pub fn fuzz_parse_options() -> ParseOptions {
+    ParseOptions {
+        input_size: None,
+        limits: Limits {
+            max_parameters: 1 << 20,
+            max_activation_floats: 1 << 22,
+            ..Limits::default()
+        },
+    }
+}
+
+fn check_spec(spec: &NetworkSpec, limits: &Limits) {
+    assert!(!spec.layers.is_empty());
+    assert!(spec.layers.len() <= limits.max_layers);
+    assert!(spec.parameter_count() <= limits.max_parameters);
+    let activations: u64 = spec.layers.iter().map(|l| l.output.len() as u64).sum();
+    assert!(activations <= limits.max_activation_floats);
+    for (i, layer) in spec.layers.iter().enumerate() {
+        assert_eq!(layer.index, i);
+        assert!(!layer.output.is_empty());
+        assert!(layer.output.c <= limits.max_channels);
+    }
+    assert!(spec.bflops().is_finite());
+    let _ = spec.summary();
+}
+
+/// Target `cfg`: the cfg parser with default options.
+pub fn cfg(data: &[u8]) {
+    let options = ParseOptions::default();
+    match NetworkSpec::from_cfg_with(data, &options) {
+        Ok(spec) => check_spec(&spec, &options.limits),
+        Err(e) => {
+            let _ = e.to_string();
+        }
+    }
+}
+
+/// Runs `net` on a zero input when it is small, and checks the heads against the spec.
+fn forward_if_small(net: &DarknetNetwork) {
+    let spec = net.spec();
+    let activations: u64 = spec.layers.iter().map(|l| l.output.len() as u64).sum();
+    if spec.parameter_count() > FORWARD_MAX_PARAMETERS
+        || activations > FORWARD_MAX_ACTIVATIONS
+        || spec.bflops() > FORWARD_MAX_BFLOPS
+    {
+        return;
+    }
+    let n = &spec.net;
+    let device = lifebuoy_core::cpu_device();
+    let input = Tensor::<4>::from_data(
+        TensorData::new(
+            vec![0.25f32; n.channels * n.height * n.width],
+            [1, n.channels, n.height, n.width],
+        ),
+        &device,
+    );
+    let heads = net.forward(input).expect("the input has the cfg's shape");
+    let yolo: Vec<_> = spec
+        .layers
+        .iter()
+        .filter(|l| matches!(l.kind, LayerKind::Yolo(_)))
+        .collect();
+    assert_eq!(heads.len(), yolo.len());
+    for (head, layer) in heads.iter().zip(yolo) {
+        let s = layer.input;
+        assert_eq!(head.dims(), [1, s.c, s.h, s.w], "head of layer {}", layer.index);
+    }
+}
+
+/// Target `cfg_forward`: a cfg that parses (under [`fuzz_parse_options`]) is built with random
+/// weights and, when small, run: the forward pass must accept every network the parser
+/// accepts and produce the heads' shapes the spec infers.
+pub fn cfg_forward(data: &[u8]) {
+    let options = fuzz_parse_options();
+    let Ok(spec) = NetworkSpec::from_cfg_with(data, &options) else {
+        return;
+    };
+    check_spec(&spec, &options.limits);
+    let activations: u64 = spec.layers.iter().map(|l| l.output.len() as u64).sum();
+    if spec.parameter_count() > FORWARD_MAX_PARAMETERS || activations > FORWARD_MAX_ACTIVATIONS {
+        return;
+    }
+    let net = DarknetNetwork::init_random(spec, &lifebuoy_core::cpu_device());
+    forward_if_small(&net);
+}
+
+/// Target `weights`: the weights loader on [`WEIGHTS_CFG`].
+pub fn weights(data: &[u8]) {
+    let spec = NetworkSpec::from_cfg(WEIGHTS_CFG).expect("the fixed cfg parses");
+    let device = lifebuoy_core::cpu_device();
+    match DarknetNetwork::load(spec, data, data.len() as u64, &device) {
+        Ok((net, _header)) => {
+            assert!(data.len() == WEIGHTS_LEN || data.len() == WEIGHTS_LEN - 4);
+            assert_eq!(net.convs.len(), 3);
+        }
+        Err(e) => {
+            let _ = e.to_string();
+        }
+    }
+}
+
+/// Target `cfg_weights`: `[flags: u8][cfg length: u16 LE][cfg][weights]`, the cfg parsed
+/// with the default limits. Flag bit 0 claims the length the cfg implies instead of the real
+/// one (a stream that ends early: the loader must fail with a typed error, allocating no more
+/// than the bytes it really receives, which the fuzzer's `-rss_limit_mb` checks). A network
+/// that loads is run when small.
+pub fn cfg_weights(data: &[u8]) {
+    let Some((&flags, rest)) = data.split_first() else {
+        return;
+    };
+    let Some((len, rest)) = rest.split_first_chunk::<2>() else {
+        return;
+    };
+    let cfg_len = usize::from(u16::from_le_bytes(*len)).min(rest.len());
+    let (cfg, weights) = rest.split_at(cfg_len);
+    // Default limits: a cfg may imply gigabytes of weights; the loader must still allocate
+    // no more than the bytes it is given.
+    let Ok(spec) = NetworkSpec::from_cfg_with(cfg, &ParseOptions::default()) else {
+        return;
+    };
+    let claimed = if flags & 1 == 1 {
+        lifebuoy_core::darknet::weights::expected_len(&spec, 20)
+    } else {
+        weights.len() as u64
+    };
+    let device = lifebuoy_core::cpu_device();
+    match DarknetNetwork::load(spec, weights, claimed, &device) {
+        Ok((net, _)) => forward_if_small(&net),
+        Err(e) => {
+            let _ = e.to_string();
+        }
+    }
+}
+
+/// The image limits of the `image` target: small enough that a decoded image and its planes
+/// stay far below the fuzzer's memory limit.
+pub const FUZZ_IMAGE_LIMITS: ImageLimits = ImageLimits {
+    max_width: 4096,
+    max_height: 4096,
+    max_alloc: 64 << 20,
+};
+
+/// Target `image`: `[net width byte][net height byte][flags][image bytes]`: decode under
+/// [`FUZZ_IMAGE_LIMITS`], convert to planes and fit to a 1-64 x 1-64 network (letterbox if
+/// flag bit 0): every value must be finite and in [0, 1].
+pub fn image(data: &[u8]) {
+    let Some((head, bytes)) = data.split_first_chunk::<3>() else {
+        return;
+    };
+    let net_w = 1 + usize::from(head[0] & 63);
+    let net_h = 1 + usize::from(head[1] & 63);
+    let letterbox = head[2] & 1 == 1;
+    let Ok(image) = decode_image(bytes, &FUZZ_IMAGE_LIMITS) else {
+        return;
+    };
+    let planar = PlanarImage::from_image(&image).expect("decode_image returns non-empty images");
+    assert_eq!(
+        (planar.width, planar.height),
+        (image.width() as usize, image.height() as usize)
+    );
+    check_planes(&planar);
+    let (fitted, mapping) = fit_to_network(&planar, net_w, net_h, letterbox);
+    assert_eq!((fitted.width, fitted.height, fitted.channels), (net_w, net_h, 3));
+    check_planes(&fitted);
+    assert_eq!(mapping.image_width, planar.width);
+}
+
+/// Every value of a planar image is in [0, 1] (so finite) and the buffer has its size.
+pub fn check_planes(p: &PlanarImage) {
+    assert_eq!(p.data.len(), p.channels * p.width * p.height);
+    if let Some((i, v)) = p
+        .data
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !(0.0..=1.0).contains(*v))
+    {
+        panic!(
+            "value {v} at flat index {i} of a {}x{}x{} image",
+            p.width, p.height, p.channels
+        );
+    }
+}
+
+/// Target `npy`: the `.npy` reader.
+pub fn npy(data: &[u8]) {
+    if let Ok(a) = read_npy(data) {
+        let count = a.shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        assert_eq!(count, Some(a.data.len()));
+        assert!(a.data.len() * 4 <= data.len());
+    }
+}
