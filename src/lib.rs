@@ -23,6 +23,9 @@
 //! The three crates are re-exported as [`core`] (network, Darknet files), [`postprocess`] (NMS)
 //! and [`ranging`]; the items a pipeline user needs are re-exported at the root.
 
+// Library code returns typed errors instead of panicking; tests may unwrap.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod classes;
 pub mod draw;
 pub mod error;

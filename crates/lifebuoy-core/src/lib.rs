@@ -4,6 +4,9 @@
 //! semantics (preprocessing, forward pass, `[yolo]` decoding), or build the lifebuoy paper's
 //! improved 4-head YOLOv4 as typed Burn modules.
 
+// Library code returns typed errors instead of panicking; tests may unwrap.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod darknet;
 pub mod decode;
 pub mod detector;

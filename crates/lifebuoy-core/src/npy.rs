@@ -1,6 +1,8 @@
 //! Minimal `.npy` (NumPy array file, format 1.0/2.0/3.0) reading and writing for little-endian
 //! `float32` C-order arrays — the exchange format of the `dump_heads` example and the test
 //! fixtures.
+// Parses input-derived data: no indexing that could panic (see HOSTILE_INPUTS.md).
+#![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 
 use std::fmt::Write as _;
 
@@ -24,24 +26,31 @@ pub struct NpyArray {
 /// Parses `.npy` bytes holding a little-endian float32 C-order array.
 pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
     let bad = |m: &str| NpyError::Format(m.to_string());
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+    if bytes.len() < 10 || bytes.get(..6) != Some(b"\x93NUMPY".as_slice()) {
         return Err(bad("missing the \\x93NUMPY magic"));
     }
-    let (header_len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        v => return Err(NpyError::Format(format!("version {v}"))),
+    let (header_len, start): (usize, usize) = match (bytes.get(6).copied(), bytes.get(8..12)) {
+        (Some(1), _) => match bytes.get(8..10) {
+            Some(&[a, b]) => (usize::from(u16::from_le_bytes([a, b])), 10),
+            _ => return Err(bad("truncated header")),
+        },
+        (Some(2 | 3), Some(&[a, b, c, d])) => (u32::from_le_bytes([a, b, c, d]) as usize, 12),
+        (Some(v @ (2 | 3)), None) => {
+            return Err(NpyError::Format(format!("version {v} with a truncated header")));
+        }
+        (v, _) => return Err(NpyError::Format(format!("version {}", v.unwrap_or(0)))),
     };
-    let header = bytes
-        .get(start..start + header_len)
+    let end = start
+        .checked_add(header_len)
         .ok_or_else(|| bad("truncated header"))?;
+    let (header, body) = match (bytes.get(start..end), bytes.get(end..)) {
+        (Some(header), Some(body)) => (header, body),
+        _ => return Err(bad("truncated header")),
+    };
     let header = std::str::from_utf8(header).map_err(|_| bad("header is not text"))?;
     let field = |key: &str| -> Option<&str> {
         let at = header.find(&format!("'{key}'"))? + key.len() + 2;
-        let rest = header[at..].trim_start().strip_prefix(':')?.trim_start();
+        let rest = header.get(at..)?.trim_start().strip_prefix(':')?.trim_start();
         Some(rest)
     };
     let descr = field("descr").ok_or_else(|| bad("no descr"))?;
@@ -69,7 +78,6 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
         .iter()
         .try_fold(1usize, |acc, &d| acc.checked_mul(d))
         .ok_or_else(|| bad("shape overflows"))?;
-    let body = &bytes[start + header_len..];
     if body.len() != count.checked_mul(4).ok_or_else(|| bad("shape overflows"))? {
         return Err(NpyError::Format(format!(
             "shape {shape:?} needs {} bytes of data, found {}",
@@ -78,8 +86,10 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
         )));
     }
     let data = body
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .as_chunks::<4>()
+        .0
+        .iter()
+        .map(|c| f32::from_le_bytes(*c))
         .collect();
     Ok(NpyArray { shape, data })
 }

@@ -74,6 +74,7 @@ pub fn decode_image(bytes: &[u8], limits: &ImageLimits) -> Result<DynamicImage, 
 /// # Errors
 /// [`Error::Io`] when the file cannot be opened or read, [`Error::Input`] (naming the file)
 /// with the errors of [`decode_image`].
+#[allow(clippy::result_large_err)] // the crate's `Error`, as `DarknetNetwork::from_files`
 pub fn decode_image_file(
     path: impl AsRef<Path>,
     limits: &ImageLimits,

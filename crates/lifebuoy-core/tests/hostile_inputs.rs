@@ -435,6 +435,7 @@ fn long_cfgs_parse_in_linear_time() {
     let text = format!("{NET}[convolutional]\nfilters=4\n{options}");
     let spec = NetworkSpec::from_cfg(&text).unwrap();
     assert_eq!(spec.unused_options.len(), 200_000);
+    println!("CASE cfg 200k unknown options in one section: parsed in {:?}", started.elapsed());
     // 200k repeats of one key: the first wins.
     let text = format!("{NET}[convolutional]\n{}", "filters=4\n".repeat(200_000));
     let spec = NetworkSpec::from_cfg(&text).unwrap();

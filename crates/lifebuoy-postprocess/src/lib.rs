@@ -86,6 +86,8 @@
 //! `std` (default) only enables `std` integration of the error type; the crate never needs
 //! `std` (`cargo build --no-default-features` proves it).
 #![no_std]
+// Library code returns typed errors instead of panicking; tests may unwrap.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 // `!(x > t)` is deliberate throughout: it sends NaN to the "no" branch.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 

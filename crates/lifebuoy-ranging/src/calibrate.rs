@@ -7,6 +7,8 @@
 //!
 //! Samples can be read from CSV text (see [`parse_calibration_csv`]); the reader needs only
 //! `alloc`, so it works on `&str` whatever the file came from.
+// Parses input-derived data: no indexing that could panic (see HOSTILE_INPUTS.md).
+#![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 
 use alloc::string::String;
 use alloc::vec::Vec;
@@ -155,7 +157,7 @@ struct ScaledSquares {
 impl ScaledSquares {
     fn of(values: impl Iterator<Item = f64> + Clone) -> Self {
         let scale = values.clone().fold(0.0, |m: f64, v| m.max(libm::fabs(v)));
-        if !(scale > 0.0) {
+        if scale == 0.0 {
             return Self { scale: 1.0, sum: 0.0 };
         }
         let sum = values.map(|v| (v / scale) * (v / scale)).sum();

@@ -1,4 +1,6 @@
 #![no_std]
+// Library code returns typed errors instead of panicking; tests may unwrap.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 #![warn(missing_docs)]
 //! Position detection of a person in the water for an autonomous rescue lifebuoy: §V of

@@ -7,6 +7,8 @@
 //! warning and goes on), and a `#` after a value starts a comment (darknet's `atoi` would stop
 //! there anyway). A key given twice in a section keeps its first value, as darknet's
 //! `option_find` does; the repeat is reported by [`CfgSection::duplicate_keys`].
+// Parses input-derived data: no indexing that could panic (see HOSTILE_INPUTS.md).
+#![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 
 use crate::error::CfgError;
 
@@ -52,17 +54,15 @@ impl CfgSection {
 
 /// Parses cfg bytes. Rejects non-UTF-8 and NUL bytes (binary garbage) with the offending line.
 pub fn parse_cfg_bytes(bytes: &[u8]) -> Result<Vec<CfgSection>, CfgError> {
+    let line_at = |offset: usize| 1 + bytes.iter().take(offset).filter(|&&b| b == b'\n').count();
     if let Some(pos) = bytes.iter().position(|&b| b == 0) {
-        let line = 1 + bytes[..pos].iter().filter(|&&b| b == b'\n').count();
-        return Err(CfgError::Binary { line });
+        return Err(CfgError::Binary { line: line_at(pos) });
     }
     match std::str::from_utf8(bytes) {
         Ok(text) => parse_cfg(text),
-        Err(e) => {
-            let valid = e.valid_up_to();
-            let line = 1 + bytes[..valid].iter().filter(|&&b| b == b'\n').count();
-            Err(CfgError::Binary { line })
-        }
+        Err(e) => Err(CfgError::Binary {
+            line: line_at(e.valid_up_to()),
+        }),
     }
 }
 
@@ -98,8 +98,8 @@ pub fn parse_cfg(text: &str) -> Result<Vec<CfgSection>, CfgError> {
             });
             continue;
         }
-        let content = match stripped.find('#') {
-            Some(pos) => &stripped[..pos],
+        let content = match stripped.split_once('#') {
+            Some((before, _)) => before,
             None => stripped.as_str(),
         };
         let Some((key, value)) = content.split_once('=') else {

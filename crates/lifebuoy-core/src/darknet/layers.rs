@@ -6,6 +6,8 @@
 //! functions. Options that only matter for training are accepted and ignored; options darknet
 //! does not know are reported in [`NetworkSpec::unused_options`] (darknet prints "Unused field");
 //! options that would change inference in a way this library does not implement are errors.
+// Parses input-derived data: no indexing that could panic (see HOSTILE_INPUTS.md).
+#![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 
 use std::fmt;
 
@@ -621,9 +623,9 @@ impl<'a> Options<'a> {
 
     fn take(&mut self, key: &str) -> Option<&'a CfgOption> {
         let mut found = None;
-        for (i, o) in self.section.options.iter().enumerate() {
+        for (o, used) in self.section.options.iter().zip(self.used.iter_mut()) {
             if o.key == key {
-                self.used[i] = true;
+                *used = true;
                 if found.is_none() {
                     found = Some(o);
                 }
@@ -908,26 +910,31 @@ fn layer_error(index: usize, section: &CfgSection, message: impl Into<String>) -
     }
 }
 
-/// Resolves a darknet layer reference: negative values count back from `index`.
+/// Resolves a darknet layer reference of layer `index` (`layers` are the layers before it):
+/// negative values count back from `index`. Returns the layer's index and output shape.
 fn resolve_ref(
     index: usize,
     value: i64,
     section: &CfgSection,
     key: &str,
-) -> Result<usize, CfgError> {
+    layers: &[Layer],
+) -> Result<(usize, Shape), CfgError> {
     let abs = if value < 0 {
         index as i64 + value
     } else {
         value
     };
-    if abs < 0 || abs >= index as i64 {
-        return Err(layer_error(
+    let earlier = usize::try_from(abs)
+        .ok()
+        .filter(|&a| a < index)
+        .and_then(|a| Some((a, layers.get(a)?.output)));
+    earlier.ok_or_else(|| {
+        layer_error(
             index,
             section,
             format!("{key}={value} refers to layer {abs}, but only layers 0..{index} precede it"),
-        ));
-    }
-    Ok(abs as usize)
+        )
+    })
 }
 
 fn parse_layer(
@@ -1057,19 +1064,24 @@ fn parse_layer(
             let group_id = o.usize_in("group_id", 0, 0, groups - 1)?;
             let mut resolved = Vec::with_capacity(refs.len());
             for r in refs {
-                resolved.push(resolve_ref(index, r, section, "layers")?);
+                resolved.push(resolve_ref(index, r, section, "layers", layers)?);
             }
-            let first = layers[resolved[0]].output;
+            // `int_list` never returns an empty list.
+            let Some(&(first_index, first)) = resolved.first() else {
+                return Err(CfgError::MissingOption {
+                    line: section.line,
+                    section: section.name.clone(),
+                    key: "layers".into(),
+                });
+            };
             let mut c = 0;
-            for &r in &resolved {
-                let s = layers[r].output;
+            for &(r, s) in &resolved {
                 if s.w != first.w || s.h != first.h {
                     return Err(layer_error(
                         index,
                         section,
                         format!(
-                            "route inputs differ in size: layer {} is {} but layer {r} is {s}",
-                            resolved[0], first
+                            "route inputs differ in size: layer {first_index} is {first} but layer {r} is {s}"
                         ),
                     ));
                 }
@@ -1087,7 +1099,7 @@ fn parse_layer(
             }
             (
                 LayerKind::Route(RouteSpec {
-                    layers: resolved,
+                    layers: resolved.iter().map(|&(r, _)| r).collect(),
                     groups,
                     group_id,
                 }),
@@ -1115,8 +1127,7 @@ fn parse_layer(
             }
             let mut from = Vec::with_capacity(refs.len());
             for r in refs {
-                let abs = resolve_ref(index, r, section, "from")?;
-                let s = layers[abs].output;
+                let (abs, s) = resolve_ref(index, r, section, "from", layers)?;
                 if s != input {
                     return Err(layer_error(
                         index,
@@ -1208,10 +1219,17 @@ fn parse_layer(
                     key: "from".into(),
                 });
             };
-            let from = resolve_ref(index, refs[0], section, "from")?;
+            // darknet reads the first entry (`int_list` never returns an empty list).
+            let Some(&first) = refs.first() else {
+                return Err(CfgError::MissingOption {
+                    line: section.line,
+                    section: section.name.clone(),
+                    key: "from".into(),
+                });
+            };
+            let (from, target) = resolve_ref(index, first, section, "from", layers)?;
             let per_position = o.int_in("scale_wh", 0, 0, 1)? == 1;
             let activation = o.activation(Activation::Linear)?;
-            let target = layers[from].output;
             let fits = if section.name == "sam" {
                 input == target
             } else if per_position {
@@ -1330,9 +1348,13 @@ fn parse_layer(
                     ),
                 ));
             }
+            // `mask` entries are below `num` and there are 2 x num anchor values.
             let anchors = mask
                 .iter()
-                .map(|&m| (anchors_all[2 * m], anchors_all[2 * m + 1]))
+                .filter_map(|&m| match anchors_all.get(2 * m..2 * m + 2) {
+                    Some(&[w, h]) => Some((w, h)),
+                    _ => None,
+                })
                 .collect();
             (
                 LayerKind::Yolo(YoloSpec {

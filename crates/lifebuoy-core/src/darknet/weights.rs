@@ -10,6 +10,8 @@
 //!
 //! The expected length is computed from the cfg and compared with the file length *before* any
 //! layer is read, so a short, long or lying file is rejected without allocating for it.
+// Parses input-derived data: no indexing that could panic (see HOSTILE_INPUTS.md).
+#![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 
 use std::io::Read;
 
@@ -218,7 +220,7 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
                 });
             }
         }
-        let header = WeightsHeader::parse(&head[..if wide { 20 } else { 16 }])?;
+        let header = WeightsHeader::parse(if wide { &head } else { &head[..16] })?;
         let expected = expected_len(spec, header.len());
         if file_len > expected {
             let excess = file_len - expected;
@@ -320,13 +322,13 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
         let reader = &mut self.reader;
         let mut read = |count: usize, what: &'static str| -> Result<Vec<f32>, WeightsError> {
             let v = read_f32s(reader, count).map_err(|_| truncated.clone())?;
-            if let Some(position) = v.iter().position(|x| !x.is_finite()) {
+            if let Some((position, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
                 return Err(WeightsError::NonFinite {
                     layer: index,
                     line,
                     what,
                     position,
-                    value: v[position],
+                    value,
                 });
             }
             Ok(v)
@@ -336,12 +338,12 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
             let scales = read(n, "scales")?;
             let mean = read(n, "rolling_mean")?;
             let var = read(n, "rolling_variance")?;
-            if let Some(position) = var.iter().position(|&v| v < 0.0) {
+            if let Some((position, &value)) = var.iter().enumerate().find(|(_, v)| **v < 0.0) {
                 return Err(WeightsError::NegativeVariance {
                     layer: index,
                     line,
                     position,
-                    value: var[position],
+                    value,
                 });
             }
             Some((scales, mean, var))
@@ -399,8 +401,8 @@ pub fn read_conv_weights<R: Read>(
 
 fn read_up_to<R: Read>(reader: &mut R, buf: &mut [u8]) -> usize {
     let mut filled = 0;
-    while filled < buf.len() {
-        match reader.read(&mut buf[filled..]) {
+    while let Some(rest) = buf.get_mut(filled..).filter(|rest| !rest.is_empty()) {
+        match reader.read(rest) {
             Ok(0) => break,
             Ok(k) => filled += k,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
