@@ -680,7 +680,8 @@ fn weights_headers_with_absurd_fields() {
 
 #[test]
 fn weights_stream_shorter_than_its_claimed_length() {
-    // The caller claims the full length; the stream ends after 1000 bytes.
+    // The caller claims the full length; the stream ends after 1000 bytes. The error says
+    // where the stream really ended (not the claimed length).
     let m = yolo_fastest();
     let len = m.bytes.len() as u64;
     let err =
@@ -694,8 +695,27 @@ fn weights_stream_shorter_than_its_claimed_length() {
             line: 22,
             offset: 20,
             needed: 992,
-            available: len - 20,
-            file_len: len,
+            available: 980,
+            file_len: 1000,
+            expected_len: len,
+        }
+    );
+    // Ending inside a later layer: the offset and bytes of that layer.
+    let blocks = conv_blocks(&m.spec);
+    let (layer, line, offset, needed) = blocks[5];
+    let cut = (offset + 8) as usize;
+    let err =
+        DarknetNetwork::load(m.spec.clone(), &m.bytes[..cut], len, &cpu_device()).unwrap_err();
+    assert_eq!(
+        err,
+        WeightsError::Truncated {
+            layer,
+            kind: "conv".into(),
+            line,
+            offset,
+            needed,
+            available: 8,
+            file_len: cut as u64,
             expected_len: len,
         }
     );

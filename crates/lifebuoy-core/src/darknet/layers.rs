@@ -15,7 +15,14 @@ use crate::darknet::cfg::{CfgOption, CfgSection, parse_cfg_bytes};
 use crate::error::CfgError;
 
 /// Resource limits checked while a cfg is turned into a [`NetworkSpec`], before anything large
-/// is allocated. The defaults admit every published YOLO cfg at up to 4096x4096 input.
+/// is allocated.
+///
+/// With the defaults, `max_activation_floats` (2^31 floats, 8 GiB: the sum of every layer's
+/// output, a bound on what a forward pass can hold) is the one that binds for real networks:
+/// yolov4.cfg needs 0.30 GiB at 416 x 416, 1.83 GiB at 1024 and 7.32 GiB at 2048 (accepted),
+/// 29.3 GiB at 4096 (rejected); yolov4-lifebuoy.cfg 0.35 GiB at 416 and 8.57 GiB at 2048
+/// (rejected). Raise it (or lower it, to the device's memory) as needed; the other defaults
+/// admit every published YOLO cfg at up to 4096 x 4096.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Limits {
     /// Largest accepted network input width or height, in pixels.

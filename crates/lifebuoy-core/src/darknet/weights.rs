@@ -303,25 +303,33 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
         }
         self.next_layer += 1;
         let needed = (layer.parameter_count() as u64).saturating_mul(4);
-        let available = self.file_len.saturating_sub(self.offset);
-        let truncated = WeightsError::Truncated {
-            layer: layer.index,
+        let (index, line, offset) = (layer.index, layer.line, self.offset);
+        let expected_len = self.expected_len;
+        let truncated = |available: u64, file_len: u64| WeightsError::Truncated {
+            layer: index,
             kind: "conv".into(),
-            line: layer.line,
-            offset: self.offset,
+            line,
+            offset,
             needed,
             available,
-            file_len: self.file_len,
-            expected_len: self.expected_len,
+            file_len,
+            expected_len,
         };
+        let available = self.file_len.saturating_sub(offset);
         if available < needed {
-            return Err(truncated);
+            return Err(truncated(available, self.file_len));
         }
         let n = conv.filters;
-        let (index, line) = (layer.index, layer.line);
         let reader = &mut self.reader;
+        // Bytes of this layer read so far: if the stream ends before its announced length,
+        // the error says where it really ended.
+        let mut consumed = 0u64;
         let mut read = |count: usize, what: &'static str| -> Result<Vec<f32>, WeightsError> {
-            let v = read_f32s(reader, count).map_err(|_| truncated.clone())?;
+            let v = read_f32s(reader, count).map_err(|delivered| {
+                let available = consumed.saturating_add(delivered);
+                truncated(available, offset.saturating_add(available))
+            })?;
+            consumed = consumed.saturating_add(4 * v.len() as u64);
             if let Some((position, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
                 return Err(WeightsError::NonFinite {
                     layer: index,
@@ -415,17 +423,23 @@ fn read_up_to<R: Read>(reader: &mut R, buf: &mut [u8]) -> usize {
 /// Bytes read per step by [`read_f32s`].
 const READ_CHUNK: usize = 1 << 20;
 
-/// Reads `count` little-endian floats. Memory grows with the bytes the stream really delivers
-/// (one [`READ_CHUNK`] at a time), not with `count`: a stream that ends early, whatever length
-/// its caller claimed, costs at most what it held plus one chunk.
-fn read_f32s<R: Read>(reader: &mut R, count: usize) -> std::io::Result<Vec<f32>> {
+/// Reads `count` little-endian floats, or fails with the number of bytes the stream delivered
+/// before it ended (or failed). Memory grows with the bytes the stream really delivers (one
+/// [`READ_CHUNK`] at a time), not with `count`: a stream that ends early, whatever length its
+/// caller claimed, costs at most what it held plus one chunk.
+fn read_f32s<R: Read>(reader: &mut R, count: usize) -> Result<Vec<f32>, u64> {
     let mut out = Vec::with_capacity(count.min(READ_CHUNK / 4));
     let mut buf = Vec::new();
     let mut left = count;
+    let mut delivered = 0u64;
     while left > 0 {
         let n = left.min(READ_CHUNK / 4);
         buf.resize(4 * n, 0u8);
-        reader.read_exact(&mut buf)?;
+        let got = read_up_to(reader, &mut buf);
+        delivered = delivered.saturating_add(got as u64);
+        if got < buf.len() {
+            return Err(delivered);
+        }
         out.extend(buf.as_chunks::<4>().0.iter().map(|c| f32::from_le_bytes(*c)));
         left -= n;
     }
