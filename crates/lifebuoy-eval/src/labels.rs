@@ -160,10 +160,15 @@ fn read_text(path: &Path) -> Result<String> {
         path: path.into(),
         source,
     })?;
-    String::from_utf8(bytes).map_err(|_| EvalError::Label {
+    let text = String::from_utf8(bytes).map_err(|_| EvalError::Label {
         path: path.into(),
         location: Location::File,
         kind: LabelErrorKind::Malformed("not UTF-8 text".into()),
+    })?;
+    // A UTF-8 byte-order mark (some Windows editors write one) is not content.
+    Ok(match text.strip_prefix('\u{feff}') {
+        Some(rest) => rest.to_string(),
+        None => text,
     })
 }
 
@@ -609,7 +614,8 @@ fn has_extension(path: &Path, exts: &[&str]) -> bool {
 }
 
 /// Pairs every image of `images_dir` ([`IMAGE_EXTENSIONS`]) with `<stem>.txt` (YOLO) or
-/// `<stem>.xml` (VOC) in `labels_dir` (which may be the same directory). Not recursive.
+/// `<stem>.xml` (VOC) in `labels_dir` (which may be the same directory). Not recursive. Two
+/// images of one stem (`a.jpg`, `a.png`) share the label file `a.txt`.
 pub fn pair_by_stem(images_dir: &Path, labels_dir: &Path, format: LabelFormat) -> Result<Pairing> {
     let ext = format.extension();
     let images: Vec<PathBuf> = list_dir(images_dir)?
@@ -621,16 +627,22 @@ pub fn pair_by_stem(images_dir: &Path, labels_dir: &Path, format: LabelFormat) -
         .filter(|p| has_extension(p, &[ext]))
         .collect();
     let stem = |p: &Path| p.file_stem().map(|s| s.to_os_string());
+    let by_stem: std::collections::BTreeMap<_, PathBuf> = labels
+        .iter()
+        .filter_map(|l| stem(l).map(|s| (s, l.clone())))
+        .collect();
+    let image_stems: std::collections::BTreeSet<_> =
+        images.iter().filter_map(|i| stem(i)).collect();
     let items: Vec<DatasetItem> = images
         .iter()
         .map(|image| DatasetItem {
             image: image.clone(),
-            label: labels.iter().find(|l| stem(l) == stem(image)).cloned(),
+            label: stem(image).and_then(|s| by_stem.get(&s).cloned()),
         })
         .collect();
     let orphan_labels = labels
         .into_iter()
-        .filter(|l| !images.iter().any(|i| stem(i) == stem(l)))
+        .filter(|l| stem(l).is_none_or(|s| !image_stems.contains(&s)))
         .collect();
     Ok(Pairing {
         items,
@@ -879,6 +891,20 @@ mod tests {
             &LabelOptions::default(),
         )
         .unwrap_err()
+    }
+
+    #[test]
+    fn byte_order_mark_is_skipped() {
+        let dir = std::env::temp_dir().join(format!("lifebuoy-eval-bom-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("a.xml");
+        std::fs::write(&path, format!("\u{feff}{VOC}")).unwrap();
+        let a = read_voc(&path, None, &classes(), &LabelOptions::default()).unwrap();
+        assert_eq!(a.labels.objects.len(), 2);
+        std::fs::write(&path, b"\xff\xfe<").unwrap();
+        let e = read_voc(&path, None, &classes(), &LabelOptions::default()).unwrap_err();
+        assert!(matches!(e.label_kind(), Some(LabelErrorKind::Malformed(_))));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
