@@ -35,14 +35,19 @@ struct Args {
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;
     match (w.parse::<u32>(), h.parse::<u32>()) {
         (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
         _ => Err(format!("`{s}` is not WIDTHxHEIGHT with positive integers")),
     }
 }
 
-fn read_samples(path: &PathBuf, table: &RealSizeTable) -> Result<Vec<lifebuoy::ranging::CalibrationSample>, String> {
+fn read_samples(
+    path: &PathBuf,
+    table: &RealSizeTable,
+) -> Result<Vec<lifebuoy::ranging::CalibrationSample>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     parse_calibration_csv(&text, table).map_err(|e| format!("{}: {e}", path.display()))
 }
@@ -50,7 +55,8 @@ fn read_samples(path: &PathBuf, table: &RealSizeTable) -> Result<Vec<lifebuoy::r
 fn run(args: Args) -> Result<(), String> {
     let table = RealSizeTable::with_person();
     let train = read_samples(&args.samples, &table)?;
-    let fit = fit_calibration(&train, args.image_size.0, args.image_size.1).map_err(|e| format!("{}: {e}", args.samples.display()))?;
+    let fit = fit_calibration(&train, args.image_size.0, args.image_size.1)
+        .map_err(|e| format!("{}: {e}", args.samples.display()))?;
     let test_rmse = match &args.test {
         Some(path) => rmse_m(&fit.calibration, &read_samples(path, &table)?),
         None => None,
@@ -60,8 +66,21 @@ fn run(args: Args) -> Result<(), String> {
         let value = serde_json::json!({ "a": c.a, "b": c.b, "rmse_m": fit.rmse_m, "test_rmse_m": test_rmse });
         println!("{value}");
     } else {
-        println!("D = {:.4} x (W / w) {} {:.4}   (W in cm, w in px at {}x{}, D in m)", c.a, if c.b < 0.0 { '-' } else { '+' }, c.b.abs(), c.reference_width_px, c.reference_height_px);
-        println!("training: {} samples, RMSE {:.3} m, R^2 {}", fit.samples, fit.rmse_m, fit.r_squared.map_or("undefined".to_string(), |r| format!("{r:.4}")));
+        println!(
+            "D = {:.4} x (W / w) {} {:.4}   (W in cm, w in px at {}x{}, D in m)",
+            c.a,
+            if c.b < 0.0 { '-' } else { '+' },
+            c.b.abs(),
+            c.reference_width_px,
+            c.reference_height_px
+        );
+        println!(
+            "training: {} samples, RMSE {:.3} m, R^2 {}",
+            fit.samples,
+            fit.rmse_m,
+            fit.r_squared
+                .map_or("undefined".to_string(), |r| format!("{r:.4}"))
+        );
         if let Some(t) = test_rmse {
             println!("test: RMSE {t:.3} m");
         }

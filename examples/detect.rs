@@ -18,7 +18,9 @@ use std::process::ExitCode;
 
 use clap::{ArgGroup, Parser};
 use lifebuoy::draw::annotate;
-use lifebuoy::{ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, ResizeMode, cpu_device};
+use lifebuoy::{
+    ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, ResizeMode, cpu_device,
+};
 
 #[derive(Parser)]
 #[command(about = "Detect and range people in the water on images with a darknet model")]
@@ -69,30 +71,57 @@ fn run(args: Args) -> Result<(), String> {
     };
     config.nms = NmsChoice::Named(args.nms);
     config.ranging.camera.fov_deg = args.fov;
-    let mut pipeline = RescuePipeline::from_files(&args.cfg, &args.weights, args.names.as_deref(), config, &cpu_device())
-        .map_err(|e| e.to_string())?;
+    let mut pipeline = RescuePipeline::from_files(
+        &args.cfg,
+        &args.weights,
+        args.names.as_deref(),
+        config,
+        &cpu_device(),
+    )
+    .map_err(|e| e.to_string())?;
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
     let mut reports = Vec::new();
     for path in &args.images {
-        let image = image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
+        let image =
+            image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
         pipeline.reset().map_err(|e| e.to_string())?;
         // Each image is its own scene: no own speed, no time since a previous frame.
         let started = std::time::Instant::now();
-        let report = pipeline.process(&image, 0.0, 1.0).map_err(|e| format!("{}: {e}", path.display()))?;
-        println!("{}: {} detections in {:.0} ms", path.display(), report.detections.len(), started.elapsed().as_secs_f64() * 1e3);
+        let report = pipeline
+            .process(&image, 0.0, 1.0)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        println!(
+            "{}: {} detections in {:.0} ms",
+            path.display(),
+            report.detections.len(),
+            started.elapsed().as_secs_f64() * 1e3
+        );
         for d in &report.detections {
             let [x0, y0, x1, y1] = d.bbox;
-            println!("  {:<12} {:5.1}%  [{x0:.0}, {y0:.0}, {x1:.0}, {y1:.0}]", d.class_name, 100.0 * d.confidence);
+            println!(
+                "  {:<12} {:5.1}%  [{x0:.0}, {y0:.0}, {x1:.0}, {y1:.0}]",
+                d.class_name,
+                100.0 * d.confidence
+            );
         }
         match (report.identified, report.bearing_deg, report.distance_m) {
-            (true, Some(b), Some(m)) => println!("  person in the water: bearing {b:+.1} deg, distance {m:.2} m, command {} at {:.1} m/s", report.level_name(), report.command.speed_mps),
-            _ => println!("  no person identified (confidence sum {:.2})", report.confidence_sum),
+            (true, Some(b), Some(m)) => println!(
+                "  person in the water: bearing {b:+.1} deg, distance {m:.2} m, command {} at {:.1} m/s",
+                report.level_name(),
+                report.command.speed_mps
+            ),
+            _ => println!(
+                "  no person identified (confidence sum {:.2})",
+                report.confidence_sum
+            ),
         }
         if let Some(dir) = &args.out_dir {
             let out = dir.join(annotated_name(path));
-            annotate(&image.to_rgb8(), &report).save(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+            annotate(&image.to_rgb8(), &report)
+                .save(&out)
+                .map_err(|e| format!("{}: {e}", out.display()))?;
             println!("  wrote {}", out.display());
         }
         reports.push(ImageReport::new(path.display().to_string(), &report));
@@ -109,7 +138,10 @@ fn run(args: Args) -> Result<(), String> {
 }
 
 fn annotated_name(path: &Path) -> String {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "image".into());
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "image".into());
     format!("{stem}.detections.png")
 }
 

@@ -17,7 +17,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
-use lifebuoy::{KalmanConfig, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, TemporalConfig, cpu_device};
+use lifebuoy::{
+    KalmanConfig, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, TemporalConfig,
+    cpu_device,
+};
 
 #[derive(Clone, Copy, ValueEnum)]
 enum Filter {
@@ -74,8 +77,21 @@ fn read_speed_log(path: &Path) -> Result<HashMap<String, f64>, String> {
         if line.is_empty() || line.starts_with('#') || (i == 0 && line.starts_with("frame")) {
             continue;
         }
-        let (frame, speed) = line.split_once(',').ok_or_else(|| format!("{}:{}: expected `frame,own_speed_mps`", path.display(), i + 1))?;
-        let speed: f64 = speed.trim().parse().map_err(|_| format!("{}:{}: `{}` is not a speed", path.display(), i + 1, speed.trim()))?;
+        let (frame, speed) = line.split_once(',').ok_or_else(|| {
+            format!(
+                "{}:{}: expected `frame,own_speed_mps`",
+                path.display(),
+                i + 1
+            )
+        })?;
+        let speed: f64 = speed.trim().parse().map_err(|_| {
+            format!(
+                "{}:{}: `{}` is not a speed",
+                path.display(),
+                i + 1,
+                speed.trim()
+            )
+        })?;
         speeds.insert(frame.trim().to_string(), speed);
     }
     Ok(speeds)
@@ -85,7 +101,14 @@ fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, String> {
     let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut frames: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp")))
+        .filter(|p| {
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                matches!(
+                    e.to_ascii_lowercase().as_str(),
+                    "png" | "jpg" | "jpeg" | "bmp"
+                )
+            })
+        })
         .collect();
     frames.sort();
     if frames.is_empty() {
@@ -112,23 +135,38 @@ fn run(args: Args) -> Result<(), String> {
         Filter::Kalman => TemporalConfig::Kalman(KalmanConfig::default()),
         Filter::None => TemporalConfig::None,
     };
-    let mut pipeline = RescuePipeline::from_files(&args.cfg, &args.weights, args.names.as_deref(), config, &cpu_device())
-        .map_err(|e| e.to_string())?;
+    let mut pipeline = RescuePipeline::from_files(
+        &args.cfg,
+        &args.weights,
+        args.names.as_deref(),
+        config,
+        &cpu_device(),
+    )
+    .map_err(|e| e.to_string())?;
     let dt = 1.0 / args.fps;
     let mut own_speed = args.speed;
     let (mut identified, mut first_seen) = (0usize, None);
     let mut levels: HashMap<&'static str, usize> = HashMap::new();
     let show_progress = frames.len() > 20;
     let started = std::time::Instant::now();
-    println!("frame                          identified   sum   bearing   dist_raw  dist_filt  command");
+    println!(
+        "frame                          identified   sum   bearing   dist_raw  dist_filt  command"
+    );
     for (i, path) in frames.iter().enumerate() {
-        let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
         if let Some(&s) = speeds.get(&name) {
             own_speed = s;
         }
-        let image = image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
-        let r = pipeline.process(&image, own_speed, dt).map_err(|e| format!("{}: {e}", path.display()))?;
-        let fmt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v:.2}{unit}"));
+        let image =
+            image::open(path).map_err(|e| format!("{}: cannot read image: {e}", path.display()))?;
+        let r = pipeline
+            .process(&image, own_speed, dt)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let fmt =
+            |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v:.2}{unit}"));
         println!(
             "{name:<30} {:<10} {:5.2} {:>9} {:>10} {:>10}  {} {:.1} m/s",
             if r.identified { "yes" } else { "no" },
@@ -145,18 +183,37 @@ fn run(args: Args) -> Result<(), String> {
         }
         *levels.entry(r.level_name()).or_default() += 1;
         if show_progress {
-            eprint!("\r[{:>5}/{:<5}] {:>5.1} frames/s", i + 1, frames.len(), (i + 1) as f64 / started.elapsed().as_secs_f64());
+            eprint!(
+                "\r[{:>5}/{:<5}] {:>5.1} frames/s",
+                i + 1,
+                frames.len(),
+                (i + 1) as f64 / started.elapsed().as_secs_f64()
+            );
             let _ = std::io::stderr().flush();
         }
     }
     if show_progress {
         eprintln!();
     }
-    println!("\n{} frames, person identified in {identified}{}", frames.len(), first_seen.map_or(String::new(), |f| format!(" (first at frame {})", f + 1)));
+    println!(
+        "\n{} frames, person identified in {identified}{}",
+        frames.len(),
+        first_seen.map_or(String::new(), |f| format!(" (first at frame {})", f + 1))
+    );
     let mut levels: Vec<_> = levels.into_iter().collect();
     levels.sort();
-    println!("commands: {}", levels.iter().map(|(l, n)| format!("{l} x{n}")).collect::<Vec<_>>().join(", "));
-    println!("{:.1} frames/s", frames.len() as f64 / started.elapsed().as_secs_f64());
+    println!(
+        "commands: {}",
+        levels
+            .iter()
+            .map(|(l, n)| format!("{l} x{n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    println!(
+        "{:.1} frames/s",
+        frames.len() as f64 / started.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 

@@ -20,8 +20,9 @@
 //! # }
 //! ```
 //!
-//! The three crates are re-exported as [`core`] (network, Darknet files), [`postprocess`] (NMS)
-//! and [`ranging`]; the items a pipeline user needs are re-exported at the root.
+//! The crates are re-exported as [`core`] (network, Darknet files), [`postprocess`] (NMS),
+//! [`ranging`] and [`eval`] (datasets and detection metrics); the items a pipeline user needs
+//! are re-exported at the root.
 
 pub mod classes;
 pub mod draw;
@@ -30,6 +31,7 @@ pub mod pipeline;
 pub mod report;
 
 pub use lifebuoy_core as core;
+pub use lifebuoy_eval as eval;
 pub use lifebuoy_postprocess as postprocess;
 pub use lifebuoy_ranging as ranging;
 

@@ -4,7 +4,9 @@
 #[path = "support/shared.rs"]
 mod support;
 
-use lifebuoy::{Detection, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, SpeedLevel, cpu_device};
+use lifebuoy::{
+    Detection, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, SpeedLevel, cpu_device,
+};
 
 fn pipeline(config: PipelineConfig) -> RescuePipeline {
     let (_, cfg, weights, names) = support::shared_models().remove(0);
@@ -12,7 +14,10 @@ fn pipeline(config: PipelineConfig) -> RescuePipeline {
 }
 
 fn person(dets: &[Detection]) -> &Detection {
-    dets.iter().filter(|d| d.class_name == "person").max_by(|a, b| a.confidence.total_cmp(&b.confidence)).unwrap()
+    dets.iter()
+        .filter(|d| d.class_name == "person")
+        .max_by(|a, b| a.confidence.total_cmp(&b.confidence))
+        .unwrap()
 }
 
 #[test]
@@ -30,10 +35,17 @@ fn person_jpg_is_identified_with_a_sane_bearing_and_distance() {
     let bearing = r.bearing_deg.unwrap();
     assert!((-60.0..0.0).contains(&bearing), "{bearing}");
     // Eq. 6 with one person: the linear mapping of its centre.
-    assert!((bearing - f64::from((centre - 320.0) / 320.0 * 60.0)).abs() < 0.5, "{bearing}");
+    assert!(
+        (bearing - f64::from((centre - 320.0) / 320.0 * 60.0)).abs() < 0.5,
+        "{bearing}"
+    );
     let d = r.distance_m.unwrap();
     assert!((3.0..30.0).contains(&d), "{d}");
-    assert_eq!(r.command.level, SpeedLevel::Full, "beyond 10 m: full speed ({d} m)");
+    assert_eq!(
+        r.command.level,
+        SpeedLevel::Full,
+        "beyond 10 m: full speed ({d} m)"
+    );
 }
 
 #[test]
@@ -58,12 +70,18 @@ fn the_temporal_filter_uses_the_own_speed() {
     let second = p.process(&frame, 2.0, 1.0).unwrap();
     let raw = second.distance_m.unwrap();
     assert!((first.distance_filtered_m.unwrap() - raw).abs() < 1e-9);
-    assert!((second.distance_filtered_m.unwrap() - (raw - 1.0)).abs() < 1e-6, "{second:?}");
+    assert!(
+        (second.distance_filtered_m.unwrap() - (raw - 1.0)).abs() < 1e-6,
+        "{second:?}"
+    );
     // No person: the filter predicts on, the command keeps the last bearing.
     let empty = image::open(support::shared("images/eagle.png")).unwrap();
     let third = p.process(&empty, 2.0, 1.0).unwrap();
     assert!(!third.identified);
-    assert!((third.distance_filtered_m.unwrap() - (raw - 3.0)).abs() < 1e-6, "{third:?}");
+    assert!(
+        (third.distance_filtered_m.unwrap() - (raw - 3.0)).abs() < 1e-6,
+        "{third:?}"
+    );
 }
 
 #[test]
@@ -88,7 +106,10 @@ fn every_nms_method_runs_and_weighted_diou_keeps_darknets_boxes() {
     let img = image::open(support::shared("images/dog.png")).unwrap();
     let darknet = pipeline(PipelineConfig::default()).detect(&img).unwrap();
     for name in NmsMethodName::ALL {
-        let config = PipelineConfig { nms: NmsChoice::Named(name), ..PipelineConfig::default() };
+        let config = PipelineConfig {
+            nms: NmsChoice::Named(name),
+            ..PipelineConfig::default()
+        };
         let dets = pipeline(config).detect(&img).unwrap();
         assert!(!dets.is_empty(), "{name}");
         if name == NmsMethodName::WeightedDiou {
@@ -112,6 +133,17 @@ fn bad_inputs_are_typed_errors() {
     config.ranging.camera.fov_deg = 190.0;
     assert!(RescuePipeline::from_files(&cfg, &weights, None, config, &cpu_device()).is_err());
     let names = support::shared("models/yolo-fastest-1.1-body/body.names");
-    let err = RescuePipeline::from_files(&cfg, &weights, Some(&names), PipelineConfig::default(), &cpu_device()).unwrap_err();
-    assert!(err.to_string().contains("1 names for a model with 80 classes"), "{err}");
+    let err = RescuePipeline::from_files(
+        &cfg,
+        &weights,
+        Some(&names),
+        PipelineConfig::default(),
+        &cpu_device(),
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("1 names for a model with 80 classes"),
+        "{err}"
+    );
 }

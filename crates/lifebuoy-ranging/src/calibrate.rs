@@ -145,9 +145,8 @@ fn sum_squared_residuals(calibration: &Calibration, samples: &[CalibrationSample
 /// Root-mean-square error of `calibration`'s Eq. 9 on `samples` (e.g. a held-out test set
 /// taken at the calibration resolution), m; `None` for no samples.
 pub fn rmse_m(calibration: &Calibration, samples: &[CalibrationSample]) -> Option<f64> {
-    (!samples.is_empty()).then(|| {
-        libm::sqrt(sum_squared_residuals(calibration, samples) / samples.len() as f64)
-    })
+    (!samples.is_empty())
+        .then(|| libm::sqrt(sum_squared_residuals(calibration, samples) / samples.len() as f64))
 }
 
 /// The header a calibration CSV must start with.
@@ -250,10 +249,15 @@ mod tests {
 
     #[test]
     fn held_out_rmse_is_the_fit_rmse_on_the_fit_samples() {
-        let samples: alloc::vec::Vec<CalibrationSample> = [(30.0, 200.0, 7.0), (30.0, 100.0, 17.5), (70.0, 300.0, 12.0)]
-            .iter()
-            .map(|&(w, d, m)| CalibrationSample { real_size_cm: w, box_diagonal_px: d, distance_m: m })
-            .collect();
+        let samples: alloc::vec::Vec<CalibrationSample> =
+            [(30.0, 200.0, 7.0), (30.0, 100.0, 17.5), (70.0, 300.0, 12.0)]
+                .iter()
+                .map(|&(w, d, m)| CalibrationSample {
+                    real_size_cm: w,
+                    box_diagonal_px: d,
+                    distance_m: m,
+                })
+                .collect();
         let fit = fit_calibration(&samples, 1920, 1080).unwrap();
         let rmse = rmse_m(&fit.calibration, &samples).unwrap();
         assert!((rmse - fit.rmse_m).abs() < 1e-12);

@@ -52,6 +52,9 @@ mod tests {
             }
         );
         assert!(!identify(core::iter::empty(), 0.0).identified);
-        assert!(none.confidence_sum.is_sign_positive(), "an empty sum is +0.0, not -0.0");
+        assert!(
+            none.confidence_sum.is_sign_positive(),
+            "an empty sum is +0.0, not -0.0"
+        );
     }
 }

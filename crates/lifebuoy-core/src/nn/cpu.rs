@@ -44,6 +44,70 @@ pub fn map_in_place<const D: usize>(
     Ok(Tensor::from_data(data, &device))
 }
 
+/// darknet max-pooling (`forward_maxpool_layer`) on a flex tensor, separably: a max over the
+/// window's columns, then over its rows (max is separable, so this equals the 2-D window max).
+/// Window `size`, strides `[y, x]`, total padding `padding` per axis with `padding / 2` before;
+/// padded cells never win. Returns the tensor back when it is not an `f32` flex tensor.
+///
+/// `[b, c, h, w]` → `[b, c, (h + padding - size) / stride_y + 1, (w + padding - size) / stride_x + 1]`.
+pub fn max_pool<const D: usize>(
+    x: Tensor<D>,
+    size: usize,
+    stride: [usize; 2],
+    padding: usize,
+) -> Result<Tensor<D>, Tensor<D>> {
+    if D != 4 || !is_flex(&x) || x.dtype() != DType::F32 {
+        return Err(x);
+    }
+    let dims = x.dims();
+    let (planes, h, w) = (dims[0] * dims[1], dims[2], dims[3]);
+    let (Some(oh), Some(ow)) = (
+        (h + padding).checked_sub(size),
+        (w + padding).checked_sub(size),
+    ) else {
+        return Err(x);
+    };
+    let (oh, ow) = (oh / stride[0] + 1, ow / stride[1] + 1);
+    let offset = (padding / 2) as isize;
+    let device = x.device();
+    let data = x.into_data();
+    let Ok(input) = data.as_slice::<f32>() else {
+        unreachable!("checked f32 above")
+    };
+    let mut out = vec![0f32; planes * oh * ow];
+    out.par_chunks_mut(oh * ow)
+        .zip(input.par_chunks(h * w))
+        .for_each(|(out_plane, in_plane)| {
+            // Columns first: rows[y][j] = max of in[y][j * sx - offset + m] over valid m.
+            let mut rows = vec![f32::MIN; h * ow];
+            for y in 0..h {
+                let src = &in_plane[y * w..(y + 1) * w];
+                for j in 0..ow {
+                    let start = (j * stride[1]) as isize - offset;
+                    let lo = start.max(0) as usize;
+                    let hi = ((start + size as isize).min(w as isize)).max(0) as usize;
+                    rows[y * ow + j] = src[lo.min(hi)..hi].iter().copied().fold(f32::MIN, f32::max);
+                }
+            }
+            for i in 0..oh {
+                let start = (i * stride[0]) as isize - offset;
+                let lo = start.max(0) as usize;
+                let hi = ((start + size as isize).min(h as isize)).max(0) as usize;
+                let dst = &mut out_plane[i * ow..(i + 1) * ow];
+                dst.fill(f32::MIN);
+                for y in lo.min(hi)..hi {
+                    for (d, v) in dst.iter_mut().zip(&rows[y * ow..(y + 1) * ow]) {
+                        *d = d.max(*v);
+                    }
+                }
+            }
+        });
+    let mut shape = dims;
+    shape[2] = oh;
+    shape[3] = ow;
+    Ok(Tensor::from_data(TensorData::new(out, shape), &device))
+}
+
 /// `e^x` for `x` in [-87.3, 88.7] (callers clamp), Cephes-style: `2^n * p(r)`.
 #[inline(always)]
 fn exp_poly(x: f32) -> f32 {
@@ -128,6 +192,46 @@ dispatch!(swish_slice, swish_body);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn separable_max_pool_equals_burns() {
+        use burn::tensor::module::max_pool2d;
+        use burn::tensor::ops::MaxPoolOptions;
+        let device = crate::cpu_device();
+        for (h, w, size, stride, padding) in [
+            (13, 13, 13, 1, 12),
+            (13, 13, 5, 1, 4),
+            (7, 9, 2, 2, 1),
+            (10, 10, 2, 1, 1),
+            (6, 5, 3, 2, 2),
+            (4, 4, 1, 1, 0),
+        ] {
+            let values: Vec<f32> = crate::darknet::random::uniform_f32(9, 2 * 3 * h * w)
+                .iter()
+                .map(|v| v - 0.5)
+                .collect();
+            let x = Tensor::<4>::from_data(TensorData::new(values, [2, 3, h, w]), &device);
+            let before = padding / 2;
+            let reference = max_pool2d(
+                x.clone(),
+                MaxPoolOptions::new([size, size])
+                    .with_stride([stride, stride])
+                    .with_padding_pairs([(before, padding - before); 2]),
+            );
+            let Ok(ours) = max_pool(x, size, [stride, stride], padding) else {
+                panic!("flex tensor")
+            };
+            assert_eq!(
+                ours.dims(),
+                reference.dims(),
+                "{h}x{w} size {size} stride {stride} pad {padding}"
+            );
+            assert_eq!(
+                ours.into_data().try_into_vec::<f32>().unwrap(),
+                reference.into_data().try_into_vec::<f32>().unwrap()
+            );
+        }
+    }
 
     #[test]
     fn polynomial_exp_is_accurate() {

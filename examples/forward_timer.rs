@@ -1,0 +1,114 @@
+//! A timing server for `tools/bench_vs_opencv.py`: loads a darknet model once, then answers
+//! commands on stdin so that another process can alternate its own runs with this library's.
+//!
+//! ```sh
+//! cargo run --release --example forward_timer -- --cfg C [--weights W | --write-random-weights W] --size 416
+//! ```
+//!
+//! With `--write-random-weights W` it first writes deterministic random weights for the cfg at
+//! that size to `W` (so both sides run the same model). Commands, one per line:
+//! `run` → `ok <seconds>` (one forward pass on a fixed random input, heads read back);
+//! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling); `quit`.
+
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::Parser;
+use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
+use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy::core::{DarknetNetwork, Tensor, TensorData, cpu_device};
+
+#[derive(Parser)]
+#[command(about = "Forward-pass timing server (see tools/bench_vs_opencv.py)")]
+struct Args {
+    /// Darknet .cfg file.
+    #[arg(long)]
+    cfg: PathBuf,
+    /// Darknet .weights file to load.
+    #[arg(long, conflicts_with = "write_random_weights")]
+    weights: Option<PathBuf>,
+    /// Write random weights for the cfg here, then load them.
+    #[arg(long)]
+    write_random_weights: Option<PathBuf>,
+    /// Square input size (replaces the cfg's width and height).
+    #[arg(long)]
+    size: usize,
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let device = cpu_device();
+    let options = ParseOptions {
+        input_size: Some((args.size, args.size)),
+        ..Default::default()
+    };
+    let text = std::fs::read(&args.cfg).map_err(|e| format!("{}: {e}", args.cfg.display()))?;
+    let spec = NetworkSpec::from_cfg_with(&text, &options)
+        .map_err(|e| format!("{}: {e}", args.cfg.display()))?;
+    let bytes = match (&args.weights, &args.write_random_weights) {
+        (Some(w), _) => std::fs::read(w).map_err(|e| format!("{}: {e}", w.display()))?,
+        (None, Some(out)) => {
+            let bytes = random_weights_file(&spec, 1);
+            std::fs::write(out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
+            bytes
+        }
+        (None, None) => return Err("give --weights or --write-random-weights".into()),
+    };
+    let bflops = spec.bflops();
+    let (net, _) = DarknetNetwork::load(spec, &bytes[..], bytes.len() as u64, &device)
+        .map_err(|e| e.to_string())?;
+    drop(bytes);
+    let input = uniform_f32(2, 3 * args.size * args.size);
+    println!("ready {bflops:.3}");
+    let stdin = std::io::stdin();
+    let mut out = std::io::stdout();
+    for line in stdin.lock().lines() {
+        let line = line.map_err(|e| e.to_string())?;
+        match line.trim() {
+            "run" => {
+                let started = Instant::now();
+                let x = Tensor::from_data(
+                    TensorData::new(input.clone(), [1, 3, args.size, args.size]),
+                    &device,
+                );
+                let heads = net.forward(x).map_err(|e| e.to_string())?;
+                let floats: usize = heads
+                    .into_iter()
+                    .map(|h| h.into_data().num_elements())
+                    .sum();
+                let elapsed = started.elapsed().as_secs_f64();
+                writeln!(out, "ok {elapsed:.6} {floats}").map_err(|e| e.to_string())?;
+            }
+            "peak" => {
+                let n = 2048;
+                let a =
+                    Tensor::<2>::from_data(TensorData::new(uniform_f32(3, n * n), [n, n]), &device);
+                let b =
+                    Tensor::<2>::from_data(TensorData::new(uniform_f32(4, n * n), [n, n]), &device);
+                let mut best = f64::MAX;
+                for _ in 0..5 {
+                    let started = Instant::now();
+                    let _ = a.clone().matmul(b.clone()).into_data();
+                    best = best.min(started.elapsed().as_secs_f64());
+                }
+                writeln!(out, "peak {:.1}", 2.0 * (n * n * n) as f64 / best / 1e9)
+                    .map_err(|e| e.to_string())?;
+            }
+            "quit" | "" => break,
+            other => writeln!(out, "error unknown command {other}").map_err(|e| e.to_string())?,
+        }
+        out.flush().map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
