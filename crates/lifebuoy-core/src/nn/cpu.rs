@@ -8,6 +8,8 @@
 //! error below 2e-7) that vectorises.
 
 use burn::tensor::{DType, Tensor, TensorData};
+
+use crate::darknet::Activation;
 use rayon::prelude::*;
 
 /// Elements per parallel task.
@@ -114,7 +116,12 @@ fn exp_poly(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
-    let n = (x * LOG2E).round();
+    // Round to nearest with the 1.5 * 2^23 trick: `shifted`'s low mantissa bits hold n. Unlike
+    // `f32::round` and the saturating `as i32`, this vectorises.
+    const SHIFTER: f32 = 12_582_912.0;
+    let shifted = x * LOG2E + SHIFTER;
+    let n = shifted - SHIFTER;
+    let n_int = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.987_569_1e-4_f32;
     let p = p * r + 1.398_199_9e-3;
@@ -123,7 +130,7 @@ fn exp_poly(x: f32) -> f32 {
     let p = p * r + 0.166_666_66;
     let p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    f32::from_bits(((n as i32 + 127) as u32) << 23) * y
+    f32::from_bits(n_int.wrapping_add(127) << 23) * y
 }
 
 #[inline(always)]
@@ -185,9 +192,62 @@ macro_rules! dispatch {
     };
 }
 
+#[inline(always)]
+fn leaky_body(values: &mut [f32]) {
+    for v in values {
+        // darknet: (x > 0) ? x : .1f * x
+        *v = if *v > 0.0 { *v } else { 0.1 * *v };
+    }
+}
+
+#[inline(always)]
+fn tanh_body(values: &mut [f32]) {
+    for v in values {
+        // darknet: 2 / (1 + e^(-2x)) - 1
+        let e = exp_poly((-2.0 * *v).clamp(-87.0, 87.0));
+        *v = 2.0 / (1.0 + e) - 1.0;
+    }
+}
+
 dispatch!(mish_slice, mish_body);
+dispatch!(leaky_slice, leaky_body);
+dispatch!(tanh_slice, tanh_body);
 dispatch!(logistic_slice, logistic_body);
 dispatch!(swish_slice, swish_body);
+
+/// Applies `activation` to `values` in place (every darknet activation this crate supports).
+pub fn activate_slice(values: &mut [f32], activation: Activation) {
+    match activation {
+        Activation::Linear => {}
+        Activation::Leaky => leaky_slice(values),
+        Activation::Logistic => logistic_slice(values),
+        Activation::Mish => mish_slice(values),
+        Activation::Swish => swish_slice(values),
+        Activation::Tanh => tanh_slice(values),
+        Activation::Relu => values.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Activation::Relu6 => values.iter_mut().for_each(|v| *v = v.clamp(0.0, 6.0)),
+        Activation::Elu => values
+            .iter_mut()
+            .for_each(|v| *v = if *v > 0.0 { *v } else { v.exp() - 1.0 }),
+        Activation::Selu => values.iter_mut().for_each(|v| {
+            *v = if *v >= 0.0 {
+                1.0507 * *v
+            } else {
+                1.0507 * 1.6732 * (v.exp() - 1.0)
+            }
+        }),
+        Activation::HardMish => values.iter_mut().for_each(|v| {
+            let x = *v;
+            *v = if x > 0.0 {
+                x
+            } else if x > -2.0 {
+                x * x / 2.0 + x
+            } else {
+                0.0
+            };
+        }),
+    }
+}
 
 #[cfg(test)]
 mod tests {

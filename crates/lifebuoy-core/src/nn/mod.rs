@@ -4,6 +4,8 @@
 pub mod activation;
 pub mod conv;
 pub mod cpu;
+#[cfg(feature = "flex")]
+pub mod cpu_conv;
 pub mod ops;
 pub mod source;
 

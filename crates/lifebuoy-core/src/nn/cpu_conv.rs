@@ -1,0 +1,405 @@
+//! Convolution + bias + activation on flex CPU tensors, as one pass per output tile.
+//!
+//! The output of a conv layer is computed in tiles of output positions: the tile's im2col
+//! columns are gathered from the NCHW input (skipped for 1x1 stride-1 convs, whose input already
+//! is the column matrix), one GEMM (the `gemm` crate, AVX-512/AVX2 kernels chosen at run time)
+//! writes `bias + W · cols` straight into the NCHW output, and the activation is applied to the
+//! tile while it is still in cache. Tiles run in parallel; when there are too few of them (small
+//! feature maps with many channels), the GEMM itself is parallelised instead. This avoids the
+//! NHWC round trip, the small per-tile GEMMs and the separate bias and activation passes of a
+//! generic convolution, which dominate darknet networks' time on CPU.
+
+use burn::tensor::{DType, Tensor, TensorData};
+use burn_flex::{Flex, FlexTensor};
+use rayon::prelude::*;
+
+use crate::darknet::Activation;
+use crate::nn::cpu::activate_slice;
+
+/// Shape of one convolution (groups = 1, dilation = 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Input channels.
+    pub in_c: usize,
+    /// Input height.
+    pub in_h: usize,
+    /// Input width.
+    pub in_w: usize,
+    /// Output channels.
+    pub out_c: usize,
+    /// Kernel size.
+    pub k: usize,
+    /// Strides `[y, x]`.
+    pub stride: [usize; 2],
+    /// Zero padding on every side.
+    pub pad: usize,
+    /// Output height.
+    pub out_h: usize,
+    /// Output width.
+    pub out_w: usize,
+}
+
+impl ConvGeometry {
+    /// The geometry, or `None` if the kernel does not fit.
+    pub fn new(
+        in_c: usize,
+        in_h: usize,
+        in_w: usize,
+        out_c: usize,
+        k: usize,
+        stride: [usize; 2],
+        pad: usize,
+    ) -> Option<Self> {
+        let out_h = (in_h + 2 * pad).checked_sub(k)? / stride[0] + 1;
+        let out_w = (in_w + 2 * pad).checked_sub(k)? / stride[1] + 1;
+        (stride[0] > 0 && stride[1] > 0).then_some(Self {
+            in_c,
+            in_h,
+            in_w,
+            out_c,
+            k,
+            stride,
+            pad,
+            out_h,
+            out_w,
+        })
+    }
+
+    fn is_pointwise(&self) -> bool {
+        self.k == 1 && self.stride == [1, 1] && self.pad == 0
+    }
+
+    /// Rows of the column matrix: `in_c * k * k`.
+    fn depth(&self) -> usize {
+        self.in_c * self.k * self.k
+    }
+}
+
+/// `*mut f32` that may cross threads: every job writes a disjoint part of the output.
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: jobs write disjoint regions (distinct (image, tile, channel block)), see `conv_into`.
+unsafe impl Send for OutPtr {}
+// SAFETY: as above.
+unsafe impl Sync for OutPtr {}
+
+impl OutPtr {
+    /// The pointer `offset` floats further (a method, so closures capture the whole `OutPtr`).
+    fn offset(self, offset: usize) -> OutPtr {
+        // SAFETY: callers stay within the output allocation.
+        OutPtr(unsafe { self.0.add(offset) })
+    }
+}
+
+/// Gathers the im2col columns of output positions `p0..p0 + t` of one image into `cols`
+/// (`depth x t`, row-major). Per kernel row and output row, the positions whose input column
+/// falls inside the image form one interval: zeros around it, a plain copy (stride 1) or a
+/// strided copy inside.
+fn gather(input: &[f32], g: &ConvGeometry, p0: usize, t: usize, cols: &mut [f32]) {
+    let (k, pad, sx) = (g.k, g.pad, g.stride[1]);
+    for c in 0..g.in_c {
+        let plane = &input[c * g.in_h * g.in_w..(c + 1) * g.in_h * g.in_w];
+        for ky in 0..k {
+            for kx in 0..k {
+                let r = (c * k + ky) * k + kx;
+                let row = &mut cols[r * t..(r + 1) * t];
+                // Output columns ox with 0 <= ox * sx + kx - pad < in_w.
+                let ox_lo = pad.saturating_sub(kx).div_ceil(sx);
+                let ox_hi = if g.in_w + pad > kx {
+                    ((g.in_w + pad - kx - 1) / sx + 1).min(g.out_w)
+                } else {
+                    0
+                };
+                let mut j = 0;
+                while j < t {
+                    let p = p0 + j;
+                    let (oy, ox0) = (p / g.out_w, p % g.out_w);
+                    let run = (g.out_w - ox0).min(t - j);
+                    let dst = &mut row[j..j + run];
+                    let iy = (oy * g.stride[0] + ky)
+                        .checked_sub(pad)
+                        .filter(|&iy| iy < g.in_h);
+                    match iy {
+                        None => dst.fill(0.0),
+                        Some(iy) => {
+                            let src = &plane[iy * g.in_w..(iy + 1) * g.in_w];
+                            let lo = ox_lo.clamp(ox0, ox0 + run) - ox0;
+                            let hi = ox_hi.clamp(ox0 + lo, ox0 + run) - ox0;
+                            dst[..lo].fill(0.0);
+                            dst[hi..].fill(0.0);
+                            if hi > lo {
+                                let first = (ox0 + lo) * sx + kx - pad;
+                                let inside = &mut dst[lo..hi];
+                                if sx == 1 {
+                                    inside.copy_from_slice(&src[first..first + inside.len()]);
+                                } else {
+                                    for (d, v) in
+                                        inside.iter_mut().zip(src[first..].iter().step_by(sx))
+                                    {
+                                        *d = *v;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    j += run;
+                }
+            }
+        }
+    }
+}
+
+/// Output positions per tile: the tile's columns should stay in L2 (~1 MiB), at least 64.
+fn tile_positions(g: &ConvGeometry) -> usize {
+    let n = g.out_h * g.out_w;
+    if g.is_pointwise() {
+        return n.min(4096).max(1);
+    }
+    let budget = (1 << 18) / g.depth().max(1); // 1 MiB of f32
+    let t = budget.clamp(64, 8192) / 16 * 16;
+    t.min(n).max(1)
+}
+
+/// One tile: `out[rows, p0..p0+t] = act(bias + weight · cols)` for image `x`, output channels
+/// `rows`.
+///
+/// # Safety
+/// `out` must point to `out_c * out_h * out_w` writable floats of this image that no other
+/// thread writes in rows `rows`, columns `p0..p0 + t`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile(
+    x: &[f32],
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+    out: OutPtr,
+    (p0, t): (usize, usize),
+    rows: std::ops::Range<usize>,
+    cols: &mut Vec<f32>,
+    parallelism: gemm::Parallelism,
+) {
+    let n = g.out_h * g.out_w;
+    let depth = g.depth();
+    let (rhs, rhs_rs) = if g.is_pointwise() {
+        (x[p0..].as_ptr(), n as isize)
+    } else {
+        cols.resize(depth * t, 0.0);
+        gather(x, g, p0, t, cols);
+        (cols.as_ptr(), t as isize)
+    };
+    // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint.
+    let row = |o: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
+    for o in rows.clone() {
+        row(o).fill(bias[o]);
+    }
+    // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with row stride
+    // rhs_rs, dst rows x t with row stride n; all in bounds by construction of the geometry.
+    unsafe {
+        gemm::gemm(
+            rows.len(),
+            t,
+            depth,
+            out.0.add(rows.start * n + p0),
+            1,
+            n as isize,
+            true,
+            weight[rows.start * depth..].as_ptr(),
+            1,
+            depth as isize,
+            rhs,
+            1,
+            rhs_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+    if activation != Activation::Linear {
+        for o in rows {
+            activate_slice(row(o), activation);
+        }
+    }
+}
+
+/// `batch` images of `input` (NCHW) through the convolution; returns NCHW output floats.
+pub fn conv_into(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Vec<f32> {
+    let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
+    let out_len = g.out_c * n;
+    let mut out = vec![0f32; batch * out_len];
+    let t = tile_positions(g);
+    let tiles = n.div_ceil(t);
+    let threads = rayon::current_num_threads().max(1);
+    let base = OutPtr(out.as_mut_ptr());
+    // Enough independent jobs for every thread: (image, tile) pairs, and when there are few of
+    // them, output-channel blocks too (each job then gathers its tile's columns itself).
+    let splits = (2 * threads)
+        .div_ceil(batch * tiles)
+        .clamp(1, g.out_c.div_ceil(16).max(1));
+    let block = g.out_c.div_ceil(splits);
+    let jobs = batch * tiles * splits;
+    (0..jobs)
+        .into_par_iter()
+        .for_each_init(Vec::new, |cols, job| {
+            let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
+            let (i, s) = (rest / splits, rest % splits);
+            let rows = s * block..((s + 1) * block).min(g.out_c);
+            if rows.is_empty() {
+                return;
+            }
+            let p0 = i * t;
+            let x = &input[b * in_len..(b + 1) * in_len];
+            // SAFETY: image b's output at offset b * out_len; this job writes rows `rows` of
+            // columns p0..p0+t only, disjoint from every other job.
+            unsafe {
+                tile(
+                    x,
+                    g,
+                    weight,
+                    bias,
+                    activation,
+                    base.offset(b * out_len),
+                    (p0, t.min(n - p0)),
+                    rows,
+                    cols,
+                    gemm::Parallelism::None,
+                );
+            }
+        });
+    out
+}
+
+/// The flex primitive of a float tensor, contiguous and at offset 0; `None` off flex.
+fn flex_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor> {
+    let p = t.try_into_primitive::<Flex>().ok()?;
+    if p.dtype() != DType::F32 {
+        return None;
+    }
+    Some(if p.is_contiguous() && p.layout().start_offset() == 0 {
+        p
+    } else {
+        p.to_contiguous()
+    })
+}
+
+/// The fused conv block on flex: `x` `[b, in_c, h, w]`, `weight` `[out_c, in_c, k, k]`, `bias`
+/// `[out_c]`. Returns `Err(x)` (untouched) when a tensor is not an f32 flex tensor or the
+/// shapes do not match `geometry`, so the caller can fall back to Burn's convolution.
+pub fn conv_block(
+    x: Tensor<4>,
+    weight: &Tensor<4>,
+    bias: &Tensor<1>,
+    stride: [usize; 2],
+    pad: usize,
+    activation: Activation,
+) -> Result<Tensor<4>, Tensor<4>> {
+    if !crate::nn::cpu::is_flex(&x) {
+        return Err(x);
+    }
+    let [batch, in_c, in_h, in_w] = x.dims();
+    let [out_c, w_in, k, k2] = weight.dims();
+    let Some(g) = ConvGeometry::new(in_c, in_h, in_w, out_c, k, stride, pad) else {
+        return Err(x);
+    };
+    if w_in != in_c || k != k2 || bias.dims() != [out_c] {
+        return Err(x);
+    }
+    let (Some(w), Some(b)) = (flex_primitive(weight.clone()), flex_primitive(bias.clone())) else {
+        return Err(x);
+    };
+    let (Some(w), Some(b)) = (w.as_slice::<f32>(), b.as_slice::<f32>()) else {
+        return Err(x);
+    };
+    let device = x.device();
+    let Some(input) = flex_primitive(x.clone()) else {
+        return Err(x);
+    };
+    let Some(values) = input.as_slice::<f32>() else {
+        return Err(x);
+    };
+    let out = conv_into(
+        &values[..batch * in_c * in_h * in_w],
+        batch,
+        &g,
+        &w[..out_c * in_c * k * k],
+        &b[..out_c],
+        activation,
+    );
+    Ok(Tensor::from_data(
+        TensorData::new(out, [batch, out_c, g.out_h, g.out_w]),
+        &device,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::activation::composed;
+    use burn::tensor::module::conv2d;
+    use burn::tensor::ops::ConvOptions;
+
+    #[test]
+    fn fused_conv_equals_burn_conv_plus_activation() {
+        let device = crate::cpu_device();
+        let rnd = |seed, shape: [usize; 4]| {
+            let v: Vec<f32> = crate::darknet::random::uniform_f32(seed, shape.iter().product())
+                .iter()
+                .map(|x| x - 0.5)
+                .collect();
+            Tensor::<4>::from_data(TensorData::new(v, shape), &device)
+        };
+        for (b, cin, cout, k, s, pad, h, w, act) in [
+            (1, 3, 8, 3, 1, 1, 17, 23, Activation::Mish),
+            (2, 4, 6, 3, 2, 1, 16, 15, Activation::Leaky),
+            (1, 16, 24, 1, 1, 0, 9, 11, Activation::Linear),
+            (2, 8, 5, 1, 2, 0, 8, 8, Activation::Logistic),
+            (1, 5, 7, 5, 1, 2, 6, 7, Activation::Relu),
+            (1, 64, 130, 3, 1, 1, 5, 4, Activation::Swish),
+            (1, 2, 3, 3, 1, 0, 3, 3, Activation::Tanh),
+            (1, 32, 16, 3, 1, 1, 70, 90, Activation::Leaky),
+        ] {
+            let x = rnd(1, [b, cin, h, w]);
+            let weight = rnd(2, [cout, cin, k, k]);
+            let bias = Tensor::<1>::from_data(
+                TensorData::new(
+                    (0..cout).map(|i| i as f32 * 0.1).collect::<Vec<f32>>(),
+                    [cout],
+                ),
+                &device,
+            );
+            let reference = composed(
+                conv2d(
+                    x.clone(),
+                    weight.clone(),
+                    Some(bias.clone()),
+                    ConvOptions::new([s, s], [pad, pad], [1, 1], 1),
+                ),
+                act,
+            );
+            let Ok(ours) = conv_block(x, &weight, &bias, [s, s], pad, act) else {
+                panic!("flex")
+            };
+            assert_eq!(ours.dims(), reference.dims());
+            let (a, r) = (
+                ours.into_data().try_into_vec::<f32>().unwrap(),
+                reference.into_data().try_into_vec::<f32>().unwrap(),
+            );
+            let worst = a
+                .iter()
+                .zip(&r)
+                .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "{cin}->{cout} k{k} s{s}: {worst}");
+        }
+    }
+}
