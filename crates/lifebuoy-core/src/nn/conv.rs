@@ -120,27 +120,37 @@ pub struct ConvBlock {
 impl ConvBlock {
     /// `[batch, in_channels, h, w]` → `[batch, filters, h', w']`.
     ///
-    /// On the flex CPU backend, ungrouped undilated blocks run as one fused tiled
-    /// im2col + GEMM + bias + activation pass ([`crate::nn::cpu_conv`]); otherwise Burn's
-    /// convolution followed by [`activate`].
+    /// On the flex CPU backend, undilated ungrouped blocks run as one fused tiled
+    /// im2col + GEMM + bias + activation pass, and depthwise blocks as a fused direct
+    /// convolution ([`crate::nn::cpu_conv`]); otherwise Burn's convolution followed by
+    /// [`activate`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         #[cfg(feature = "flex")]
         let x = match (&self.conv.bias, &self.conv.padding) {
             (Some(bias), PaddingConfig2d::Explicit(t, l, b, r))
-                if self.conv.groups == 1
-                    && self.conv.dilation == [1, 1]
-                    && t == l
-                    && t == b
-                    && t == r =>
+                if self.conv.dilation == [1, 1] && t == l && t == b && t == r =>
             {
-                match crate::nn::cpu_conv::conv_block(
-                    x,
-                    &self.conv.weight.val(),
-                    &bias.val(),
-                    self.conv.stride,
-                    *t,
-                    self.activation,
-                ) {
+                let (weight, bias) = (self.conv.weight.val(), bias.val());
+                let fused = if self.conv.groups == 1 {
+                    crate::nn::cpu_conv::conv_block(
+                        x,
+                        &weight,
+                        &bias,
+                        self.conv.stride,
+                        *t,
+                        self.activation,
+                    )
+                } else {
+                    crate::nn::cpu_conv::depthwise_block(
+                        x,
+                        &weight,
+                        &bias,
+                        self.conv.stride,
+                        *t,
+                        self.activation,
+                    )
+                };
+                match fused {
                     Ok(y) => return y,
                     Err(x) => x,
                 }

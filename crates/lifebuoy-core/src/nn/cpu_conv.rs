@@ -91,59 +91,93 @@ impl OutPtr {
     }
 }
 
+/// Copies `dst[i] = src[i + offset]` where that index exists in `src`, 0 elsewhere.
+#[inline]
+fn shifted_copy(dst: &mut [f32], src: &[f32], offset: isize) {
+    let lo = (-offset).clamp(0, dst.len() as isize) as usize;
+    let hi = (src.len() as isize - offset).clamp(lo as isize, dst.len() as isize) as usize;
+    dst[..lo].fill(0.0);
+    dst[hi..].fill(0.0);
+    if hi > lo {
+        let start = (lo as isize + offset) as usize;
+        dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+    }
+}
+
+/// `phases[r * phase_len + q] = row[q * stride + r]`.
+fn split_phases(row: &[f32], stride: usize, phase_len: usize, phases: &mut [f32]) {
+    if stride == 2 {
+        let (even, odd) = phases.split_at_mut(phase_len);
+        for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+            *e = pair[0];
+            *o = pair[1];
+        }
+        if row.len() % 2 == 1 {
+            even[row.len() / 2] = row[row.len() - 1];
+        }
+    } else {
+        for r in 0..stride.min(row.len()) {
+            for (d, v) in phases[r * phase_len..(r + 1) * phase_len]
+                .iter_mut()
+                .zip(row[r..].iter().step_by(stride))
+            {
+                *d = *v;
+            }
+        }
+    }
+}
+
 /// Gathers the im2col columns of output positions `p0..p0 + t` of one image into `cols`
-/// (`depth x t`, row-major). Per kernel row and output row, the positions whose input column
-/// falls inside the image form one interval: zeros around it, a plain copy (stride 1) or a
-/// strided copy inside.
-fn gather(input: &[f32], g: &ConvGeometry, p0: usize, t: usize, cols: &mut [f32]) {
-    let (k, pad, sx) = (g.k, g.pad, g.stride[1]);
+/// (`depth x t`, row-major). For each input channel, kernel row and output row, the input row
+/// is split once into its `stride` phases (`phase[q] = row[q * stride + r]`), after which every
+/// kernel column is a shifted contiguous copy of one phase, with zeros where it leaves the
+/// image.
+fn gather(
+    input: &[f32],
+    g: &ConvGeometry,
+    p0: usize,
+    t: usize,
+    cols: &mut [f32],
+    phases: &mut Vec<f32>,
+) {
+    let (k, pad, sx) = (g.k, g.pad as isize, g.stride[1]);
+    let phase_len = g.in_w.div_ceil(sx);
+    phases.resize(sx * phase_len, 0.0);
     for c in 0..g.in_c {
         let plane = &input[c * g.in_h * g.in_w..(c + 1) * g.in_h * g.in_w];
         for ky in 0..k {
-            for kx in 0..k {
-                let r = (c * k + ky) * k + kx;
-                let row = &mut cols[r * t..(r + 1) * t];
-                // Output columns ox with 0 <= ox * sx + kx - pad < in_w.
-                let ox_lo = pad.saturating_sub(kx).div_ceil(sx);
-                let ox_hi = if g.in_w + pad > kx {
-                    ((g.in_w + pad - kx - 1) / sx + 1).min(g.out_w)
-                } else {
-                    0
-                };
-                let mut j = 0;
-                while j < t {
-                    let p = p0 + j;
-                    let (oy, ox0) = (p / g.out_w, p % g.out_w);
-                    let run = (g.out_w - ox0).min(t - j);
-                    let dst = &mut row[j..j + run];
-                    let iy = (oy * g.stride[0] + ky)
-                        .checked_sub(pad)
-                        .filter(|&iy| iy < g.in_h);
-                    match iy {
-                        None => dst.fill(0.0),
-                        Some(iy) => {
-                            let src = &plane[iy * g.in_w..(iy + 1) * g.in_w];
-                            let lo = ox_lo.clamp(ox0, ox0 + run) - ox0;
-                            let hi = ox_hi.clamp(ox0 + lo, ox0 + run) - ox0;
-                            dst[..lo].fill(0.0);
-                            dst[hi..].fill(0.0);
-                            if hi > lo {
-                                let first = (ox0 + lo) * sx + kx - pad;
-                                let inside = &mut dst[lo..hi];
-                                if sx == 1 {
-                                    inside.copy_from_slice(&src[first..first + inside.len()]);
-                                } else {
-                                    for (d, v) in
-                                        inside.iter_mut().zip(src[first..].iter().step_by(sx))
-                                    {
-                                        *d = *v;
-                                    }
-                                }
-                            }
-                        }
-                    }
-                    j += run;
+            let mut j = 0;
+            while j < t {
+                let p = p0 + j;
+                let (oy, ox0) = (p / g.out_w, p % g.out_w);
+                let run = (g.out_w - ox0).min(t - j);
+                let iy = (oy * g.stride[0] + ky)
+                    .checked_sub(g.pad)
+                    .filter(|&iy| iy < g.in_h);
+                let src = iy.map(|iy| &plane[iy * g.in_w..(iy + 1) * g.in_w]);
+                if let (true, Some(src)) = (sx > 1, src) {
+                    split_phases(src, sx, phase_len, phases);
                 }
+                for kx in 0..k {
+                    let r = (c * k + ky) * k + kx;
+                    let dst = &mut cols[r * t + j..r * t + j + run];
+                    let Some(src) = src else {
+                        dst.fill(0.0);
+                        continue;
+                    };
+                    // Input column of output column ox: ox * sx + kx - pad.
+                    let shift = kx as isize - pad;
+                    if sx == 1 {
+                        shifted_copy(dst, src, ox0 as isize + shift);
+                    } else {
+                        let phase = shift.rem_euclid(sx as isize) as usize;
+                        let offset = shift.div_euclid(sx as isize);
+                        let len = (g.in_w - phase).div_ceil(sx);
+                        let from = &phases[phase * phase_len..phase * phase_len + len];
+                        shifted_copy(dst, from, ox0 as isize + offset);
+                    }
+                }
+                j += run;
             }
         }
     }
@@ -176,7 +210,7 @@ unsafe fn tile(
     out: OutPtr,
     (p0, t): (usize, usize),
     rows: std::ops::Range<usize>,
-    cols: &mut Vec<f32>,
+    (cols, phases): (&mut Vec<f32>, &mut Vec<f32>),
     parallelism: gemm::Parallelism,
 ) {
     let n = g.out_h * g.out_w;
@@ -185,7 +219,7 @@ unsafe fn tile(
         (x[p0..].as_ptr(), n as isize)
     } else {
         cols.resize(depth * t, 0.0);
-        gather(x, g, p0, t, cols);
+        gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
     // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint.
@@ -248,9 +282,9 @@ pub fn conv_into(
         .clamp(1, g.out_c.div_ceil(16).max(1));
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
-    (0..jobs)
-        .into_par_iter()
-        .for_each_init(Vec::new, |cols, job| {
+    (0..jobs).into_par_iter().for_each_init(
+        || (Vec::new(), Vec::new()),
+        |(cols, phases), job| {
             let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
             let (i, s) = (rest / splits, rest % splits);
             let rows = s * block..((s + 1) * block).min(g.out_c);
@@ -271,12 +305,174 @@ pub fn conv_into(
                     base.offset(b * out_len),
                     (p0, t.min(n - p0)),
                     rows,
-                    cols,
+                    (cols, phases),
                     gemm::Parallelism::None,
                 );
             }
+        },
+    );
+    out
+}
+
+/// Stride-1 depthwise plane: the input is zero-padded once into a `(h + 2p) x (w + 2p)`
+/// buffer, the output is accumulated in that padded width so that each kernel tap is one long
+/// contiguous multiply-add over the plane, and the valid columns are copied out.
+fn depthwise_plane_stride1(
+    src: &[f32],
+    g: &ConvGeometry,
+    w: &[f32],
+    bias: f32,
+    dst: &mut [f32],
+    scratch: &mut Vec<f32>,
+) {
+    let (k, p) = (g.k, g.pad);
+    let (ph, pw) = (g.in_h + 2 * p, g.in_w + 2 * p);
+    let span = (g.out_h - 1) * pw + g.out_w;
+    scratch.clear();
+    scratch.resize(ph * pw + span, 0.0);
+    let (padded, acc) = scratch.split_at_mut(ph * pw);
+    for y in 0..g.in_h {
+        padded[(y + p) * pw + p..(y + p) * pw + p + g.in_w]
+            .copy_from_slice(&src[y * g.in_w..(y + 1) * g.in_w]);
+    }
+    acc.fill(bias);
+    for ky in 0..k {
+        for kx in 0..k {
+            let weight = w[ky * k + kx];
+            let from = &padded[ky * pw + kx..ky * pw + kx + span];
+            for (a, v) in acc.iter_mut().zip(from) {
+                *a += weight * v;
+            }
+        }
+    }
+    for oy in 0..g.out_h {
+        dst[oy * g.out_w..(oy + 1) * g.out_w].copy_from_slice(&acc[oy * pw..oy * pw + g.out_w]);
+    }
+}
+
+/// Strided depthwise plane: each output row starts at the bias and accumulates `k * k`
+/// shifted copies of phase-split input rows.
+fn depthwise_plane_strided(
+    src: &[f32],
+    g: &ConvGeometry,
+    w: &[f32],
+    bias: f32,
+    dst: &mut [f32],
+    phases: &mut Vec<f32>,
+) {
+    let (k, sx) = (g.k, g.stride[1]);
+    let phase_len = g.in_w.div_ceil(sx);
+    phases.resize(sx * phase_len, 0.0);
+    for oy in 0..g.out_h {
+        let acc = &mut dst[oy * g.out_w..(oy + 1) * g.out_w];
+        acc.fill(bias);
+        for ky in 0..k {
+            let Some(iy) = (oy * g.stride[0] + ky)
+                .checked_sub(g.pad)
+                .filter(|&iy| iy < g.in_h)
+            else {
+                continue;
+            };
+            split_phases(&src[iy * g.in_w..(iy + 1) * g.in_w], sx, phase_len, phases);
+            for kx in 0..k {
+                let weight = w[ky * k + kx];
+                let shift = kx as isize - g.pad as isize;
+                let phase = shift.rem_euclid(sx as isize) as usize;
+                let len = (g.in_w - phase).div_ceil(sx);
+                let from = &phases[phase * phase_len..phase * phase_len + len];
+                let offset = shift.div_euclid(sx as isize);
+                // acc[ox] += weight * from[ox + offset] where that index exists.
+                let lo = (-offset).clamp(0, acc.len() as isize) as usize;
+                let hi =
+                    (from.len() as isize - offset).clamp(lo as isize, acc.len() as isize) as usize;
+                if hi > lo {
+                    let start = (lo as isize + offset) as usize;
+                    for (a, v) in acc[lo..hi].iter_mut().zip(&from[start..start + (hi - lo)]) {
+                        *a += weight * v;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
+/// activation fused. `geometry` describes one plane (`in_c = out_c =
+/// 1`); `weight` is `[channels, 1, k, k]`.
+pub fn depthwise_into(
+    input: &[f32],
+    planes: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Vec<f32> {
+    let k = g.k;
+    let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
+    let channels = bias.len().max(1);
+    let mut out = vec![0f32; planes * out_len];
+    out.par_chunks_mut(out_len)
+        .enumerate()
+        .for_each_init(Vec::new, |scratch, (plane, dst)| {
+            let c = plane % channels;
+            let src = &input[plane * in_len..(plane + 1) * in_len];
+            let w = &weight[c * k * k..(c + 1) * k * k];
+            if g.stride == [1, 1] {
+                depthwise_plane_stride1(src, g, w, bias[c], dst, scratch);
+            } else {
+                depthwise_plane_strided(src, g, w, bias[c], dst, scratch);
+            }
+            activate_slice(dst, activation);
         });
     out
+}
+
+/// The depthwise conv block on flex (`groups = in_c = out_c`, dilation 1): `x` `[b, c, h, w]`,
+/// `weight` `[c, 1, k, k]`, `bias` `[c]`. `Err(x)` when not applicable.
+pub fn depthwise_block(
+    x: Tensor<4>,
+    weight: &Tensor<4>,
+    bias: &Tensor<1>,
+    stride: [usize; 2],
+    pad: usize,
+    activation: Activation,
+) -> Result<Tensor<4>, Tensor<4>> {
+    if !crate::nn::cpu::is_flex(&x) {
+        return Err(x);
+    }
+    let [batch, c, in_h, in_w] = x.dims();
+    let [out_c, one, k, k2] = weight.dims();
+    let Some(g) = ConvGeometry::new(1, in_h, in_w, 1, k, stride, pad) else {
+        return Err(x);
+    };
+    if out_c != c || one != 1 || k != k2 || bias.dims() != [c] {
+        return Err(x);
+    }
+    let (Some(w), Some(b)) = (flex_primitive(weight.clone()), flex_primitive(bias.clone())) else {
+        return Err(x);
+    };
+    let (Some(w), Some(b)) = (w.as_slice::<f32>(), b.as_slice::<f32>()) else {
+        return Err(x);
+    };
+    let device = x.device();
+    let Some(input) = flex_primitive(x.clone()) else {
+        return Err(x);
+    };
+    let Some(values) = input.as_slice::<f32>() else {
+        return Err(x);
+    };
+    let out = depthwise_into(
+        &values[..batch * c * in_h * in_w],
+        batch * c,
+        &g,
+        &w[..c * k * k],
+        &b[..c],
+        activation,
+    );
+    Ok(Tensor::from_data(
+        TensorData::new(out, [batch, c, g.out_h, g.out_w]),
+        &device,
+    ))
 }
 
 /// The flex primitive of a float tensor, contiguous and at offset 0; `None` off flex.
@@ -347,6 +543,53 @@ mod tests {
     use crate::nn::activation::composed;
     use burn::tensor::module::conv2d;
     use burn::tensor::ops::ConvOptions;
+
+    #[test]
+    fn depthwise_equals_burn_grouped_conv() {
+        let device = crate::cpu_device();
+        for (b, c, k, s, pad, h, w, act) in [
+            (1, 8, 3, 1, 1, 17, 23, Activation::Leaky),
+            (2, 5, 3, 2, 1, 16, 15, Activation::Linear),
+            (1, 6, 5, 1, 2, 9, 8, Activation::Mish),
+            (1, 4, 3, 2, 1, 7, 7, Activation::Relu),
+            (1, 3, 3, 3, 0, 10, 11, Activation::Leaky),
+        ] {
+            let v = |seed, n: usize| {
+                crate::darknet::random::uniform_f32(seed, n)
+                    .iter()
+                    .map(|x| x - 0.5)
+                    .collect::<Vec<f32>>()
+            };
+            let x =
+                Tensor::<4>::from_data(TensorData::new(v(5, b * c * h * w), [b, c, h, w]), &device);
+            let weight =
+                Tensor::<4>::from_data(TensorData::new(v(6, c * k * k), [c, 1, k, k]), &device);
+            let bias = Tensor::<1>::from_data(TensorData::new(v(7, c), [c]), &device);
+            let reference = composed(
+                conv2d(
+                    x.clone(),
+                    weight.clone(),
+                    Some(bias.clone()),
+                    ConvOptions::new([s, s], [pad, pad], [1, 1], c),
+                ),
+                act,
+            );
+            let Ok(ours) = depthwise_block(x, &weight, &bias, [s, s], pad, act) else {
+                panic!("flex")
+            };
+            assert_eq!(ours.dims(), reference.dims());
+            let (a, r) = (
+                ours.into_data().try_into_vec::<f32>().unwrap(),
+                reference.into_data().try_into_vec::<f32>().unwrap(),
+            );
+            let worst = a
+                .iter()
+                .zip(&r)
+                .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "c{c} k{k} s{s}: {worst}");
+        }
+    }
 
     #[test]
     fn fused_conv_equals_burn_conv_plus_activation() {
