@@ -40,7 +40,7 @@ fn bench_network(c: &mut Criterion, name: &str, net: &DarknetNetwork) {
             // Read the results back, as a detector must.
             heads
                 .into_iter()
-                .map(|t| t.into_data().bytes.len())
+                .map(|t| t.into_data().num_elements())
                 .sum::<usize>()
         })
     });

@@ -24,6 +24,8 @@
 //! [`ranging`] and [`eval`] (datasets and detection metrics); the items a pipeline user needs
 //! are re-exported at the root.
 
+#![warn(missing_docs)]
+
 pub mod classes;
 pub mod draw;
 pub mod error;

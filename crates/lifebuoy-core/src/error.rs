@@ -81,7 +81,7 @@ pub enum CfgError {
     /// The layers do not fit together (bad route index, shape mismatch, ...).
     #[error("layer {index} ([{section}] at line {line}): {message}")]
     Layer {
-        /// Darknet layer index (0 = first section after [net]).
+        /// Darknet layer index (0 = first section after `[net]`).
         index: usize,
         /// Section name.
         section: String,

@@ -4,6 +4,8 @@
 //! semantics (preprocessing, forward pass, `[yolo]` decoding), or build the lifebuoy paper's
 //! improved 4-head YOLOv4 as typed Burn modules.
 
+#![warn(missing_docs)]
+
 pub mod darknet;
 pub mod decode;
 pub mod detector;
