@@ -46,19 +46,19 @@ fn run(args: Args) -> Result<(), String> {
     let text = std::fs::read(&args.cfg).map_err(|e| format!("{}: {e}", args.cfg.display()))?;
     let spec = NetworkSpec::from_cfg_with(&text, &options)
         .map_err(|e| format!("{}: {e}", args.cfg.display()))?;
-    let bytes = match (&args.weights, &args.write_random_weights) {
-        (Some(w), _) => std::fs::read(w).map_err(|e| format!("{}: {e}", w.display()))?,
+    let path = match (&args.weights, &args.write_random_weights) {
+        (Some(w), _) => w.clone(),
         (None, Some(out)) => {
-            let bytes = random_weights_file(&spec, 1);
-            std::fs::write(out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
-            bytes
+            std::fs::write(out, random_weights_file(&spec, 1)).map_err(|e| format!("{}: {e}", out.display()))?;
+            out.clone()
         }
         (None, None) => return Err("give --weights or --write-random-weights".into()),
     };
     let bflops = spec.bflops();
-    let (net, _) = DarknetNetwork::load(spec, &bytes[..], bytes.len() as u64, &device)
-        .map_err(|e| e.to_string())?;
-    drop(bytes);
+    // Streamed from the file, as DarknetNetwork::from_files does: the model plus one layer.
+    let file = std::fs::File::open(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let len = file.metadata().map_err(|e| format!("{}: {e}", path.display()))?.len();
+    let (net, _) = DarknetNetwork::load(spec, std::io::BufReader::new(file), len, &device).map_err(|e| format!("{}: {e}", path.display()))?;
     let input = uniform_f32(2, 3 * args.size * args.size);
     println!("ready {bflops:.3}");
     let stdin = std::io::stdin();
