@@ -3,6 +3,9 @@
 //! `cargo bench --bench forward` — models in `../shared/models` with their real weights, and
 //! yolov4 / yolov4-tiny / the improved 4-head YOLOv4 with deterministic random weights (timing
 //! does not depend on the values). `LIFEBUOY_BENCH_LARGE=0` skips the 416/608 YOLOv4 variants.
+//!
+//! `LIFEBUOY_BENCH_DEVICE=wgpu cargo bench --bench forward --features wgpu` runs the same on
+//! the default wgpu device (a GPU, or Mesa's lavapipe on a machine without one).
 
 #[path = "../tests/support/shared.rs"]
 mod support;
@@ -11,7 +14,17 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
 use lifebuoy::core::yolov4::YoloV4Config;
-use lifebuoy::core::{DarknetNetwork, Tensor, TensorData, cpu_device};
+use lifebuoy::core::{DarknetNetwork, Device, Tensor, TensorData};
+
+/// The device under test: the CPU backend, or wgpu with `LIFEBUOY_BENCH_DEVICE=wgpu`.
+fn bench_device() -> Device {
+    match std::env::var("LIFEBUOY_BENCH_DEVICE").as_deref() {
+        #[cfg(feature = "wgpu")]
+        Ok("wgpu") => Device::wgpu(Default::default()),
+        Ok(other) if other != "cpu" => panic!("LIFEBUOY_BENCH_DEVICE={other}: use cpu, or wgpu with --features wgpu"),
+        _ => lifebuoy::core::cpu_device(),
+    }
+}
 
 fn random_network(cfg_text: &str, size: usize) -> DarknetNetwork {
     let options = ParseOptions {
@@ -20,13 +33,13 @@ fn random_network(cfg_text: &str, size: usize) -> DarknetNetwork {
     };
     let spec = NetworkSpec::from_cfg_with(cfg_text.as_bytes(), &options).expect("cfg");
     let weights = random_weights_file(&spec, 1);
-    DarknetNetwork::load(spec, &weights[..], weights.len() as u64, &cpu_device())
+    DarknetNetwork::load(spec, &weights[..], weights.len() as u64, &bench_device())
         .expect("weights")
         .0
 }
 
 fn bench_network(c: &mut Criterion, name: &str, net: &DarknetNetwork) {
-    let device = cpu_device();
+    let device = bench_device();
     let n = &net.spec().net;
     let (w, h) = (n.width, n.height);
     let input = uniform_f32(2, 3 * w * h);
@@ -48,7 +61,7 @@ fn bench_network(c: &mut Criterion, name: &str, net: &DarknetNetwork) {
 }
 
 fn forward(c: &mut Criterion) {
-    let device = cpu_device();
+    let device = bench_device();
     for (name, cfg, weights, _) in support::shared_models() {
         let net = DarknetNetwork::from_files(&cfg, &weights, &ParseOptions::default(), &device)
             .expect("model");
