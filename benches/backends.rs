@@ -14,7 +14,10 @@ use lifebuoy::core::nn::activation::composed;
 use lifebuoy::core::nn::{ConvBlock, ConvBlockConfig};
 
 fn tensor(shape: [usize; 4], device: &Device) -> Tensor<4> {
-    Tensor::from_data(TensorData::new(uniform_f32(1, shape.iter().product()), shape), device)
+    Tensor::from_data(
+        TensorData::new(uniform_f32(1, shape.iter().product()), shape),
+        device,
+    )
 }
 
 fn backends(c: &mut Criterion) {
@@ -36,28 +39,44 @@ fn backends(c: &mut Criterion) {
             let b = Tensor::<1>::zeros([cout], device);
             let options = ConvOptions::new([s, s], [k / 2, k / 2], [1, 1], 1);
             group.bench_function(format!("{name} burn conv2d {backend}"), |bench| {
-                bench.iter(|| conv2d(x.clone(), w.clone(), Some(b.clone()), options.clone()).into_data())
+                bench.iter(|| {
+                    conv2d(x.clone(), w.clone(), Some(b.clone()), options.clone()).into_data()
+                })
             });
         }
         let device = Device::flex();
-        let block: ConvBlock = ConvBlockConfig::same(cin, cout, k, s, Activation::Mish).init(&device);
+        let block: ConvBlock =
+            ConvBlockConfig::same(cin, cout, k, s, Activation::Mish).init(&device);
         let x = tensor([1, cin, side, side], &device);
-        group.bench_function(format!("{name} + mish, lifebuoy fused block flex"), |bench| bench.iter(|| block.forward(x.clone()).into_data()));
+        group.bench_function(
+            format!("{name} + mish, lifebuoy fused block flex"),
+            |bench| bench.iter(|| block.forward(x.clone()).into_data()),
+        );
     }
     for (backend, device) in &devices {
         let x = tensor([1, 64, 208, 208], device);
-        group.bench_function(format!("mish (composed tensor ops) 64x208x208 {backend}"), |bench| {
-            bench.iter(|| composed(x.clone(), Activation::Mish).into_data())
-        });
+        group.bench_function(
+            format!("mish (composed tensor ops) 64x208x208 {backend}"),
+            |bench| bench.iter(|| composed(x.clone(), Activation::Mish).into_data()),
+        );
         let x = tensor([1, 512, 13, 13], device);
-        group.bench_function(format!("SPP max-pools 5/9/13 on 512x13x13 {backend}"), |bench| {
-            bench.iter(|| {
-                for size in [5, 9, 13] {
-                    let p = size / 2;
-                    let _ = max_pool2d(x.clone(), MaxPoolOptions::new([size, size]).with_stride([1, 1]).with_padding([p, p])).into_data();
-                }
-            })
-        });
+        group.bench_function(
+            format!("SPP max-pools 5/9/13 on 512x13x13 {backend}"),
+            |bench| {
+                bench.iter(|| {
+                    for size in [5, 9, 13] {
+                        let p = size / 2;
+                        let _ = max_pool2d(
+                            x.clone(),
+                            MaxPoolOptions::new([size, size])
+                                .with_stride([1, 1])
+                                .with_padding([p, p]),
+                        )
+                        .into_data();
+                    }
+                })
+            },
+        );
     }
     group.finish();
 }

@@ -21,7 +21,9 @@ fn bench_device() -> Device {
     match std::env::var("LIFEBUOY_BENCH_DEVICE").as_deref() {
         #[cfg(feature = "wgpu")]
         Ok("wgpu") => Device::wgpu(Default::default()),
-        Ok(other) if other != "cpu" => panic!("LIFEBUOY_BENCH_DEVICE={other}: use cpu, or wgpu with --features wgpu"),
+        Ok(other) if other != "cpu" => {
+            panic!("LIFEBUOY_BENCH_DEVICE={other}: use cpu, or wgpu with --features wgpu")
+        }
         _ => lifebuoy::core::cpu_device(),
     }
 }

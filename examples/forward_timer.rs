@@ -49,7 +49,8 @@ fn run(args: Args) -> Result<(), String> {
     let path = match (&args.weights, &args.write_random_weights) {
         (Some(w), _) => w.clone(),
         (None, Some(out)) => {
-            std::fs::write(out, random_weights_file(&spec, 1)).map_err(|e| format!("{}: {e}", out.display()))?;
+            std::fs::write(out, random_weights_file(&spec, 1))
+                .map_err(|e| format!("{}: {e}", out.display()))?;
             out.clone()
         }
         (None, None) => return Err("give --weights or --write-random-weights".into()),
@@ -57,8 +58,12 @@ fn run(args: Args) -> Result<(), String> {
     let bflops = spec.bflops();
     // Streamed from the file, as DarknetNetwork::from_files does: the model plus one layer.
     let file = std::fs::File::open(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let len = file.metadata().map_err(|e| format!("{}: {e}", path.display()))?.len();
-    let (net, _) = DarknetNetwork::load(spec, std::io::BufReader::new(file), len, &device).map_err(|e| format!("{}: {e}", path.display()))?;
+    let len = file
+        .metadata()
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .len();
+    let (net, _) = DarknetNetwork::load(spec, std::io::BufReader::new(file), len, &device)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     let input = uniform_f32(2, 3 * args.size * args.size);
     println!("ready {bflops:.3}");
     let stdin = std::io::stdin();

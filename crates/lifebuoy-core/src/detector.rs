@@ -149,14 +149,8 @@ impl<N: YoloNetwork> Detector<N> {
     ) -> Result<(PlanarImage, ImageMapping), InputError> {
         let planar = PlanarImage::from_image(image)?;
         let net = self.input();
-        if net.channels != 3 {
-            return Err(InputError::Shape {
-                found: vec![1, 3, net.height, net.width],
-                channels: net.channels,
-                height: net.height,
-                width: net.width,
-            });
-        }
+        // Images are RGB: a network with another channel count needs tensor input.
+        net.check_input([1, 3, net.height, net.width])?;
         Ok(fit_to_network(
             &planar,
             net.width,

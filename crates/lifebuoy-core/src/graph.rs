@@ -186,17 +186,7 @@ impl DarknetNetwork {
 
     /// Checks that `input` is `[batch, channels, height, width]` of the cfg.
     pub fn check_input(&self, dims: [usize; 4]) -> Result<(), InputError> {
-        let net = &self.plan.spec.net;
-        if dims[0] == 0 || dims[1] != net.channels || dims[2] != net.height || dims[3] != net.width
-        {
-            return Err(InputError::Shape {
-                found: dims.to_vec(),
-                channels: net.channels,
-                height: net.height,
-                width: net.width,
-            });
-        }
-        Ok(())
+        self.plan.spec.net.check_input(dims)
     }
 
     /// Runs the network. `[batch, channels, height, width]` → one raw head per `[yolo]` layer,

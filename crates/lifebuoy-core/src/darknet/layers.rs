@@ -152,6 +152,25 @@ pub struct NetSpec {
     pub letter_box: bool,
 }
 
+impl NetSpec {
+    /// Checks that an input tensor is `[batch >= 1, channels, height, width]` of this network.
+    pub fn check_input(&self, dims: [usize; 4]) -> Result<(), crate::error::InputError> {
+        if dims[0] == 0
+            || dims[1] != self.channels
+            || dims[2] != self.height
+            || dims[3] != self.width
+        {
+            return Err(crate::error::InputError::Shape {
+                found: dims.to_vec(),
+                channels: self.channels,
+                height: self.height,
+                width: self.width,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// `[convolutional]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConvSpec {

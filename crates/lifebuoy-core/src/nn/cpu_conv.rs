@@ -437,9 +437,6 @@ pub fn depthwise_block(
     pad: usize,
     activation: Activation,
 ) -> Result<Tensor<4>, Tensor<4>> {
-    if !crate::nn::cpu::is_flex(&x) {
-        return Err(x);
-    }
     let [batch, c, in_h, in_w] = x.dims();
     let [out_c, one, k, k2] = weight.dims();
     let Some(g) = ConvGeometry::new(1, in_h, in_w, 1, k, stride, pad) else {
@@ -448,17 +445,14 @@ pub fn depthwise_block(
     if out_c != c || one != 1 || k != k2 || bias.dims() != [c] {
         return Err(x);
     }
-    let (Some(w), Some(b)) = (flex_primitive(weight.clone()), flex_primitive(bias.clone())) else {
+    let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
         return Err(x);
     };
-    let (Some(w), Some(b)) = (w.as_slice::<f32>(), b.as_slice::<f32>()) else {
-        return Err(x);
-    };
-    let device = x.device();
-    let Some(input) = flex_primitive(x.clone()) else {
-        return Err(x);
-    };
-    let Some(values) = input.as_slice::<f32>() else {
+    let (Some(values), Some(w), Some(b)) = (
+        input.as_slice::<f32>(),
+        w.as_slice::<f32>(),
+        b.as_slice::<f32>(),
+    ) else {
         return Err(x);
     };
     let out = depthwise_into(
@@ -471,8 +465,21 @@ pub fn depthwise_block(
     );
     Ok(Tensor::from_data(
         TensorData::new(out, [batch, c, g.out_h, g.out_w]),
-        &device,
+        &x.device(),
     ))
+}
+
+/// The flex buffers of a conv block's input, weight and bias, or `None` when any of them is not
+/// an f32 flex tensor.
+fn flex_operands(x: &Tensor<4>, weight: &Tensor<4>, bias: &Tensor<1>) -> Option<[FlexTensor; 3]> {
+    if !crate::nn::cpu::is_flex(x) {
+        return None;
+    }
+    Some([
+        flex_primitive(x.clone())?,
+        flex_primitive(weight.clone())?,
+        flex_primitive(bias.clone())?,
+    ])
 }
 
 /// The flex primitive of a float tensor, contiguous and at offset 0; `None` off flex.
@@ -499,9 +506,6 @@ pub fn conv_block(
     pad: usize,
     activation: Activation,
 ) -> Result<Tensor<4>, Tensor<4>> {
-    if !crate::nn::cpu::is_flex(&x) {
-        return Err(x);
-    }
     let [batch, in_c, in_h, in_w] = x.dims();
     let [out_c, w_in, k, k2] = weight.dims();
     let Some(g) = ConvGeometry::new(in_c, in_h, in_w, out_c, k, stride, pad) else {
@@ -510,17 +514,14 @@ pub fn conv_block(
     if w_in != in_c || k != k2 || bias.dims() != [out_c] {
         return Err(x);
     }
-    let (Some(w), Some(b)) = (flex_primitive(weight.clone()), flex_primitive(bias.clone())) else {
+    let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
         return Err(x);
     };
-    let (Some(w), Some(b)) = (w.as_slice::<f32>(), b.as_slice::<f32>()) else {
-        return Err(x);
-    };
-    let device = x.device();
-    let Some(input) = flex_primitive(x.clone()) else {
-        return Err(x);
-    };
-    let Some(values) = input.as_slice::<f32>() else {
+    let (Some(values), Some(w), Some(b)) = (
+        input.as_slice::<f32>(),
+        w.as_slice::<f32>(),
+        b.as_slice::<f32>(),
+    ) else {
         return Err(x);
     };
     let out = conv_into(
@@ -533,7 +534,7 @@ pub fn conv_block(
     );
     Ok(Tensor::from_data(
         TensorData::new(out, [batch, out_c, g.out_h, g.out_w]),
-        &device,
+        &x.device(),
     ))
 }
 

@@ -54,20 +54,20 @@ pub const YOLOV4_ANCHORS: [(f32, f32); 9] = [
 /// `yolov4.cfg`'s nine. The small ones are this library's assumption for hands and faces a few
 /// pixels wide, not from the paper: recompute all twelve for your data (`darknet detector
 /// calc_anchors ... -num_of_clusters 12`).
-pub const LIFEBUOY_ANCHORS: [(f32, f32); 12] = [
-    (5.0, 7.0),
-    (8.0, 15.0),
-    (15.0, 11.0),
-    (12.0, 16.0),
-    (19.0, 36.0),
-    (40.0, 28.0),
-    (36.0, 75.0),
-    (76.0, 55.0),
-    (72.0, 146.0),
-    (142.0, 110.0),
-    (192.0, 243.0),
-    (459.0, 401.0),
-];
+pub const LIFEBUOY_ANCHORS: [(f32, f32); 12] = concat_anchors(SMALL_OBJECT_ANCHORS, YOLOV4_ANCHORS);
+
+/// The three anchors of the stride-4 head (the first three of [`LIFEBUOY_ANCHORS`]).
+pub const SMALL_OBJECT_ANCHORS: [(f32, f32); 3] = [(5.0, 7.0), (8.0, 15.0), (15.0, 11.0)];
+
+const fn concat_anchors(small: [(f32, f32); 3], rest: [(f32, f32); 9]) -> [(f32, f32); 12] {
+    let mut out = [(0.0, 0.0); 12];
+    let mut i = 0;
+    while i < 12 {
+        out[i] = if i < 3 { small[i] } else { rest[i - 3] };
+        i += 1;
+    }
+    out
+}
 
 /// Configuration of [`YoloV4`].
 #[derive(Config, Debug)]
@@ -404,17 +404,7 @@ impl YoloNetwork for YoloV4 {
     }
 
     fn forward_heads(&self, input: Tensor<4>) -> Result<Vec<Tensor<4>>, InputError> {
-        let dims = input.dims();
-        let net = &self.spec.net;
-        if dims[0] == 0 || dims[1] != net.channels || dims[2] != net.height || dims[3] != net.width
-        {
-            return Err(InputError::Shape {
-                found: dims.to_vec(),
-                channels: net.channels,
-                height: net.height,
-                width: net.width,
-            });
-        }
+        self.spec.net.check_input(input.dims())?;
         Ok(self.forward(input))
     }
 }
