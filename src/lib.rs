@@ -20,8 +20,11 @@
 //! # }
 //! ```
 //!
-//! The three crates are re-exported as [`core`] (network, Darknet files), [`postprocess`] (NMS)
-//! and [`ranging`]; the items a pipeline user needs are re-exported at the root.
+//! The crates are re-exported as [`core`] (network, Darknet files), [`postprocess`] (NMS),
+//! [`ranging`] and [`eval`] (datasets and detection metrics); the items a pipeline user needs
+//! are re-exported at the root.
+
+#![warn(missing_docs)]
 
 // Library code returns typed errors instead of panicking; tests may unwrap.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
@@ -33,6 +36,7 @@ pub mod pipeline;
 pub mod report;
 
 pub use lifebuoy_core as core;
+pub use lifebuoy_eval as eval;
 pub use lifebuoy_postprocess as postprocess;
 pub use lifebuoy_ranging as ranging;
 

@@ -282,10 +282,15 @@ mod tests {
 
     #[test]
     fn held_out_rmse_is_the_fit_rmse_on_the_fit_samples() {
-        let samples: alloc::vec::Vec<CalibrationSample> = [(30.0, 200.0, 7.0), (30.0, 100.0, 17.5), (70.0, 300.0, 12.0)]
-            .iter()
-            .map(|&(w, d, m)| CalibrationSample { real_size_cm: w, box_diagonal_px: d, distance_m: m })
-            .collect();
+        let samples: alloc::vec::Vec<CalibrationSample> =
+            [(30.0, 200.0, 7.0), (30.0, 100.0, 17.5), (70.0, 300.0, 12.0)]
+                .iter()
+                .map(|&(w, d, m)| CalibrationSample {
+                    real_size_cm: w,
+                    box_diagonal_px: d,
+                    distance_m: m,
+                })
+                .collect();
         let fit = fit_calibration(&samples, 1920, 1080).unwrap();
         let rmse = rmse_m(&fit.calibration, &samples).unwrap();
         assert!((rmse - fit.rmse_m).abs() < 1e-12);

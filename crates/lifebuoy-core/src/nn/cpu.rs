@@ -8,6 +8,8 @@
 //! error below 2e-7) that vectorises.
 
 use burn::tensor::{DType, Tensor, TensorData};
+
+use crate::darknet::Activation;
 use rayon::prelude::*;
 
 /// Elements per parallel task.
@@ -44,13 +46,82 @@ pub fn map_in_place<const D: usize>(
     Ok(Tensor::from_data(data, &device))
 }
 
+/// darknet max-pooling (`forward_maxpool_layer`) on a flex tensor, separably: a max over the
+/// window's columns, then over its rows (max is separable, so this equals the 2-D window max).
+/// Window `size`, strides `[y, x]`, total padding `padding` per axis with `padding / 2` before;
+/// padded cells never win. Returns the tensor back when it is not an `f32` flex tensor.
+///
+/// `[b, c, h, w]` → `[b, c, (h + padding - size) / stride_y + 1, (w + padding - size) / stride_x + 1]`.
+pub fn max_pool<const D: usize>(
+    x: Tensor<D>,
+    size: usize,
+    stride: [usize; 2],
+    padding: usize,
+) -> Result<Tensor<D>, Tensor<D>> {
+    if D != 4 || !is_flex(&x) || x.dtype() != DType::F32 {
+        return Err(x);
+    }
+    let dims = x.dims();
+    let (planes, h, w) = (dims[0] * dims[1], dims[2], dims[3]);
+    let (Some(oh), Some(ow)) = (
+        (h + padding).checked_sub(size),
+        (w + padding).checked_sub(size),
+    ) else {
+        return Err(x);
+    };
+    let (oh, ow) = (oh / stride[0] + 1, ow / stride[1] + 1);
+    let offset = (padding / 2) as isize;
+    let device = x.device();
+    let data = x.into_data();
+    let Ok(input) = data.as_slice::<f32>() else {
+        unreachable!("checked f32 above")
+    };
+    let mut out = vec![0f32; planes * oh * ow];
+    out.par_chunks_mut(oh * ow)
+        .zip(input.par_chunks(h * w))
+        .for_each(|(out_plane, in_plane)| {
+            // Columns first: rows[y][j] = max of in[y][j * sx - offset + m] over valid m.
+            let mut rows = vec![f32::MIN; h * ow];
+            for y in 0..h {
+                let src = &in_plane[y * w..(y + 1) * w];
+                for j in 0..ow {
+                    let start = (j * stride[1]) as isize - offset;
+                    let lo = start.max(0) as usize;
+                    let hi = ((start + size as isize).min(w as isize)).max(0) as usize;
+                    rows[y * ow + j] = src[lo.min(hi)..hi].iter().copied().fold(f32::MIN, f32::max);
+                }
+            }
+            for i in 0..oh {
+                let start = (i * stride[0]) as isize - offset;
+                let lo = start.max(0) as usize;
+                let hi = ((start + size as isize).min(h as isize)).max(0) as usize;
+                let dst = &mut out_plane[i * ow..(i + 1) * ow];
+                dst.fill(f32::MIN);
+                for y in lo.min(hi)..hi {
+                    for (d, v) in dst.iter_mut().zip(&rows[y * ow..(y + 1) * ow]) {
+                        *d = d.max(*v);
+                    }
+                }
+            }
+        });
+    let mut shape = dims;
+    shape[2] = oh;
+    shape[3] = ow;
+    Ok(Tensor::from_data(TensorData::new(out, shape), &device))
+}
+
 /// `e^x` for `x` in [-87.3, 88.7] (callers clamp), Cephes-style: `2^n * p(r)`.
 #[inline(always)]
 fn exp_poly(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
-    let n = (x * LOG2E).round();
+    // Round to nearest with the 1.5 * 2^23 trick: `shifted`'s low mantissa bits hold n. Unlike
+    // `f32::round` and the saturating `as i32`, this vectorises.
+    const SHIFTER: f32 = 12_582_912.0;
+    let shifted = x * LOG2E + SHIFTER;
+    let n = shifted - SHIFTER;
+    let n_int = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.987_569_1e-4_f32;
     let p = p * r + 1.398_199_9e-3;
@@ -59,7 +130,7 @@ fn exp_poly(x: f32) -> f32 {
     let p = p * r + 0.166_666_66;
     let p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    f32::from_bits(((n as i32 + 127) as u32) << 23) * y
+    f32::from_bits(n_int.wrapping_add(127) << 23) * y
 }
 
 #[inline(always)]
@@ -121,13 +192,106 @@ macro_rules! dispatch {
     };
 }
 
+#[inline(always)]
+fn leaky_body(values: &mut [f32]) {
+    for v in values {
+        // darknet: (x > 0) ? x : .1f * x
+        *v = if *v > 0.0 { *v } else { 0.1 * *v };
+    }
+}
+
+#[inline(always)]
+fn tanh_body(values: &mut [f32]) {
+    for v in values {
+        // darknet: 2 / (1 + e^(-2x)) - 1
+        let e = exp_poly((-2.0 * *v).clamp(-87.0, 87.0));
+        *v = 2.0 / (1.0 + e) - 1.0;
+    }
+}
+
 dispatch!(mish_slice, mish_body);
+dispatch!(leaky_slice, leaky_body);
+dispatch!(tanh_slice, tanh_body);
 dispatch!(logistic_slice, logistic_body);
 dispatch!(swish_slice, swish_body);
+
+/// Applies `activation` to `values` in place (every darknet activation this crate supports).
+pub fn activate_slice(values: &mut [f32], activation: Activation) {
+    match activation {
+        Activation::Linear => {}
+        Activation::Leaky => leaky_slice(values),
+        Activation::Logistic => logistic_slice(values),
+        Activation::Mish => mish_slice(values),
+        Activation::Swish => swish_slice(values),
+        Activation::Tanh => tanh_slice(values),
+        Activation::Relu => values.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Activation::Relu6 => values.iter_mut().for_each(|v| *v = v.clamp(0.0, 6.0)),
+        Activation::Elu => values
+            .iter_mut()
+            .for_each(|v| *v = if *v > 0.0 { *v } else { v.exp() - 1.0 }),
+        Activation::Selu => values.iter_mut().for_each(|v| {
+            *v = if *v >= 0.0 {
+                1.0507 * *v
+            } else {
+                1.0507 * 1.6732 * (v.exp() - 1.0)
+            }
+        }),
+        Activation::HardMish => values.iter_mut().for_each(|v| {
+            let x = *v;
+            *v = if x > 0.0 {
+                x
+            } else if x > -2.0 {
+                x * x / 2.0 + x
+            } else {
+                0.0
+            };
+        }),
+    }
+}
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn separable_max_pool_equals_burns() {
+        use burn::tensor::module::max_pool2d;
+        use burn::tensor::ops::MaxPoolOptions;
+        let device = crate::cpu_device();
+        for (h, w, size, stride, padding) in [
+            (13, 13, 13, 1, 12),
+            (13, 13, 5, 1, 4),
+            (7, 9, 2, 2, 1),
+            (10, 10, 2, 1, 1),
+            (6, 5, 3, 2, 2),
+            (4, 4, 1, 1, 0),
+        ] {
+            let values: Vec<f32> = crate::darknet::random::uniform_f32(9, 2 * 3 * h * w)
+                .iter()
+                .map(|v| v - 0.5)
+                .collect();
+            let x = Tensor::<4>::from_data(TensorData::new(values, [2, 3, h, w]), &device);
+            let before = padding / 2;
+            let reference = max_pool2d(
+                x.clone(),
+                MaxPoolOptions::new([size, size])
+                    .with_stride([stride, stride])
+                    .with_padding_pairs([(before, padding - before); 2]),
+            );
+            let Ok(ours) = max_pool(x, size, [stride, stride], padding) else {
+                panic!("flex tensor")
+            };
+            assert_eq!(
+                ours.dims(),
+                reference.dims(),
+                "{h}x{w} size {size} stride {stride} pad {padding}"
+            );
+            assert_eq!(
+                ours.into_data().try_into_vec::<f32>().unwrap(),
+                reference.into_data().try_into_vec::<f32>().unwrap()
+            );
+        }
+    }
 
     #[test]
     fn polynomial_exp_is_accurate() {

@@ -1,0 +1,649 @@
+//! Convolution + bias + activation on flex CPU tensors, as one pass per output tile.
+//!
+//! The output of a conv layer is computed in tiles of output positions: the tile's im2col
+//! columns are gathered from the NCHW input (skipped for 1x1 stride-1 convs, whose input already
+//! is the column matrix), one GEMM (the `gemm` crate, AVX-512/AVX2 kernels chosen at run time)
+//! writes `bias + W · cols` straight into the NCHW output, and the activation is applied to the
+//! tile while it is still in cache. Tiles run in parallel; when there are too few of them (small
+//! feature maps with many channels), the GEMM itself is parallelised instead. This avoids the
+//! NHWC round trip, the small per-tile GEMMs and the separate bias and activation passes of a
+//! generic convolution, which dominate darknet networks' time on CPU.
+
+use burn::tensor::{DType, Tensor, TensorData};
+use burn_flex::{Flex, FlexTensor};
+use rayon::prelude::*;
+
+use crate::darknet::Activation;
+use crate::nn::cpu::activate_slice;
+
+/// Shape of one convolution (groups = 1, dilation = 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Input channels.
+    pub in_c: usize,
+    /// Input height.
+    pub in_h: usize,
+    /// Input width.
+    pub in_w: usize,
+    /// Output channels.
+    pub out_c: usize,
+    /// Kernel size.
+    pub k: usize,
+    /// Strides `[y, x]`.
+    pub stride: [usize; 2],
+    /// Zero padding on every side.
+    pub pad: usize,
+    /// Output height.
+    pub out_h: usize,
+    /// Output width.
+    pub out_w: usize,
+}
+
+impl ConvGeometry {
+    /// The geometry, or `None` if the kernel does not fit.
+    pub fn new(
+        in_c: usize,
+        in_h: usize,
+        in_w: usize,
+        out_c: usize,
+        k: usize,
+        stride: [usize; 2],
+        pad: usize,
+    ) -> Option<Self> {
+        let out_h = (in_h + 2 * pad).checked_sub(k)? / stride[0] + 1;
+        let out_w = (in_w + 2 * pad).checked_sub(k)? / stride[1] + 1;
+        (stride[0] > 0 && stride[1] > 0).then_some(Self {
+            in_c,
+            in_h,
+            in_w,
+            out_c,
+            k,
+            stride,
+            pad,
+            out_h,
+            out_w,
+        })
+    }
+
+    fn is_pointwise(&self) -> bool {
+        self.k == 1 && self.stride == [1, 1] && self.pad == 0
+    }
+
+    /// Rows of the column matrix: `in_c * k * k`.
+    fn depth(&self) -> usize {
+        self.in_c * self.k * self.k
+    }
+}
+
+/// `*mut f32` that may cross threads: every job writes a disjoint part of the output.
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: jobs write disjoint regions (distinct (image, tile, channel block)), see `conv_into`.
+unsafe impl Send for OutPtr {}
+// SAFETY: as above.
+unsafe impl Sync for OutPtr {}
+
+impl OutPtr {
+    /// The pointer `offset` floats further (a method, so closures capture the whole `OutPtr`).
+    fn offset(self, offset: usize) -> OutPtr {
+        // SAFETY: callers stay within the output allocation.
+        OutPtr(unsafe { self.0.add(offset) })
+    }
+}
+
+/// Copies `dst[i] = src[i + offset]` where that index exists in `src`, 0 elsewhere.
+#[inline]
+fn shifted_copy(dst: &mut [f32], src: &[f32], offset: isize) {
+    let lo = (-offset).clamp(0, dst.len() as isize) as usize;
+    let hi = (src.len() as isize - offset).clamp(lo as isize, dst.len() as isize) as usize;
+    dst[..lo].fill(0.0);
+    dst[hi..].fill(0.0);
+    if hi > lo {
+        let start = (lo as isize + offset) as usize;
+        dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+    }
+}
+
+/// `phases[r * phase_len + q] = row[q * stride + r]`.
+fn split_phases(row: &[f32], stride: usize, phase_len: usize, phases: &mut [f32]) {
+    if stride == 2 {
+        let (even, odd) = phases.split_at_mut(phase_len);
+        for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+            *e = pair[0];
+            *o = pair[1];
+        }
+        if row.len() % 2 == 1 {
+            even[row.len() / 2] = row[row.len() - 1];
+        }
+    } else {
+        for r in 0..stride.min(row.len()) {
+            for (d, v) in phases[r * phase_len..(r + 1) * phase_len]
+                .iter_mut()
+                .zip(row[r..].iter().step_by(stride))
+            {
+                *d = *v;
+            }
+        }
+    }
+}
+
+/// Gathers the im2col columns of output positions `p0..p0 + t` of one image into `cols`
+/// (`depth x t`, row-major). For each input channel, kernel row and output row, the input row
+/// is split once into its `stride` phases (`phase[q] = row[q * stride + r]`), after which every
+/// kernel column is a shifted contiguous copy of one phase, with zeros where it leaves the
+/// image.
+fn gather(
+    input: &[f32],
+    g: &ConvGeometry,
+    p0: usize,
+    t: usize,
+    cols: &mut [f32],
+    phases: &mut Vec<f32>,
+) {
+    let (k, pad, sx) = (g.k, g.pad as isize, g.stride[1]);
+    let phase_len = g.in_w.div_ceil(sx);
+    phases.resize(sx * phase_len, 0.0);
+    for c in 0..g.in_c {
+        let plane = &input[c * g.in_h * g.in_w..(c + 1) * g.in_h * g.in_w];
+        for ky in 0..k {
+            let mut j = 0;
+            while j < t {
+                let p = p0 + j;
+                let (oy, ox0) = (p / g.out_w, p % g.out_w);
+                let run = (g.out_w - ox0).min(t - j);
+                let iy = (oy * g.stride[0] + ky)
+                    .checked_sub(g.pad)
+                    .filter(|&iy| iy < g.in_h);
+                let src = iy.map(|iy| &plane[iy * g.in_w..(iy + 1) * g.in_w]);
+                if let (true, Some(src)) = (sx > 1, src) {
+                    split_phases(src, sx, phase_len, phases);
+                }
+                for kx in 0..k {
+                    let r = (c * k + ky) * k + kx;
+                    let dst = &mut cols[r * t + j..r * t + j + run];
+                    let Some(src) = src else {
+                        dst.fill(0.0);
+                        continue;
+                    };
+                    // Input column of output column ox: ox * sx + kx - pad.
+                    let shift = kx as isize - pad;
+                    if sx == 1 {
+                        shifted_copy(dst, src, ox0 as isize + shift);
+                    } else {
+                        let phase = shift.rem_euclid(sx as isize) as usize;
+                        let offset = shift.div_euclid(sx as isize);
+                        let len = (g.in_w - phase).div_ceil(sx);
+                        let from = &phases[phase * phase_len..phase * phase_len + len];
+                        shifted_copy(dst, from, ox0 as isize + offset);
+                    }
+                }
+                j += run;
+            }
+        }
+    }
+}
+
+/// Output positions per tile: the tile's columns should stay in L2 (~1 MiB), at least 64.
+fn tile_positions(g: &ConvGeometry) -> usize {
+    let n = g.out_h * g.out_w;
+    if g.is_pointwise() {
+        return n.min(4096).max(1);
+    }
+    let budget = (1 << 18) / g.depth().max(1); // 1 MiB of f32
+    let t = budget.clamp(64, 8192) / 16 * 16;
+    t.min(n).max(1)
+}
+
+/// One tile: `out[rows, p0..p0+t] = act(bias + weight · cols)` for image `x`, output channels
+/// `rows`.
+///
+/// # Safety
+/// `out` must point to `out_c * out_h * out_w` writable floats of this image that no other
+/// thread writes in rows `rows`, columns `p0..p0 + t`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile(
+    x: &[f32],
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+    out: OutPtr,
+    (p0, t): (usize, usize),
+    rows: std::ops::Range<usize>,
+    (cols, phases): (&mut Vec<f32>, &mut Vec<f32>),
+    parallelism: gemm::Parallelism,
+) {
+    let n = g.out_h * g.out_w;
+    let depth = g.depth();
+    let (rhs, rhs_rs) = if g.is_pointwise() {
+        (x[p0..].as_ptr(), n as isize)
+    } else {
+        cols.resize(depth * t, 0.0);
+        gather(x, g, p0, t, cols, phases);
+        (cols.as_ptr(), t as isize)
+    };
+    // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint.
+    let row = |o: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
+    for o in rows.clone() {
+        row(o).fill(bias[o]);
+    }
+    // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with row stride
+    // rhs_rs, dst rows x t with row stride n; all in bounds by construction of the geometry.
+    unsafe {
+        gemm::gemm(
+            rows.len(),
+            t,
+            depth,
+            out.0.add(rows.start * n + p0),
+            1,
+            n as isize,
+            true,
+            weight[rows.start * depth..].as_ptr(),
+            1,
+            depth as isize,
+            rhs,
+            1,
+            rhs_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+    if activation != Activation::Linear {
+        for o in rows {
+            activate_slice(row(o), activation);
+        }
+    }
+}
+
+/// `batch` images of `input` (NCHW) through the convolution; returns NCHW output floats.
+pub fn conv_into(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Vec<f32> {
+    let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
+    let out_len = g.out_c * n;
+    let mut out = vec![0f32; batch * out_len];
+    let t = tile_positions(g);
+    let tiles = n.div_ceil(t);
+    let threads = rayon::current_num_threads().max(1);
+    let base = OutPtr(out.as_mut_ptr());
+    // Enough independent jobs for every thread: (image, tile) pairs, and when there are few of
+    // them, output-channel blocks too (each job then gathers its tile's columns itself).
+    let splits = (2 * threads)
+        .div_ceil(batch * tiles)
+        .clamp(1, g.out_c.div_ceil(16).max(1));
+    let block = g.out_c.div_ceil(splits);
+    let jobs = batch * tiles * splits;
+    (0..jobs).into_par_iter().for_each_init(
+        || (Vec::new(), Vec::new()),
+        |(cols, phases), job| {
+            let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
+            let (i, s) = (rest / splits, rest % splits);
+            let rows = s * block..((s + 1) * block).min(g.out_c);
+            if rows.is_empty() {
+                return;
+            }
+            let p0 = i * t;
+            let x = &input[b * in_len..(b + 1) * in_len];
+            // SAFETY: image b's output at offset b * out_len; this job writes rows `rows` of
+            // columns p0..p0+t only, disjoint from every other job.
+            unsafe {
+                tile(
+                    x,
+                    g,
+                    weight,
+                    bias,
+                    activation,
+                    base.offset(b * out_len),
+                    (p0, t.min(n - p0)),
+                    rows,
+                    (cols, phases),
+                    gemm::Parallelism::None,
+                );
+            }
+        },
+    );
+    out
+}
+
+/// Stride-1 depthwise plane: the input is zero-padded once into a `(h + 2p) x (w + 2p)`
+/// buffer, the output is accumulated in that padded width so that each kernel tap is one long
+/// contiguous multiply-add over the plane, and the valid columns are copied out.
+fn depthwise_plane_stride1(
+    src: &[f32],
+    g: &ConvGeometry,
+    w: &[f32],
+    bias: f32,
+    dst: &mut [f32],
+    scratch: &mut Vec<f32>,
+) {
+    let (k, p) = (g.k, g.pad);
+    let (ph, pw) = (g.in_h + 2 * p, g.in_w + 2 * p);
+    let span = (g.out_h - 1) * pw + g.out_w;
+    scratch.clear();
+    scratch.resize(ph * pw + span, 0.0);
+    let (padded, acc) = scratch.split_at_mut(ph * pw);
+    for y in 0..g.in_h {
+        padded[(y + p) * pw + p..(y + p) * pw + p + g.in_w]
+            .copy_from_slice(&src[y * g.in_w..(y + 1) * g.in_w]);
+    }
+    acc.fill(bias);
+    for ky in 0..k {
+        for kx in 0..k {
+            let weight = w[ky * k + kx];
+            let from = &padded[ky * pw + kx..ky * pw + kx + span];
+            for (a, v) in acc.iter_mut().zip(from) {
+                *a += weight * v;
+            }
+        }
+    }
+    for oy in 0..g.out_h {
+        dst[oy * g.out_w..(oy + 1) * g.out_w].copy_from_slice(&acc[oy * pw..oy * pw + g.out_w]);
+    }
+}
+
+/// Strided depthwise plane: each output row starts at the bias and accumulates `k * k`
+/// shifted copies of phase-split input rows.
+fn depthwise_plane_strided(
+    src: &[f32],
+    g: &ConvGeometry,
+    w: &[f32],
+    bias: f32,
+    dst: &mut [f32],
+    phases: &mut Vec<f32>,
+) {
+    let (k, sx) = (g.k, g.stride[1]);
+    let phase_len = g.in_w.div_ceil(sx);
+    phases.resize(sx * phase_len, 0.0);
+    for oy in 0..g.out_h {
+        let acc = &mut dst[oy * g.out_w..(oy + 1) * g.out_w];
+        acc.fill(bias);
+        for ky in 0..k {
+            let Some(iy) = (oy * g.stride[0] + ky)
+                .checked_sub(g.pad)
+                .filter(|&iy| iy < g.in_h)
+            else {
+                continue;
+            };
+            split_phases(&src[iy * g.in_w..(iy + 1) * g.in_w], sx, phase_len, phases);
+            for kx in 0..k {
+                let weight = w[ky * k + kx];
+                let shift = kx as isize - g.pad as isize;
+                let phase = shift.rem_euclid(sx as isize) as usize;
+                let len = (g.in_w - phase).div_ceil(sx);
+                let from = &phases[phase * phase_len..phase * phase_len + len];
+                let offset = shift.div_euclid(sx as isize);
+                // acc[ox] += weight * from[ox + offset] where that index exists.
+                let lo = (-offset).clamp(0, acc.len() as isize) as usize;
+                let hi =
+                    (from.len() as isize - offset).clamp(lo as isize, acc.len() as isize) as usize;
+                if hi > lo {
+                    let start = (lo as isize + offset) as usize;
+                    for (a, v) in acc[lo..hi].iter_mut().zip(&from[start..start + (hi - lo)]) {
+                        *a += weight * v;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
+/// activation fused. `geometry` describes one plane (`in_c = out_c =
+/// 1`); `weight` is `[channels, 1, k, k]`.
+pub fn depthwise_into(
+    input: &[f32],
+    planes: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Vec<f32> {
+    let k = g.k;
+    let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
+    let channels = bias.len().max(1);
+    let mut out = vec![0f32; planes * out_len];
+    out.par_chunks_mut(out_len)
+        .enumerate()
+        .for_each_init(Vec::new, |scratch, (plane, dst)| {
+            let c = plane % channels;
+            let src = &input[plane * in_len..(plane + 1) * in_len];
+            let w = &weight[c * k * k..(c + 1) * k * k];
+            if g.stride == [1, 1] {
+                depthwise_plane_stride1(src, g, w, bias[c], dst, scratch);
+            } else {
+                depthwise_plane_strided(src, g, w, bias[c], dst, scratch);
+            }
+            activate_slice(dst, activation);
+        });
+    out
+}
+
+/// The depthwise conv block on flex (`groups = in_c = out_c`, dilation 1): `x` `[b, c, h, w]`,
+/// `weight` `[c, 1, k, k]`, `bias` `[c]`. `Err(x)` when not applicable.
+pub fn depthwise_block(
+    x: Tensor<4>,
+    weight: &Tensor<4>,
+    bias: &Tensor<1>,
+    stride: [usize; 2],
+    pad: usize,
+    activation: Activation,
+) -> Result<Tensor<4>, Tensor<4>> {
+    let [batch, c, in_h, in_w] = x.dims();
+    let [out_c, one, k, k2] = weight.dims();
+    let Some(g) = ConvGeometry::new(1, in_h, in_w, 1, k, stride, pad) else {
+        return Err(x);
+    };
+    if out_c != c || one != 1 || k != k2 || bias.dims() != [c] {
+        return Err(x);
+    }
+    let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
+        return Err(x);
+    };
+    let (Some(values), Some(w), Some(b)) = (
+        input.as_slice::<f32>(),
+        w.as_slice::<f32>(),
+        b.as_slice::<f32>(),
+    ) else {
+        return Err(x);
+    };
+    let out = depthwise_into(
+        &values[..batch * c * in_h * in_w],
+        batch * c,
+        &g,
+        &w[..c * k * k],
+        &b[..c],
+        activation,
+    );
+    Ok(Tensor::from_data(
+        TensorData::new(out, [batch, c, g.out_h, g.out_w]),
+        &x.device(),
+    ))
+}
+
+/// The flex buffers of a conv block's input, weight and bias, or `None` when any of them is not
+/// an f32 flex tensor.
+fn flex_operands(x: &Tensor<4>, weight: &Tensor<4>, bias: &Tensor<1>) -> Option<[FlexTensor; 3]> {
+    if !crate::nn::cpu::is_flex(x) {
+        return None;
+    }
+    Some([
+        flex_primitive(x.clone())?,
+        flex_primitive(weight.clone())?,
+        flex_primitive(bias.clone())?,
+    ])
+}
+
+/// The flex primitive of a float tensor, contiguous and at offset 0; `None` off flex.
+fn flex_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor> {
+    let p = t.try_into_primitive::<Flex>().ok()?;
+    if p.dtype() != DType::F32 {
+        return None;
+    }
+    Some(if p.is_contiguous() && p.layout().start_offset() == 0 {
+        p
+    } else {
+        p.to_contiguous()
+    })
+}
+
+/// The fused conv block on flex: `x` `[b, in_c, h, w]`, `weight` `[out_c, in_c, k, k]`, `bias`
+/// `[out_c]`. Returns `Err(x)` (untouched) when a tensor is not an f32 flex tensor or the
+/// shapes do not match `geometry`, so the caller can fall back to Burn's convolution.
+pub fn conv_block(
+    x: Tensor<4>,
+    weight: &Tensor<4>,
+    bias: &Tensor<1>,
+    stride: [usize; 2],
+    pad: usize,
+    activation: Activation,
+) -> Result<Tensor<4>, Tensor<4>> {
+    let [batch, in_c, in_h, in_w] = x.dims();
+    let [out_c, w_in, k, k2] = weight.dims();
+    let Some(g) = ConvGeometry::new(in_c, in_h, in_w, out_c, k, stride, pad) else {
+        return Err(x);
+    };
+    if w_in != in_c || k != k2 || bias.dims() != [out_c] {
+        return Err(x);
+    }
+    let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
+        return Err(x);
+    };
+    let (Some(values), Some(w), Some(b)) = (
+        input.as_slice::<f32>(),
+        w.as_slice::<f32>(),
+        b.as_slice::<f32>(),
+    ) else {
+        return Err(x);
+    };
+    let out = conv_into(
+        &values[..batch * in_c * in_h * in_w],
+        batch,
+        &g,
+        &w[..out_c * in_c * k * k],
+        &b[..out_c],
+        activation,
+    );
+    Ok(Tensor::from_data(
+        TensorData::new(out, [batch, out_c, g.out_h, g.out_w]),
+        &x.device(),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::activation::composed;
+    use burn::tensor::module::conv2d;
+    use burn::tensor::ops::ConvOptions;
+
+    #[test]
+    fn depthwise_equals_burn_grouped_conv() {
+        let device = crate::cpu_device();
+        for (b, c, k, s, pad, h, w, act) in [
+            (1, 8, 3, 1, 1, 17, 23, Activation::Leaky),
+            (2, 5, 3, 2, 1, 16, 15, Activation::Linear),
+            (1, 6, 5, 1, 2, 9, 8, Activation::Mish),
+            (1, 4, 3, 2, 1, 7, 7, Activation::Relu),
+            (1, 3, 3, 3, 0, 10, 11, Activation::Leaky),
+        ] {
+            let v = |seed, n: usize| {
+                crate::darknet::random::uniform_f32(seed, n)
+                    .iter()
+                    .map(|x| x - 0.5)
+                    .collect::<Vec<f32>>()
+            };
+            let x =
+                Tensor::<4>::from_data(TensorData::new(v(5, b * c * h * w), [b, c, h, w]), &device);
+            let weight =
+                Tensor::<4>::from_data(TensorData::new(v(6, c * k * k), [c, 1, k, k]), &device);
+            let bias = Tensor::<1>::from_data(TensorData::new(v(7, c), [c]), &device);
+            let reference = composed(
+                conv2d(
+                    x.clone(),
+                    weight.clone(),
+                    Some(bias.clone()),
+                    ConvOptions::new([s, s], [pad, pad], [1, 1], c),
+                ),
+                act,
+            );
+            let Ok(ours) = depthwise_block(x, &weight, &bias, [s, s], pad, act) else {
+                panic!("flex")
+            };
+            assert_eq!(ours.dims(), reference.dims());
+            let (a, r) = (
+                ours.into_data().try_into_vec::<f32>().unwrap(),
+                reference.into_data().try_into_vec::<f32>().unwrap(),
+            );
+            let worst = a
+                .iter()
+                .zip(&r)
+                .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "c{c} k{k} s{s}: {worst}");
+        }
+    }
+
+    #[test]
+    fn fused_conv_equals_burn_conv_plus_activation() {
+        let device = crate::cpu_device();
+        let rnd = |seed, shape: [usize; 4]| {
+            let v: Vec<f32> = crate::darknet::random::uniform_f32(seed, shape.iter().product())
+                .iter()
+                .map(|x| x - 0.5)
+                .collect();
+            Tensor::<4>::from_data(TensorData::new(v, shape), &device)
+        };
+        for (b, cin, cout, k, s, pad, h, w, act) in [
+            (1, 3, 8, 3, 1, 1, 17, 23, Activation::Mish),
+            (2, 4, 6, 3, 2, 1, 16, 15, Activation::Leaky),
+            (1, 16, 24, 1, 1, 0, 9, 11, Activation::Linear),
+            (2, 8, 5, 1, 2, 0, 8, 8, Activation::Logistic),
+            (1, 5, 7, 5, 1, 2, 6, 7, Activation::Relu),
+            (1, 64, 130, 3, 1, 1, 5, 4, Activation::Swish),
+            (1, 2, 3, 3, 1, 0, 3, 3, Activation::Tanh),
+            (1, 32, 16, 3, 1, 1, 70, 90, Activation::Leaky),
+        ] {
+            let x = rnd(1, [b, cin, h, w]);
+            let weight = rnd(2, [cout, cin, k, k]);
+            let bias = Tensor::<1>::from_data(
+                TensorData::new(
+                    (0..cout).map(|i| i as f32 * 0.1).collect::<Vec<f32>>(),
+                    [cout],
+                ),
+                &device,
+            );
+            let reference = composed(
+                conv2d(
+                    x.clone(),
+                    weight.clone(),
+                    Some(bias.clone()),
+                    ConvOptions::new([s, s], [pad, pad], [1, 1], 1),
+                ),
+                act,
+            );
+            let Ok(ours) = conv_block(x, &weight, &bias, [s, s], pad, act) else {
+                panic!("flex")
+            };
+            assert_eq!(ours.dims(), reference.dims());
+            let (a, r) = (
+                ours.into_data().try_into_vec::<f32>().unwrap(),
+                reference.into_data().try_into_vec::<f32>().unwrap(),
+            );
+            let worst = a
+                .iter()
+                .zip(&r)
+                .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "{cin}->{cout} k{k} s{s}: {worst}");
+        }
+    }
+}
