@@ -319,16 +319,40 @@ pub fn read_yolo(
     parse_yolo(&read_text(path)?, path, image_size, num_classes, opts)
 }
 
-fn element_location(
-    doc: &roxmltree::Document<'_>,
-    node: roxmltree::Node<'_, '_>,
-    name: &'static str,
-) -> Location {
-    let pos = doc.text_pos_at(node.range().start);
-    Location::Element {
-        name,
-        line: pos.row,
-        column: pos.col,
+/// Line and column of byte offsets in one text, as `roxmltree::Document::text_pos_at` gives
+/// them (1-based; the column counts characters), but resumed from the previous answer when
+/// offsets come in document order: `text_pos_at` rescans from the start each time, which made
+/// a file of 100k objects quadratic.
+struct TextPositions<'t> {
+    text: &'t str,
+    /// Byte offset, line and column of the previous answer.
+    last: core::cell::Cell<(usize, u32, u32)>,
+}
+
+impl<'t> TextPositions<'t> {
+    fn new(text: &'t str) -> Self {
+        Self {
+            text,
+            last: core::cell::Cell::new((0, 1, 1)),
+        }
+    }
+
+    fn element(&self, node: roxmltree::Node<'_, '_>, name: &'static str) -> Location {
+        let offset = node.range().start.min(self.text.len());
+        let (from, mut line, mut column) = match self.last.get() {
+            last @ (at, _, _) if at <= offset => last,
+            _ => (0, 1, 1),
+        };
+        for c in self.text.get(from..offset).unwrap_or("").chars() {
+            if c == '\n' {
+                line = line.saturating_add(1);
+                column = 1;
+            } else {
+                column = column.saturating_add(1);
+            }
+        }
+        self.last.set((offset, line, column));
+        Location::Element { name, line, column }
     }
 }
 
@@ -368,8 +392,9 @@ pub fn parse_voc(
             LabelErrorKind::Malformed(e.to_string()),
         )
     })?;
+    let positions = TextPositions::new(text);
     let root = doc.root_element();
-    let root_loc = element_location(&doc, root, "annotation");
+    let root_loc = positions.element(root, "annotation");
     if !root.has_tag_name("annotation") {
         return Err(label_error(
             path,
@@ -388,7 +413,7 @@ pub fn parse_voc(
         let node = child(parent, name).ok_or_else(|| {
             label_error(
                 path,
-                element_location(&doc, parent, parent_name),
+                positions.element(parent, parent_name),
                 LabelErrorKind::Missing(name),
             )
         })?;
@@ -399,7 +424,7 @@ pub fn parse_voc(
             .ok_or_else(|| {
                 label_error(
                     path,
-                    element_location(&doc, node, name),
+                    positions.element(node, name),
                     LabelErrorKind::BadNumber {
                         field: name,
                         value: s.clone(),
@@ -419,7 +444,7 @@ pub fn parse_voc(
                     let node = child(size, name).unwrap_or(size);
                     Err(label_error(
                         path,
-                        element_location(&doc, node, name),
+                        positions.element(node, name),
                         LabelErrorKind::BadNumber {
                             field: name,
                             value: text_of(node),
@@ -457,11 +482,11 @@ pub fn parse_voc(
         .children()
         .filter(|c| c.is_element() && c.has_tag_name("object"))
     {
-        let object_loc = element_location(&doc, object, "object");
+        let object_loc = positions.element(object, "object");
         let name_node = child(object, "name")
             .ok_or_else(|| label_error(path, object_loc, LabelErrorKind::Missing("name")))?;
         let name = text_of(name_node);
-        let name_loc = element_location(&doc, name_node, "name");
+        let name_loc = positions.element(name_node, "name");
         let difficult = match child(object, "difficult") {
             None => false,
             Some(node) => match text_of(node).as_str() {
@@ -470,7 +495,7 @@ pub fn parse_voc(
                 other => {
                     return Err(label_error(
                         path,
-                        element_location(&doc, node, "difficult"),
+                        positions.element(node, "difficult"),
                         LabelErrorKind::BadNumber {
                             field: "difficult",
                             value: other.into(),
@@ -502,7 +527,7 @@ pub fn parse_voc(
                 }
             }
         };
-        let bbox_loc = element_location(&doc, bndbox, "bndbox");
+        let bbox_loc = positions.element(bndbox, "bndbox");
         let bbox = fit_box(bbox, size, opts, path, bbox_loc, &mut warnings)?;
         objects.push(GroundTruth {
             class_id,
@@ -686,6 +711,28 @@ mod tests {
 
     fn p() -> &'static Path {
         Path::new("x.txt")
+    }
+
+    /// The resumable cursor answers what roxmltree's own `text_pos_at` answers, for elements
+    /// visited in document order, backwards, and on lines with multi-byte characters.
+    #[test]
+    fn text_positions_match_roxmltree() {
+        let text = "<annotation>\n  <é a=\"ü\"><b/>\n\n<c>ß<d/></c></é>\r\n<e/></annotation>";
+        let doc = roxmltree::Document::parse(text).unwrap();
+        let nodes: Vec<_> = doc.descendants().filter(|n| n.is_element()).collect();
+        assert_eq!(nodes.len(), 6);
+        let positions = TextPositions::new(text);
+        for node in nodes.iter().chain(nodes.iter().rev()) {
+            let expected = doc.text_pos_at(node.range().start);
+            assert_eq!(
+                positions.element(*node, "x"),
+                Location::Element {
+                    name: "x",
+                    line: expected.row,
+                    column: expected.col
+                }
+            );
+        }
     }
 
     #[test]
