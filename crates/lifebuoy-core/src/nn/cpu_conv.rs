@@ -172,7 +172,7 @@ fn gather(
                     } else {
                         let phase = shift.rem_euclid(sx as isize) as usize;
                         let offset = shift.div_euclid(sx as isize);
-                        let len = (g.in_w - phase).div_ceil(sx);
+                        let len = g.in_w.saturating_sub(phase).div_ceil(sx);
                         let from = &phases[phase * phase_len..phase * phase_len + len];
                         shifted_copy(dst, from, ox0 as isize + offset);
                     }
@@ -378,7 +378,7 @@ fn depthwise_plane_strided(
                 let weight = w[ky * k + kx];
                 let shift = kx as isize - g.pad as isize;
                 let phase = shift.rem_euclid(sx as isize) as usize;
-                let len = (g.in_w - phase).div_ceil(sx);
+                let len = g.in_w.saturating_sub(phase).div_ceil(sx);
                 let from = &phases[phase * phase_len..phase * phase_len + len];
                 let offset = shift.div_euclid(sx as isize);
                 // acc[ox] += weight * from[ox + offset] where that index exists.
@@ -554,6 +554,9 @@ mod tests {
             (1, 6, 5, 1, 2, 9, 8, Activation::Mish),
             (1, 4, 3, 2, 1, 7, 7, Activation::Relu),
             (1, 3, 3, 3, 0, 10, 11, Activation::Leaky),
+            // Rows narrower than the stride (a fuzzer find: the phase length underflowed).
+            (1, 4, 3, 3, 1, 4, 1, Activation::Leaky),
+            (1, 2, 5, 4, 2, 3, 2, Activation::Linear),
         ] {
             let v = |seed, n: usize| {
                 crate::darknet::random::uniform_f32(seed, n)
@@ -611,6 +614,9 @@ mod tests {
             (1, 64, 130, 3, 1, 1, 5, 4, Activation::Swish),
             (1, 2, 3, 3, 1, 0, 3, 3, Activation::Tanh),
             (1, 32, 16, 3, 1, 1, 70, 90, Activation::Leaky),
+            // Rows narrower than the stride (a fuzzer find: the phase length underflowed).
+            (1, 3, 4, 3, 3, 1, 5, 1, Activation::Leaky),
+            (1, 2, 3, 5, 4, 2, 3, 2, Activation::Linear),
         ] {
             let x = rnd(1, [b, cin, h, w]);
             let weight = rnd(2, [cout, cin, k, k]);
