@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# One fuzzing campaign: each named target (default: all) runs until 1,000,000 executions or
+# 30 minutes, whichever comes first, with libFuzzer's 2 GiB RSS and 30 s per-input limits.
+# Logs go to fuzz/logs/<target>.log; the last line of each is libFuzzer's "Done N runs in S s".
+# Needs cargo-fuzz; on a stable toolchain run it with RUSTC_BOOTSTRAP=1. Run seed.sh first.
+set -euo pipefail
+cd "$(dirname "$0")"
+targets=${*:-"cfg cfg_forward weights cfg_weights image npy calibration_csv nms voc_labels yolo_labels"}
+mkdir -p logs
+for t in $targets; do
+    cargo fuzz run "$t" "corpus/$t" -- -runs=1000000 -max_total_time=1800 \
+        -rss_limit_mb=2048 -timeout=30 -print_final_stats=1 >"logs/$t.log" 2>&1 \
+        || { echo "$t: FAILED (see fuzz/logs/$t.log)"; continue; }
+    echo "$t: $(grep -E '^Done [0-9]+ runs' "logs/$t.log" | tail -1)"
+done

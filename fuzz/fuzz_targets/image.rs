@@ -1,0 +1,7 @@
+//! Fuzz target `image`: see `harness::image` in `crates/lifebuoy-core/tests/hostile/harness.rs`.
+#![no_main]
+
+#[path = "../../crates/lifebuoy-core/tests/hostile/harness.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::image(data));

@@ -1,0 +1,7 @@
+//! Fuzz target `yolo_labels`: see `harness::yolo_labels` in `crates/lifebuoy-eval/tests/hostile/harness.rs`.
+#![no_main]
+
+#[path = "../../crates/lifebuoy-eval/tests/hostile/harness.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::yolo_labels(data));
