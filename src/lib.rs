@@ -25,7 +25,6 @@
 //! are re-exported at the root.
 
 #![warn(missing_docs)]
-
 // Library code returns typed errors instead of panicking; tests may unwrap.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 

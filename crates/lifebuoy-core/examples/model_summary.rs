@@ -13,7 +13,10 @@ fn main() -> ExitCode {
         eprintln!("usage: model_summary CFG [WIDTHxHEIGHT]");
         return ExitCode::from(2);
     };
-    let input_size = match args.get(1).map(|s| s.split_once('x').map(|(w, h)| (w.parse::<usize>(), h.parse::<usize>()))) {
+    let input_size = match args.get(1).map(|s| {
+        s.split_once('x')
+            .map(|(w, h)| (w.parse::<usize>(), h.parse::<usize>()))
+    }) {
         None => None,
         Some(Some((Ok(w), Ok(h)))) => Some((w, h)),
         Some(_) => {
@@ -28,12 +31,25 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    match NetworkSpec::from_cfg_with(&text, &ParseOptions { input_size, ..Default::default() }) {
+    match NetworkSpec::from_cfg_with(
+        &text,
+        &ParseOptions {
+            input_size,
+            ..Default::default()
+        },
+    ) {
         Ok(spec) => {
             print!("{}", spec.summary());
-            println!("weights file: {} bytes ({} parameters)", expected_len(&spec, 20), spec.parameter_count());
+            println!(
+                "weights file: {} bytes ({} parameters)",
+                expected_len(&spec, 20),
+                spec.parameter_count()
+            );
             for unused in &spec.unused_options {
-                println!("warning: line {}: [{}] {} is not a darknet option (ignored)", unused.option.line, unused.section, unused.option.key);
+                println!(
+                    "warning: line {}: [{}] {} is not a darknet option (ignored)",
+                    unused.option.line, unused.section, unused.option.key
+                );
             }
             ExitCode::SUCCESS
         }

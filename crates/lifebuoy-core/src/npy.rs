@@ -36,7 +36,9 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
         },
         (Some(2 | 3), Some(&[a, b, c, d])) => (u32::from_le_bytes([a, b, c, d]) as usize, 12),
         (Some(v @ (2 | 3)), None) => {
-            return Err(NpyError::Format(format!("version {v} with a truncated header")));
+            return Err(NpyError::Format(format!(
+                "version {v} with a truncated header"
+            )));
         }
         (v, _) => return Err(NpyError::Format(format!("version {}", v.unwrap_or(0)))),
     };
@@ -50,7 +52,11 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
     let header = std::str::from_utf8(header).map_err(|_| bad("header is not text"))?;
     let field = |key: &str| -> Option<&str> {
         let at = header.find(&format!("'{key}'"))? + key.len() + 2;
-        let rest = header.get(at..)?.trim_start().strip_prefix(':')?.trim_start();
+        let rest = header
+            .get(at..)?
+            .trim_start()
+            .strip_prefix(':')?
+            .trim_start();
         Some(rest)
     };
     let descr = field("descr").ok_or_else(|| bad("no descr"))?;

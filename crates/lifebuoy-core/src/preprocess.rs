@@ -114,9 +114,7 @@ pub fn decode_image_from<R: BufRead + Seek>(
     decoder_limits.max_image_width = None;
     decoder_limits.max_image_height = None;
     reader.limits(decoder_limits);
-    let decoder = reader
-        .into_decoder()
-        .map_err(|e| decode_error(e, limits))?;
+    let decoder = reader.into_decoder().map_err(|e| decode_error(e, limits))?;
     let (width, height) = decoder.dimensions();
     if width == 0 || height == 0 {
         return Err(InputError::EmptyImage { width, height });
@@ -502,14 +500,20 @@ mod tests {
 
     #[test]
     fn decode_image_reads_png_and_jpeg_and_names_other_bytes() {
-        let image = DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(3, 2, image::Luma([0x3333u16])));
+        let image = DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(
+            3,
+            2,
+            image::Luma([0x3333u16]),
+        ));
         for format in [image::ImageFormat::Png, image::ImageFormat::Jpeg] {
             let mut bytes = Vec::new();
             let encoded = match format {
                 image::ImageFormat::Jpeg => DynamicImage::ImageLuma8(image.to_luma8()),
                 _ => image.clone(),
             };
-            encoded.write_to(&mut Cursor::new(&mut bytes), format).unwrap();
+            encoded
+                .write_to(&mut Cursor::new(&mut bytes), format)
+                .unwrap();
             let decoded = decode_image(&bytes, &ImageLimits::default()).unwrap();
             assert_eq!((decoded.width(), decoded.height()), (3, 2));
             let limits = ImageLimits {

@@ -88,30 +88,116 @@ fn write_fuzz_seeds() {
     // of the `image` target (network 16 x 12, stretch; 20 x 20, letterbox).
     let plte = png::chunk(b"PLTE", &[255, 0, 0, 0, 255, 0, 0, 0, 255, 9, 9, 9]);
     let pngs: Vec<(&str, Vec<u8>)> = vec![
-        ("grey1", png::png(&png::ihdr(7, 5, 1, 0), &[], &png::rows(5, 1, |r, _| 0x5a ^ r as u8))),
-        ("grey8", png::png(&png::ihdr(7, 5, 8, 0), &[], &png::rows(5, 7, |r, b| (r * 40 + b) as u8))),
-        ("grey16", png::png(&png::ihdr(7, 5, 16, 0), &[], &png::rows(5, 14, |r, b| (r * 9 + b) as u8))),
-        ("greya8", png::png(&png::ihdr(7, 5, 8, 4), &[], &png::rows(5, 14, |r, b| (r + b * 17) as u8))),
-        ("rgb8", png::png(&png::ihdr(7, 5, 8, 2), &[], &png::rows(5, 21, |r, b| (r * 31 + b * 7) as u8))),
-        ("rgb16", png::png(&png::ihdr(7, 5, 16, 2), &[], &png::rows(5, 42, |r, b| (r * 3 + b * 5) as u8))),
-        ("rgba8", png::png(&png::ihdr(7, 5, 8, 6), &[], &png::rows(5, 28, |r, b| (r + b) as u8))),
-        ("rgba16", png::png(&png::ihdr(7, 5, 16, 6), &[], &png::rows(5, 56, |r, b| (r ^ b) as u8))),
-        ("palette4", png::png(&png::ihdr(7, 5, 4, 3), &[plte.clone()], &png::rows(5, 4, |_, b| (b % 4) as u8 * 0x11))),
-        ("palette8", png::png(&png::ihdr(7, 5, 8, 3), &[plte], &png::rows(5, 7, |r, b| ((r + b) % 4) as u8))),
-        ("wide", png::png(&png::ihdr(300, 1, 8, 0), &[], &png::rows(1, 300, |_, b| b as u8))),
+        (
+            "grey1",
+            png::png(
+                &png::ihdr(7, 5, 1, 0),
+                &[],
+                &png::rows(5, 1, |r, _| 0x5a ^ r as u8),
+            ),
+        ),
+        (
+            "grey8",
+            png::png(
+                &png::ihdr(7, 5, 8, 0),
+                &[],
+                &png::rows(5, 7, |r, b| (r * 40 + b) as u8),
+            ),
+        ),
+        (
+            "grey16",
+            png::png(
+                &png::ihdr(7, 5, 16, 0),
+                &[],
+                &png::rows(5, 14, |r, b| (r * 9 + b) as u8),
+            ),
+        ),
+        (
+            "greya8",
+            png::png(
+                &png::ihdr(7, 5, 8, 4),
+                &[],
+                &png::rows(5, 14, |r, b| (r + b * 17) as u8),
+            ),
+        ),
+        (
+            "rgb8",
+            png::png(
+                &png::ihdr(7, 5, 8, 2),
+                &[],
+                &png::rows(5, 21, |r, b| (r * 31 + b * 7) as u8),
+            ),
+        ),
+        (
+            "rgb16",
+            png::png(
+                &png::ihdr(7, 5, 16, 2),
+                &[],
+                &png::rows(5, 42, |r, b| (r * 3 + b * 5) as u8),
+            ),
+        ),
+        (
+            "rgba8",
+            png::png(
+                &png::ihdr(7, 5, 8, 6),
+                &[],
+                &png::rows(5, 28, |r, b| (r + b) as u8),
+            ),
+        ),
+        (
+            "rgba16",
+            png::png(
+                &png::ihdr(7, 5, 16, 6),
+                &[],
+                &png::rows(5, 56, |r, b| (r ^ b) as u8),
+            ),
+        ),
+        (
+            "palette4",
+            png::png(
+                &png::ihdr(7, 5, 4, 3),
+                &[plte.clone()],
+                &png::rows(5, 4, |_, b| (b % 4) as u8 * 0x11),
+            ),
+        ),
+        (
+            "palette8",
+            png::png(
+                &png::ihdr(7, 5, 8, 3),
+                &[plte],
+                &png::rows(5, 7, |r, b| ((r + b) % 4) as u8),
+            ),
+        ),
+        (
+            "wide",
+            png::png(
+                &png::ihdr(300, 1, 8, 0),
+                &[],
+                &png::rows(1, 300, |_, b| b as u8),
+            ),
+        ),
     ];
     let mut jpegs = Vec::new();
     for (name, image) in [
-        ("rgb", image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(23, 17, |x, y| {
-            image::Rgb([(x * 11) as u8, (y * 15) as u8, ((x + y) * 5) as u8])
-        }))),
-        ("grey", image::DynamicImage::ImageLuma8(image::GrayImage::from_fn(9, 30, |x, y| {
-            image::Luma([(x * y) as u8])
-        }))),
+        (
+            "rgb",
+            image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(23, 17, |x, y| {
+                image::Rgb([(x * 11) as u8, (y * 15) as u8, ((x + y) * 5) as u8])
+            })),
+        ),
+        (
+            "grey",
+            image::DynamicImage::ImageLuma8(image::GrayImage::from_fn(9, 30, |x, y| {
+                image::Luma([(x * y) as u8])
+            })),
+        ),
     ] {
         let mut bytes = Vec::new();
         image
-            .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Jpeg)
+            .write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Jpeg,
+            )
             .unwrap();
         jpegs.push((name, bytes));
     }
@@ -119,12 +205,21 @@ fn write_fuzz_seeds() {
         for (prefix, tag) in [([15u8, 11, 0], "stretch"), ([19, 19, 1], "letterbox")] {
             let mut input = prefix.to_vec();
             input.extend_from_slice(bytes);
-            let ext = if jpegs.iter().any(|(n, _)| n == name) { "jpg" } else { "png" };
+            let ext = if jpegs.iter().any(|(n, _)| n == name) {
+                "jpg"
+            } else {
+                "png"
+            };
             write("image", &format!("{name}.{tag}.{ext}.bin"), &input);
         }
     }
 
-    for (name, shape) in [("scalar", vec![]), ("empty", vec![0]), ("vector", vec![5]), ("head", vec![1, 18, 4, 4])] {
+    for (name, shape) in [
+        ("scalar", vec![]),
+        ("empty", vec![0]),
+        ("vector", vec![5]),
+        ("head", vec![1, 18, 4, 4]),
+    ] {
         let n: usize = shape.iter().product();
         let data: Vec<f32> = (0..n).map(|i| i as f32 * 0.5 - 3.0).collect();
         write("npy", &format!("{name}.npy"), &write_npy(&shape, &data));

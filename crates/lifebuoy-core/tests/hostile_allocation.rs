@@ -87,13 +87,23 @@ fn hostile_inputs_allocate_what_they_hold_not_what_they_claim() {
     let (result, peak) = peak_during(|| {
         DarknetNetwork::load(spec.clone(), &stream[..], stream.len() as u64, &device).map(|_| ())
     });
-    assert!(matches!(result, Err(WeightsError::Truncated { layer: 0, .. })));
+    assert!(matches!(
+        result,
+        Err(WeightsError::Truncated { layer: 0, .. })
+    ));
     assert!(peak < MIB, "honest short file: peak {peak} bytes");
     // Lying length (the one the cfg implies): the loader reads until the stream ends.
-    let (result, peak) =
-        peak_during(|| DarknetNetwork::load(spec.clone(), &stream[..], claimed, &device).map(|_| ()));
-    assert!(matches!(result, Err(WeightsError::Truncated { layer: 0, .. })));
-    assert!(peak < 16 * MIB, "claimed {claimed} bytes: peak {peak} bytes");
+    let (result, peak) = peak_during(|| {
+        DarknetNetwork::load(spec.clone(), &stream[..], claimed, &device).map(|_| ())
+    });
+    assert!(matches!(
+        result,
+        Err(WeightsError::Truncated { layer: 0, .. })
+    ));
+    assert!(
+        peak < 16 * MIB,
+        "claimed {claimed} bytes: peak {peak} bytes"
+    );
 
     // Images that claim more than the limits allow.
     let limits = ImageLimits::default();
@@ -107,7 +117,10 @@ fn hostile_inputs_allocate_what_they_hold_not_what_they_claim() {
     assert!(peak < MIB, "PNG 16000x16000x8 bytes: peak {peak} bytes");
     let mut jpeg = Vec::new();
     image::DynamicImage::new_rgb8(8, 8)
-        .write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg)
+        .write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
         .unwrap();
     let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
     jpeg[sof + 5..sof + 9].copy_from_slice(&[0x40, 0x00, 0x40, 0x00]); // 16384 x 16384

@@ -246,7 +246,9 @@ fn cfg_whose_parameters_exceed_the_limit() {
 #[test]
 fn cfg_route_with_a_hundred_thousand_inputs() {
     let refs = vec!["-1"; 100_000].join(",");
-    let text = format!("[net]\nwidth=8\nheight=8\nchannels=1\n[route]\nlayers=-1\n[route]\nlayers={refs}\n");
+    let text = format!(
+        "[net]\nwidth=8\nheight=8\nchannels=1\n[route]\nlayers=-1\n[route]\nlayers={refs}\n"
+    );
     // Layer 0 cannot route to "layer -1" (the input): darknet indexes layers only.
     assert_eq!(
         cfg_err("cfg route to the input", &text),
@@ -268,7 +270,10 @@ fn cfg_route_with_a_hundred_thousand_inputs() {
 fn cfg_self_and_forward_references() {
     let conv = "[convolutional]\nfilters=4\nsize=1\n";
     assert_eq!(
-        cfg_err("cfg route layers=0 at layer 0", &format!("{NET}[route]\nlayers=0\n")),
+        cfg_err(
+            "cfg route layers=0 at layer 0",
+            &format!("{NET}[route]\nlayers=0\n")
+        ),
         layer_err(
             0,
             "route",
@@ -435,7 +440,10 @@ fn long_cfgs_parse_in_linear_time() {
     let text = format!("{NET}[convolutional]\nfilters=4\n{options}");
     let spec = NetworkSpec::from_cfg(&text).unwrap();
     assert_eq!(spec.unused_options.len(), 200_000);
-    println!("CASE cfg 200k unknown options in one section: parsed in {:?}", started.elapsed());
+    println!(
+        "CASE cfg 200k unknown options in one section: parsed in {:?}",
+        started.elapsed()
+    );
     // 200k repeats of one key: the first wins.
     let text = format!("{NET}[convolutional]\n{}", "filters=4\n".repeat(200_000));
     let spec = NetworkSpec::from_cfg(&text).unwrap();
@@ -565,7 +573,13 @@ fn weights_one_byte_short_or_long() {
     assert_eq!(err, WeightsError::ShortHeader { len: 0, needed: 16 });
     let err = load(&m.spec, &m.bytes[..18]).unwrap_err();
     show("weights 18 bytes", &err);
-    assert_eq!(err, WeightsError::ShortHeader { len: 18, needed: 20 });
+    assert_eq!(
+        err,
+        WeightsError::ShortHeader {
+            len: 18,
+            needed: 20
+        }
+    );
 }
 
 fn patch_f32(bytes: &mut [u8], at: u64, value: f32) {
@@ -613,7 +627,11 @@ fn weights_with_nan_inf_or_negative_variance_are_rejected() {
         }
     );
     let mut bytes = m.bytes.clone();
-    patch_f32(&mut bytes, offset + 4 * conv.filters as u64 + 4, f32::NEG_INFINITY);
+    patch_f32(
+        &mut bytes,
+        offset + 4 * conv.filters as u64 + 4,
+        f32::NEG_INFINITY,
+    );
     assert_eq!(
         load(&m.spec, &bytes).unwrap_err(),
         WeightsError::NonFinite {
@@ -724,12 +742,16 @@ fn weights_stream_shorter_than_its_claimed_length() {
 #[test]
 fn weights_of_the_wrong_model() {
     let m = yolo_fastest();
-    let other =
-        std::fs::read(shared("models/yolo-fastest-1.1-body/yolo-fastest-1.1_body.weights"))
-            .unwrap();
+    let other = std::fs::read(shared(
+        "models/yolo-fastest-1.1-body/yolo-fastest-1.1_body.weights",
+    ))
+    .unwrap();
     let err = load(&m.spec, &other).unwrap_err();
     show("weights of another model", &err);
-    assert!(matches!(err, WeightsError::Truncated { .. } | WeightsError::TrailingBytes { .. }));
+    assert!(matches!(
+        err,
+        WeightsError::Truncated { .. } | WeightsError::TrailingBytes { .. }
+    ));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -774,7 +796,10 @@ fn zero_sized_images() {
     // A JPEG whose frame header says 0 x 0: built by patching a real encoding's SOF0.
     let mut jpeg = Vec::new();
     image::DynamicImage::new_rgb8(8, 8)
-        .write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg)
+        .write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
         .unwrap();
     let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
     jpeg[sof + 5..sof + 9].copy_from_slice(&[0, 0, 0, 0]);
@@ -810,7 +835,11 @@ fn grey_rgba_16_bit_and_palette_images_become_rgb() {
         Case { name: "palette 2-bit", header: png::ihdr(5, 3, 2, 3), extra: vec![plte.clone()], row_bytes: 2, byte: |_, _| 0b0101_0101, first_rgb: [0.0, 1.0, 0.0] },
     ];
     for case in cases {
-        let bytes = png::png(&case.header, &case.extra, &png::rows(h, case.row_bytes, case.byte));
+        let bytes = png::png(
+            &case.header,
+            &case.extra,
+            &png::rows(h, case.row_bytes, case.byte),
+        );
         let name = case.name;
         let image = decode(name, &bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!((image.width(), image.height()), (5, 3), "{name}");
@@ -818,7 +847,11 @@ fn grey_rgba_16_bit_and_palette_images_become_rgb() {
         let plane = w * h;
         let first = [planar.data[0], planar.data[plane], planar.data[2 * plane]];
         for (got, want) in first.iter().zip(case.first_rgb) {
-            assert!((got - want).abs() < 1e-6, "{name}: {first:?} != {:?}", case.first_rgb);
+            assert!(
+                (got - want).abs() < 1e-6,
+                "{name}: {first:?} != {:?}",
+                case.first_rgb
+            );
         }
     }
     // A palette PNG without its PLTE chunk.
@@ -854,7 +887,10 @@ fn images_beyond_the_limits_are_refused_from_the_header() {
     // A JPEG frame header claiming 65535 x 65535.
     let mut jpeg = Vec::new();
     image::DynamicImage::new_rgb8(8, 8)
-        .write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg)
+        .write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
         .unwrap();
     let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
     jpeg[sof + 5..sof + 9].copy_from_slice(&[0xff, 0xff, 0xff, 0xff]);
@@ -884,13 +920,20 @@ fn images_beyond_the_limits_are_refused_from_the_header() {
     };
     assert!(matches!(
         decode_image(&small, &tight),
-        Err(InputError::DecodeLimit { max_alloc: 1000, .. })
+        Err(InputError::DecodeLimit {
+            max_alloc: 1000,
+            ..
+        })
     ));
 }
 
 #[test]
 fn corrupt_truncated_and_foreign_images() {
-    let good = png::png(&png::ihdr(5, 3, 8, 2), &[], &png::rows(3, 15, |r, b| (r + b) as u8));
+    let good = png::png(
+        &png::ihdr(5, 3, 8, 2),
+        &[],
+        &png::rows(3, 15, |r, b| (r + b) as u8),
+    );
     decode_image(&good, &ImageLimits::default()).unwrap();
     let idat = good.windows(4).position(|w| w == b"IDAT").unwrap();
     let err = decode("image PNG cut inside IDAT", &good[..idat + 10]).unwrap_err();
@@ -1013,7 +1056,11 @@ fn npy_hostile_headers() {
     assert_eq!(
         npy_err(
             "npy big-endian",
-            &npy_with_header(1, "{'descr': '>f4', 'fortran_order': False, 'shape': (1,), }", &[0; 4])
+            &npy_with_header(
+                1,
+                "{'descr': '>f4', 'fortran_order': False, 'shape': (1,), }",
+                &[0; 4]
+            )
         ),
         format("dtype '>f4' (only little-endian float32)")
     );
@@ -1026,10 +1073,7 @@ fn npy_hostile_headers() {
         format("missing the \\x93NUMPY magic")
     );
     assert_eq!(
-        npy_err(
-            "npy header not UTF-8",
-            b"\x93NUMPY\x01\x00\x02\x00\xff\xfe"
-        ),
+        npy_err("npy header not UTF-8", b"\x93NUMPY\x01\x00\x02\x00\xff\xfe"),
         format("header is not text")
     );
     // The writer's output reads back, also empty and 0-d arrays.
@@ -1046,7 +1090,8 @@ fn npy_hostile_headers() {
 
 #[test]
 fn caps_are_configurable() {
-    let text = "[net]\nwidth=416\nheight=416\nchannels=3\n[convolutional]\nfilters=16\nsize=3\npad=1\n";
+    let text =
+        "[net]\nwidth=416\nheight=416\nchannels=3\n[convolutional]\nfilters=16\nsize=3\npad=1\n";
     let options = ParseOptions {
         limits: Limits {
             max_input_side: 320,
@@ -1113,8 +1158,8 @@ fn weights_are_never_read_beyond_their_length() {
             bytes: &stream,
             read: 0,
         };
-        let err = DarknetNetwork::load(m.spec.clone(), &mut reader, claimed, &cpu_device())
-            .unwrap_err();
+        let err =
+            DarknetNetwork::load(m.spec.clone(), &mut reader, claimed, &cpu_device()).unwrap_err();
         assert!(
             matches!(
                 err,

@@ -26,7 +26,11 @@ fn replay(target: &str, run: fn(&[u8])) {
         let started = Instant::now();
         let outcome = std::panic::catch_unwind(|| run(&data));
         assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(started.elapsed() < Duration::from_secs(60), "{}", path.display());
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "{}",
+            path.display()
+        );
     }
 }
 
@@ -45,15 +49,20 @@ fn classes() -> ClassList {
 }
 
 fn voc_kind(case: &str, xml: &str, size: Option<(u32, u32)>) -> LabelErrorKind {
-    let err = parse_voc(xml, Path::new("x.xml"), size, &classes(), &LabelOptions::default())
-        .unwrap_err();
+    let err = parse_voc(
+        xml,
+        Path::new("x.xml"),
+        size,
+        &classes(),
+        &LabelOptions::default(),
+    )
+    .unwrap_err();
     println!("CASE {case}: {err}");
     err.label_kind().unwrap().clone()
 }
 
 fn yolo_kind(case: &str, text: &str, size: (u32, u32)) -> LabelErrorKind {
-    let err = parse_yolo(text, Path::new("x.txt"), size, 4, &LabelOptions::default())
-        .unwrap_err();
+    let err = parse_yolo(text, Path::new("x.txt"), size, 4, &LabelOptions::default()).unwrap_err();
     println!("CASE {case}: {err}");
     err.label_kind().unwrap().clone()
 }
@@ -76,7 +85,10 @@ fn hostile_voc_files() {
     let laughs = format!(
         "<?xml version=\"1.0\"?><!DOCTYPE lolz [<!ENTITY lol \"lol\">{}]><annotation>&lol9;</annotation>",
         (1..10)
-            .map(|i| format!("<!ENTITY lol{i} \"{}\">", format!("&lol{};", i - 1).repeat(10)))
+            .map(|i| format!(
+                "<!ENTITY lol{i} \"{}\">",
+                format!("&lol{};", i - 1).repeat(10)
+            ))
             .collect::<String>()
             .replace("&lol0;", "&lol;")
     );
@@ -84,7 +96,11 @@ fn hostile_voc_files() {
         voc_kind("voc billion laughs (DTD)", &laughs, None),
         LabelErrorKind::Malformed(_)
     ));
-    let deep = format!("<annotation>{}{}</annotation>", "<a>".repeat(100_000), "</a>".repeat(100_000));
+    let deep = format!(
+        "<annotation>{}{}</annotation>",
+        "<a>".repeat(100_000),
+        "</a>".repeat(100_000)
+    );
     // roxmltree parses without recursion: deep nesting is just a file without <size>.
     assert_eq!(
         voc_kind("voc 100k nested elements", &deep, None),
@@ -101,7 +117,10 @@ fn hostile_voc_files() {
     assert_eq!(
         voc_kind(
             "voc width 2^32",
-            &annotation("<size><width>4294967296</width><height>4</height></size>", ""),
+            &annotation(
+                "<size><width>4294967296</width><height>4</height></size>",
+                ""
+            ),
             None
         ),
         LabelErrorKind::BadNumber {
@@ -184,7 +203,11 @@ fn hostile_yolo_files() {
         }
     );
     assert_eq!(
-        yolo_kind("yolo class 2^70", "1180591620717411303424 0.5 0.5 0.1 0.1\n", size),
+        yolo_kind(
+            "yolo class 2^70",
+            "1180591620717411303424 0.5 0.5 0.1 0.1\n",
+            size
+        ),
         LabelErrorKind::BadNumber {
             field: "class",
             value: "1180591620717411303424".into(),

@@ -27,7 +27,11 @@ fn replay_nms_corpus() {
         let started = Instant::now();
         let outcome = std::panic::catch_unwind(|| harness::nms_target(&data));
         assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(started.elapsed() < Duration::from_secs(60), "{}", path.display());
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "{}",
+            path.display()
+        );
     }
 }
 
@@ -103,7 +107,10 @@ fn hostile_candidates_and_configs() {
         ..config
     });
     println!("CASE nms sigma 0: {err}");
-    assert!(matches!(err, NmsError::InvalidParameter { name: "sigma", .. }));
+    assert!(matches!(
+        err,
+        NmsError::InvalidParameter { name: "sigma", .. }
+    ));
     let err = bad(NmsConfig {
         reference_size: Some((0.0, 480.0)),
         ..config
@@ -123,7 +130,13 @@ fn worst_case_candidate_sets_finish() {
     // 20k identical boxes (one survives per class) and 5k crossing bars, each overlapping
     // half of the others without suppressing any (the O(m k) worst case), for every method.
     let same: Vec<Candidate> = (0..20_000)
-        .map(|i| Candidate::new(BBox::new(10.0, 10.0, 50.0, 90.0), 0.3 + (i % 7) as f32 * 0.1, i % 3))
+        .map(|i| {
+            Candidate::new(
+                BBox::new(10.0, 10.0, 50.0, 90.0),
+                0.3 + (i % 7) as f32 * 0.1,
+                i % 3,
+            )
+        })
         .collect();
     let nested: Vec<Candidate> = (0..5_000)
         .map(|i| {
@@ -149,7 +162,10 @@ fn worst_case_candidate_sets_finish() {
         let config = NmsConfig::with_method(method);
         let kept = nms(&same, &config).unwrap();
         assert!(kept.iter().all(|d| d.score.is_finite()));
-        if !matches!(method, NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. }) {
+        if !matches!(
+            method,
+            NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. }
+        ) {
             assert_eq!(kept.len(), 3, "{method}");
         }
         let kept = nms(&nested, &config).unwrap();

@@ -158,7 +158,10 @@ impl ScaledSquares {
     fn of(values: impl Iterator<Item = f64> + Clone) -> Self {
         let scale = values.clone().fold(0.0, |m: f64, v| m.max(libm::fabs(v)));
         if scale == 0.0 {
-            return Self { scale: 1.0, sum: 0.0 };
+            return Self {
+                scale: 1.0,
+                sum: 0.0,
+            };
         }
         let sum = values.map(|v| (v / scale) * (v / scale)).sum();
         Self { scale, sum }
@@ -175,9 +178,11 @@ impl ScaledSquares {
 /// residual overflows.
 pub fn rmse_m(calibration: &Calibration, samples: &[CalibrationSample]) -> Option<f64> {
     (!samples.is_empty()).then(|| {
-        ScaledSquares::of(samples.iter().map(|s| {
-            s.distance_m - calibration.eq9_distance_m(s.real_size_cm, s.box_diagonal_px)
-        }))
+        ScaledSquares::of(
+            samples.iter().map(|s| {
+                s.distance_m - calibration.eq9_distance_m(s.real_size_cm, s.box_diagonal_px)
+            }),
+        )
         .rms(samples.len())
     })
 }

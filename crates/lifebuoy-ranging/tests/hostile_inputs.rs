@@ -26,7 +26,11 @@ fn replay_calibration_csv_corpus() {
         let started = Instant::now();
         let outcome = std::panic::catch_unwind(|| harness::calibration_csv(&data));
         assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(started.elapsed() < Duration::from_secs(60), "{}", path.display());
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "{}",
+            path.display()
+        );
     }
 }
 
@@ -55,10 +59,18 @@ fn hostile_calibration_csv_files() {
     );
     assert_eq!(
         csv_err("csv NaN distance", &format!("{HEADER}face,1,2,3,4,NaN\n")),
-        csv(2, CsvIssue::BadNumber { column: "distance_m" })
+        csv(
+            2,
+            CsvIssue::BadNumber {
+                column: "distance_m"
+            }
+        )
     );
     assert_eq!(
-        csv_err("csv 1e400 coordinate", &format!("{HEADER}face,1e400,2,3,4,5\n")),
+        csv_err(
+            "csv 1e400 coordinate",
+            &format!("{HEADER}face,1e400,2,3,4,5\n")
+        ),
         csv(2, CsvIssue::BadNumber { column: "xmin" })
     );
     assert_eq!(
@@ -77,14 +89,22 @@ fn hostile_calibration_csv_files() {
     let long = format!("{HEADER}face{}\n", ",1".repeat(1 << 20));
     assert_eq!(
         csv_err("csv a million fields", &long),
-        csv(2, CsvIssue::FieldCount { found: (1 << 20) + 1 })
+        csv(
+            2,
+            CsvIssue::FieldCount {
+                found: (1 << 20) + 1
+            }
+        )
     );
     assert_eq!(
         csv_err("csv inverted box", &format!("{HEADER}face,5,2,3,4,5\n")),
         csv(2, CsvIssue::NonPositiveSize)
     );
     assert_eq!(
-        csv_err("csv negative distance", &format!("{HEADER}face,1,2,3,4,-5\n")),
+        csv_err(
+            "csv negative distance",
+            &format!("{HEADER}face,1,2,3,4,-5\n")
+        ),
         csv(2, CsvIssue::NonPositiveDistance)
     );
     // Error on the last of 200k lines: found in one pass.
@@ -116,7 +136,8 @@ fn extreme_but_finite_samples_fit_or_fail_without_nan() {
     println!("CASE csv box of 2e308 px: {err}");
     assert_eq!(err, RangingError::InvalidSample { index: 0 });
     // Distances of 1e300 m: the sums of squares overflow.
-    let text = format!("{HEADER}face,0,0,30,40,1e300\nhand,0,0,60,80,1.5e300\nface,0,0,300,400,1e299\n");
+    let text =
+        format!("{HEADER}face,0,0,30,40,1e300\nhand,0,0,60,80,1.5e300\nface,0,0,300,400,1e299\n");
     let samples = parse_calibration_csv(&text, &table).unwrap();
     harness::calibration_csv(text.as_bytes());
     // Before the scaled sums: rmse_m = inf and r_squared = Some(NaN).
@@ -126,9 +147,11 @@ fn extreme_but_finite_samples_fit_or_fail_without_nan() {
     let r2 = fit.r_squared.unwrap();
     assert!(r2.is_finite() && (0.0..=1.0).contains(&r2), "{r2}");
     // Distances near f64::MAX with a W/w spread that makes a * W/w overflow.
-    let text = format!("{HEADER}face,0,0,30,40,1.7e308
+    let text = format!(
+        "{HEADER}face,0,0,30,40,1.7e308
 face,0,0,3e8,4e8,1e-300
-");
+"
+    );
     let samples = parse_calibration_csv(&text, &table).unwrap();
     let err = fit_calibration(&samples, 1920, 1080).unwrap_err();
     println!("CASE csv distance 1.7e308: {err}");

@@ -520,9 +520,9 @@ impl NetworkSpec {
 
     /// Total floats in the weights file after the header.
     pub fn parameter_count(&self) -> u64 {
-        self.layers
-            .iter()
-            .fold(0u64, |sum, l| sum.saturating_add(l.parameter_count() as u64))
+        self.layers.iter().fold(0u64, |sum, l| {
+            sum.saturating_add(l.parameter_count() as u64)
+        })
     }
 
     /// Total BFLOPs, as darknet's "Total BFLOPS".

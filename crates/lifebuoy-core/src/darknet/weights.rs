@@ -440,7 +440,12 @@ fn read_f32s<R: Read>(reader: &mut R, count: usize) -> Result<Vec<f32>, u64> {
         if got < buf.len() {
             return Err(delivered);
         }
-        out.extend(buf.as_chunks::<4>().0.iter().map(|c| f32::from_le_bytes(*c)));
+        out.extend(
+            buf.as_chunks::<4>()
+                .0
+                .iter()
+                .map(|c| f32::from_le_bytes(*c)),
+        );
         left -= n;
     }
     Ok(out)

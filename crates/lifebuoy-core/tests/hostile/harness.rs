@@ -8,10 +8,10 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
 use lifebuoy_core::darknet::{LayerKind, Limits, NetworkSpec, ParseOptions};
 use lifebuoy_core::npy::read_npy;
 use lifebuoy_core::preprocess::{ImageLimits, PlanarImage, decode_image, fit_to_network};
+use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
 
 /// The fixed cfg of the `weights` target: every weight-carrying variant (BN and plain conv, a
 /// depthwise conv) in 266 floats, so that inputs of the exact length (1084 bytes) are common.
@@ -131,7 +131,12 @@ fn forward_if_small(net: &DarknetNetwork) {
     assert_eq!(heads.len(), yolo.len());
     for (head, layer) in heads.iter().zip(yolo) {
         let s = layer.input;
-        assert_eq!(head.dims(), [1, s.c, s.h, s.w], "head of layer {}", layer.index);
+        assert_eq!(
+            head.dims(),
+            [1, s.c, s.h, s.w],
+            "head of layer {}",
+            layer.index
+        );
     }
 }
 
@@ -228,7 +233,10 @@ pub fn image(data: &[u8]) {
     );
     check_planes(&planar);
     let (fitted, mapping) = fit_to_network(&planar, net_w, net_h, letterbox);
-    assert_eq!((fitted.width, fitted.height, fitted.channels), (net_w, net_h, 3));
+    assert_eq!(
+        (fitted.width, fitted.height, fitted.channels),
+        (net_w, net_h, 3)
+    );
     check_planes(&fitted);
     assert_eq!(mapping.image_width, planar.width);
 }
@@ -252,7 +260,10 @@ pub fn check_planes(p: &PlanarImage) {
 /// Target `npy`: the `.npy` reader.
 pub fn npy(data: &[u8]) {
     if let Ok(a) = read_npy(data) {
-        let count = a.shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        let count = a
+            .shape
+            .iter()
+            .try_fold(1usize, |acc, &d| acc.checked_mul(d));
         assert_eq!(count, Some(a.data.len()));
         assert!(a.data.len() * 4 <= data.len());
     }

@@ -41,7 +41,10 @@ fn check(labels: &ImageLabels, (w, h): (u32, u32), classes: usize) {
         let [x0, y0, x1, y1] = gt.bbox;
         assert!(gt.bbox.iter().all(|v| v.is_finite()), "{gt:?}");
         assert!(x0 < x1 && y0 < y1, "{gt:?}");
-        assert!(x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) && y1 <= f64::from(h), "{gt:?}");
+        assert!(
+            x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) && y1 <= f64::from(h),
+            "{gt:?}"
+        );
         assert!(gt.class_id < classes, "{gt:?}");
     }
     for warning in &labels.warnings {
@@ -86,7 +89,13 @@ pub fn yolo_labels(data: &[u8]) {
     for (i, name) in names.names().iter().enumerate() {
         assert_eq!(names.name(i), Some(name.as_str()));
     }
-    match parse_yolo(&text, Path::new("fuzz.txt"), size, usize::from(classes), &opts) {
+    match parse_yolo(
+        &text,
+        Path::new("fuzz.txt"),
+        size,
+        usize::from(classes),
+        &opts,
+    ) {
         Ok(labels) => check(&labels, size, usize::from(classes)),
         Err(e) => {
             let _ = e.to_string();

@@ -91,13 +91,19 @@ pub fn decode(data: &[u8]) -> (NmsConfig, Vec<Candidate>) {
         let h = b.f32_in(-5.0, 200.0);
         let score = b.f32_in(0.0, 1.0);
         let class_id = usize::from(b.u8() & 3);
-        candidates.push(Candidate::new(BBox::new(x, y, x + w, y + h), score, class_id));
+        candidates.push(Candidate::new(
+            BBox::new(x, y, x + w, y + h),
+            score,
+            class_id,
+        ));
     }
     (config, candidates)
 }
 
 fn finite(b: &BBox) -> bool {
-    [b.xmin, b.ymin, b.xmax, b.ymax].iter().all(|v| v.is_finite())
+    [b.xmin, b.ymin, b.xmax, b.ymax]
+        .iter()
+        .all(|v| v.is_finite())
 }
 
 /// Target `nms`: any config and candidates through [`nms`]: a typed error or detections that

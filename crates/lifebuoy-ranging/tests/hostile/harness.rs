@@ -4,8 +4,8 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use lifebuoy_ranging::calibrate::{fit_calibration, parse_calibration_csv};
 use lifebuoy_ranging::RealSizeTable;
+use lifebuoy_ranging::calibrate::{fit_calibration, parse_calibration_csv};
 
 /// Target `calibration_csv`: the bytes (invalid UTF-8 replaced) through the CSV reader with
 /// Table I plus `person`; samples that parse go through the Eq. 9 fit at 1920 x 1080, whose
@@ -23,7 +23,10 @@ pub fn calibration_csv(data: &[u8]) {
     for s in &samples {
         assert!(s.real_size_cm.is_finite() && s.real_size_cm > 0.0, "{s:?}");
         assert!(s.distance_m.is_finite() && s.distance_m > 0.0, "{s:?}");
-        assert!(!s.box_diagonal_px.is_nan() && s.box_diagonal_px > 0.0, "{s:?}");
+        assert!(
+            !s.box_diagonal_px.is_nan() && s.box_diagonal_px > 0.0,
+            "{s:?}"
+        );
     }
     if let Ok(fit) = fit_calibration(&samples, 1920, 1080) {
         let c = fit.calibration;
