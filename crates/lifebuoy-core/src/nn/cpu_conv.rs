@@ -545,6 +545,20 @@ mod tests {
     use burn::tensor::module::conv2d;
     use burn::tensor::ops::ConvOptions;
 
+    /// Largest element-wise difference of two tensors of one shape, relative to
+    /// `max(|reference|, 1)`.
+    fn worst_relative_diff(ours: Tensor<4>, reference: Tensor<4>) -> f32 {
+        assert_eq!(ours.dims(), reference.dims());
+        let (a, r) = (
+            ours.into_data().try_into_vec::<f32>().unwrap(),
+            reference.into_data().try_into_vec::<f32>().unwrap(),
+        );
+        a.iter()
+            .zip(&r)
+            .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
+            .fold(0f32, f32::max)
+    }
+
     #[test]
     fn depthwise_equals_burn_grouped_conv() {
         let device = crate::cpu_device();
@@ -581,16 +595,7 @@ mod tests {
             let Ok(ours) = depthwise_block(x, &weight, &bias, [s, s], pad, act) else {
                 panic!("flex")
             };
-            assert_eq!(ours.dims(), reference.dims());
-            let (a, r) = (
-                ours.into_data().try_into_vec::<f32>().unwrap(),
-                reference.into_data().try_into_vec::<f32>().unwrap(),
-            );
-            let worst = a
-                .iter()
-                .zip(&r)
-                .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
-                .fold(0f32, f32::max);
+            let worst = worst_relative_diff(ours, reference);
             assert!(worst < 1e-5, "c{c} k{k} s{s}: {worst}");
         }
     }
@@ -639,16 +644,7 @@ mod tests {
             let Ok(ours) = conv_block(x, &weight, &bias, [s, s], pad, act) else {
                 panic!("flex")
             };
-            assert_eq!(ours.dims(), reference.dims());
-            let (a, r) = (
-                ours.into_data().try_into_vec::<f32>().unwrap(),
-                reference.into_data().try_into_vec::<f32>().unwrap(),
-            );
-            let worst = a
-                .iter()
-                .zip(&r)
-                .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
-                .fold(0f32, f32::max);
+            let worst = worst_relative_diff(ours, reference);
             assert!(worst < 1e-5, "{cin}->{cout} k{k} s{s}: {worst}");
         }
     }
