@@ -27,6 +27,10 @@
 #![warn(missing_docs)]
 // Library code returns typed errors instead of panicking; tests may unwrap.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
+// `Error` carries the file, line, layer and byte offsets a user needs to fix a model, and the
+// fused kernels hand their input tensor back on `Err` for the fallback path: neither is on a
+// hot path, so their size is not boxed away.
+#![allow(clippy::result_large_err)]
 
 pub mod classes;
 pub mod draw;

@@ -101,6 +101,8 @@ pub fn decode_head(
             let base = n * stride * plane + cell;
             let at = |k: usize| data[base + k * plane];
             let objectness = activate(at(4));
+            // Negated so that a NaN objectness is skipped too.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(objectness > thresh) {
                 continue;
             }

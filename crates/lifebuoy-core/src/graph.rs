@@ -273,11 +273,9 @@ impl DarknetNetwork {
                 LayerKind::Dropout | LayerKind::Yolo(_) => previous,
             };
             // Drop outputs whose last reader was this layer.
-            if i > 0 {
-                for j in 0..i {
-                    if plan.last_use[j] == i && !keep_extra(j) {
-                        outputs[j] = None;
-                    }
+            for (j, slot) in outputs.iter_mut().enumerate().take(i) {
+                if plan.last_use[j] == i && !keep_extra(j) {
+                    *slot = None;
                 }
             }
             if plan.last_use[i] > i || keep_extra(i) {

@@ -772,10 +772,10 @@ impl<'a> Options<'a> {
 
     /// Errors if `key` is present with a value other than one of `neutral`.
     fn reject_unless(&mut self, key: &str, neutral: &[&str], reason: &str) -> Result<(), CfgError> {
-        if let Some(o) = self.take(key) {
-            if !neutral.contains(&o.value.as_str()) {
-                return Err(self.unsupported(o, reason));
-            }
+        if let Some(o) = self.take(key)
+            && !neutral.contains(&o.value.as_str())
+        {
+            return Err(self.unsupported(o, reason));
         }
         Ok(())
     }
@@ -1024,7 +1024,7 @@ fn parse_layer(
                 "learning_rate",
                 "deform",
             ]);
-            if input.c % groups != 0 {
+            if !input.c.is_multiple_of(groups) {
                 return Err(layer_error(
                     index,
                     section,

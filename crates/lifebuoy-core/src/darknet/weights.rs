@@ -290,16 +290,16 @@ impl<'s, R: Read> ConvWeightsReader<'s, R> {
             });
         };
         self.next_layer = position;
-        if let Some((want, in_c)) = expected {
-            if want != conv || in_c != layer.input.c {
-                return Err(WeightsError::Mismatch {
-                    layer: layer.index,
-                    message: format!(
-                        "the network builds {want:?} on {in_c} channels, the cfg has {conv:?} on {}",
-                        layer.input.c
-                    ),
-                });
-            }
+        if let Some((want, in_c)) = expected
+            && (want != conv || in_c != layer.input.c)
+        {
+            return Err(WeightsError::Mismatch {
+                layer: layer.index,
+                message: format!(
+                    "the network builds {want:?} on {in_c} channels, the cfg has {conv:?} on {}",
+                    layer.input.c
+                ),
+            });
         }
         self.next_layer += 1;
         let needed = (layer.parameter_count() as u64).saturating_mul(4);

@@ -187,7 +187,7 @@ fn gather(
 fn tile_positions(g: &ConvGeometry) -> usize {
     let n = g.out_h * g.out_w;
     if g.is_pointwise() {
-        return n.min(4096).max(1);
+        return n.clamp(1, 4096);
     }
     let budget = (1 << 18) / g.depth().max(1); // 1 MiB of f32
     let t = budget.clamp(64, 8192) / 16 * 16;

@@ -120,7 +120,11 @@ impl YoloV4Config {
         if self.num_classes == 0 {
             return Err(Error::Config("num_classes must be at least 1".into()));
         }
-        if self.width == 0 || self.height == 0 || self.width % 32 != 0 || self.height % 32 != 0 {
+        if self.width == 0
+            || self.height == 0
+            || !self.width.is_multiple_of(32)
+            || !self.height.is_multiple_of(32)
+        {
             return Err(Error::Config(format!(
                 "input {}x{} must be positive multiples of 32",
                 self.width, self.height
