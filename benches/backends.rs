@@ -3,6 +3,7 @@
 //! flex, lifebuoy's fused conv block. The measurement behind the choice of flex as default.
 //!
 //! `cargo bench --bench backends --features ndarray`
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 use burn::tensor::module::{conv2d, max_pool2d};
 use burn::tensor::ops::{ConvOptions, MaxPoolOptions};

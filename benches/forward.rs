@@ -6,6 +6,7 @@
 //!
 //! `LIFEBUOY_BENCH_DEVICE=wgpu cargo bench --bench forward --features wgpu` runs the same on
 //! the default wgpu device (a GPU, or Mesa's lavapipe on a machine without one).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../tests/support/shared.rs"]
 mod support;

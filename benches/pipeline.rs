@@ -2,6 +2,7 @@
 //! preprocessing (darknet's resize), the forward pass, NMS, ranging, and `process` on a frame.
 //!
 //! `cargo bench --bench pipeline`
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../tests/support/shared.rs"]
 mod support;

@@ -12,6 +12,7 @@
 //! every reference object above 0.30 to be found with |dconf| <= 0.03 and IoU >= 0.85, and every
 //! detection of ours above 0.33 to be in the reference. Measured: 63 objects, max |dconf| 5.9e-3,
 //! min IoU 0.9974, so the bounds hold a 5x margin.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "support/shared.rs"]
 mod support;

@@ -1,5 +1,6 @@
 //! The examples as a user runs them: exit 0 with the documented outputs, non-zero with a clear
 //! message on bad input. `cargo test` builds the examples next to the test binaries.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "support/shared.rs"]
 mod support;

@@ -1,5 +1,6 @@
 //! The rescue pipeline on the public models and images: identification, bearing sign, distance
 //! order, temporal correction with the own speed, batch consistency and bad inputs.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "support/shared.rs"]
 mod support;

@@ -1,5 +1,6 @@
 //! Shape inference, parameter counts and BFLOPs against darknet's own layer tables
 //! (`../shared/reference/darknet/<model>.layers.txt`) and weights file sizes.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../../../tests/support/shared.rs"]
 mod support;

@@ -1,6 +1,7 @@
 //! Writes the committed fuzz seeds of lifebuoy-core's targets into `fuzz/seeds/<target>/`:
 //! `cargo test -p lifebuoy-core --test fuzz_seeds -- --ignored`. Seeds are small synthetic
 //! files (no copy of `../shared`, which `fuzz/seed.sh` adds to the local corpus instead).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "hostile/harness.rs"]
 mod harness;
@@ -156,7 +157,7 @@ fn write_fuzz_seeds() {
             "palette4",
             png::png(
                 &png::ihdr(7, 5, 4, 3),
-                &[plte.clone()],
+                std::slice::from_ref(&plte),
                 &png::rows(5, 4, |_, b| (b % 4) as u8 * 0x11),
             ),
         ),

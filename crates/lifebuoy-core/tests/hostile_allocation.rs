@@ -1,6 +1,7 @@
 //! Allocation is proportional to what a file really holds, not to what it claims: a counting
 //! global allocator measures the peak memory of loading hostile inputs. One test function runs
 //! the cases one after another, so no other test's allocations are counted.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "hostile/png.rs"]
 mod png;

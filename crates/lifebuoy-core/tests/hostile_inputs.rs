@@ -3,6 +3,7 @@
 //! the exact error it must give. `HOSTILE_INPUTS.md` at the repository root tabulates them.
 //!
 //! Run with `--nocapture` to print every case's error message.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../../../tests/support/shared.rs"]
 mod support;

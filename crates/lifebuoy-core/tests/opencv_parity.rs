@@ -9,6 +9,7 @@
 //! variances >= 100, where it changes a folded factor by < 5e-8). Measured (2026-12-14, flex
 //! backend): max |diff| 6.3e-5 on heads up to 13.8 (relative 5e-6) after 160+ layers, 1.1e-5 for
 //! yolov4-tiny. The bound leaves a 15x margin while any wrong operation moves heads by O(0.1).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../../../tests/support/shared.rs"]
 mod support;

@@ -4,6 +4,7 @@
 //! Tolerance: 1e-4 * max(1, max|head|) + 1e-4, as for OpenCV: the backends differ in
 //! summation order and in exp/tanh implementations (measured below, printed by the test).
 #![cfg(feature = "wgpu")]
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../../../tests/support/shared.rs"]
 mod support;

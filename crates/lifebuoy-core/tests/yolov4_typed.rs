@@ -1,6 +1,7 @@
 //! The typed YOLOv4 modules against the cfg-driven graph: the same weights file must give
 //! identical heads (same blocks in the same order, same operations), for the 3-scale network
 //! against the unmodified `yolov4.cfg` and for the 4-scale network against its emitted cfg.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../../../tests/support/shared.rs"]
 mod support;
