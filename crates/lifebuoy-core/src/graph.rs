@@ -219,7 +219,11 @@ impl DarknetNetwork {
     }
 
     fn run(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
-        self.run_inner(input, extra, None)
+        // The whole pass runs on one of rayon's worker threads: every parallel kernel inside
+        // is then started from within the pool, instead of injecting a job from the caller's
+        // thread and blocking it on a latch once per layer (two cross-thread wake-ups per
+        // layer, which dominated small networks).
+        rayon::scope(|_| self.run_inner(input, extra, None))
     }
 
     fn run_inner(
