@@ -222,11 +222,21 @@ unsafe fn tile(
         gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
-    // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint.
-    let row = |o: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
+    // The output may not be initialised yet (see `conv_into`): each row of the tile is first
+    // written through `MaybeUninit`, and only then viewed as floats.
     for o in rows.clone() {
-        row(o).fill(bias[o]);
+        // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint
+        // from every other job's, inside the allocation.
+        let uninit = unsafe {
+            std::slice::from_raw_parts_mut(
+                out.0.add(o * n + p0).cast::<std::mem::MaybeUninit<f32>>(),
+                t,
+            )
+        };
+        uninit.fill(std::mem::MaybeUninit::new(bias[o]));
     }
+    // SAFETY (caller): as above; the row is initialised by the loop above.
+    let row = |o: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
     // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with row stride
     // rhs_rs, dst rows x t with row stride n; all in bounds by construction of the geometry.
     unsafe {
@@ -270,7 +280,10 @@ pub fn conv_into(
 ) -> Vec<f32> {
     let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
     let out_len = g.out_c * n;
-    let mut out = vec![0f32; batch * out_len];
+    // Not zeroed: every element is written by exactly one job's bias fill (the jobs' rows and
+    // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
+    // network's time, single-threaded.
+    let mut out = Vec::<f32>::with_capacity(batch * out_len);
     let t = tile_positions(g);
     let tiles = n.div_ceil(t);
     let threads = rayon::current_num_threads().max(1);
@@ -311,6 +324,8 @@ pub fn conv_into(
             }
         },
     );
+    // SAFETY: the jobs above initialised all `batch * out_len` floats (see the allocation).
+    unsafe { out.set_len(batch * out_len) };
     out
 }
 
