@@ -11,10 +11,15 @@ mod support;
 #[path = "hostile/harness.rs"]
 mod harness;
 
+#[path = "../../../tests/support/hostile_replay.rs"]
+mod hostile_replay;
+
+use hostile_replay::replay;
+
 #[path = "hostile/png.rs"]
 mod png;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use lifebuoy_core::darknet::weights::expected_len;
@@ -34,38 +39,6 @@ fn show(case: &str, error: &dyn std::fmt::Display) {
 // ---------------------------------------------------------------------------------------------
 // Corpus replay
 // ---------------------------------------------------------------------------------------------
-
-/// The committed inputs of one target, sorted by name.
-fn corpus(target: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/hostile")
-        .join(target);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file())
-        .collect();
-    files.sort();
-    assert!(!files.is_empty(), "no inputs in {}", dir.display());
-    files
-}
-
-/// Runs every committed input of `target` through `run`; each must finish (no panic) within a
-/// generous bound (the fuzzer's own timeout is 10 s on an optimised build).
-fn replay(target: &str, run: fn(&[u8])) {
-    for path in corpus(target) {
-        let data = std::fs::read(&path).unwrap();
-        let started = Instant::now();
-        let outcome = std::panic::catch_unwind(|| run(&data));
-        let took = started.elapsed();
-        assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(
-            took < Duration::from_secs(60),
-            "{}: took {took:?}",
-            path.display()
-        );
-    }
-}
 
 #[test]
 fn replay_cfg_corpus() {

@@ -6,33 +6,15 @@
 #[path = "hostile/harness.rs"]
 mod harness;
 
+#[path = "../../../tests/support/hostile_replay.rs"]
+mod hostile_replay;
+
+use hostile_replay::replay;
+
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use lifebuoy_eval::{ClassList, LabelErrorKind, LabelOptions, parse_voc, parse_yolo};
-
-fn replay(target: &str, run: fn(&[u8])) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/hostile")
-        .join(target);
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    assert!(!files.is_empty());
-    for path in files {
-        let data = std::fs::read(&path).unwrap();
-        let started = Instant::now();
-        let outcome = std::panic::catch_unwind(|| run(&data));
-        assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "{}",
-            path.display()
-        );
-    }
-}
 
 #[test]
 fn replay_voc_labels_corpus() {

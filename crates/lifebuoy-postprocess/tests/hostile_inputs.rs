@@ -6,7 +6,11 @@
 #[path = "hostile/harness.rs"]
 mod harness;
 
-use std::path::Path;
+#[path = "../../../tests/support/hostile_replay.rs"]
+mod hostile_replay;
+
+use hostile_replay::replay;
+
 use std::time::{Duration, Instant};
 
 use lifebuoy_postprocess::{
@@ -15,24 +19,7 @@ use lifebuoy_postprocess::{
 
 #[test]
 fn replay_nms_corpus() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/hostile/nms");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    assert!(!files.is_empty());
-    for path in files {
-        let data = std::fs::read(&path).unwrap();
-        let started = Instant::now();
-        let outcome = std::panic::catch_unwind(|| harness::nms_target(&data));
-        assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "{}",
-            path.display()
-        );
-    }
+    replay("nms", harness::nms_target);
 }
 
 fn nms_err(case: &str, candidates: &[Candidate], config: &NmsConfig) -> NmsError {

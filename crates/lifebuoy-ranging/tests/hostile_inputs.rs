@@ -6,7 +6,11 @@
 #[path = "hostile/harness.rs"]
 mod harness;
 
-use std::path::Path;
+#[path = "../../../tests/support/hostile_replay.rs"]
+mod hostile_replay;
+
+use hostile_replay::replay;
+
 use std::time::{Duration, Instant};
 
 use lifebuoy_ranging::calibrate::{fit_calibration, parse_calibration_csv};
@@ -14,24 +18,7 @@ use lifebuoy_ranging::{CsvIssue, RangingError, RealSizeTable};
 
 #[test]
 fn replay_calibration_csv_corpus() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/hostile/calibration_csv");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    assert!(!files.is_empty());
-    for path in files {
-        let data = std::fs::read(&path).unwrap();
-        let started = Instant::now();
-        let outcome = std::panic::catch_unwind(|| harness::calibration_csv(&data));
-        assert!(outcome.is_ok(), "{}: panicked", path.display());
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "{}",
-            path.display()
-        );
-    }
+    replay("calibration_csv", harness::calibration_csv);
 }
 
 const HEADER: &str = "class,xmin,ymin,xmax,ymax,distance_m\n";
