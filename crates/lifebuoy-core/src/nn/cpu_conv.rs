@@ -460,6 +460,34 @@ pub fn depthwise_block(
     if out_c != c || one != 1 || k != k2 || bias.dims() != [c] {
         return Err(x);
     }
+    on_flex(
+        x,
+        weight,
+        bias,
+        [batch, c, g.out_h, g.out_w],
+        |values, w, b| {
+            depthwise_into(
+                &values[..batch * c * in_h * in_w],
+                batch * c,
+                &g,
+                &w[..c * k * k],
+                &b[..c],
+                activation,
+            )
+        },
+    )
+}
+
+/// Runs `kernel` on the f32 buffers of `x`, `weight` and `bias` and wraps its output as a tensor
+/// of `out_shape` on `x`'s device; `Err(x)` (untouched) when any of them is not an f32 flex
+/// tensor.
+fn on_flex(
+    x: Tensor<4>,
+    weight: &Tensor<4>,
+    bias: &Tensor<1>,
+    out_shape: [usize; 4],
+    kernel: impl FnOnce(&[f32], &[f32], &[f32]) -> Vec<f32>,
+) -> Result<Tensor<4>, Tensor<4>> {
     let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
         return Err(x);
     };
@@ -470,16 +498,9 @@ pub fn depthwise_block(
     ) else {
         return Err(x);
     };
-    let out = depthwise_into(
-        &values[..batch * c * in_h * in_w],
-        batch * c,
-        &g,
-        &w[..c * k * k],
-        &b[..c],
-        activation,
-    );
+    let out = kernel(values, w, b);
     Ok(Tensor::from_data(
-        TensorData::new(out, [batch, c, g.out_h, g.out_w]),
+        TensorData::new(out, out_shape),
         &x.device(),
     ))
 }
@@ -529,28 +550,22 @@ pub fn conv_block(
     if w_in != in_c || k != k2 || bias.dims() != [out_c] {
         return Err(x);
     }
-    let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
-        return Err(x);
-    };
-    let (Some(values), Some(w), Some(b)) = (
-        input.as_slice::<f32>(),
-        w.as_slice::<f32>(),
-        b.as_slice::<f32>(),
-    ) else {
-        return Err(x);
-    };
-    let out = conv_into(
-        &values[..batch * in_c * in_h * in_w],
-        batch,
-        &g,
-        &w[..out_c * in_c * k * k],
-        &b[..out_c],
-        activation,
-    );
-    Ok(Tensor::from_data(
-        TensorData::new(out, [batch, out_c, g.out_h, g.out_w]),
-        &x.device(),
-    ))
+    on_flex(
+        x,
+        weight,
+        bias,
+        [batch, out_c, g.out_h, g.out_w],
+        |values, w, b| {
+            conv_into(
+                &values[..batch * in_c * in_h * in_w],
+                batch,
+                &g,
+                &w[..out_c * in_c * k * k],
+                &b[..out_c],
+                activation,
+            )
+        },
+    )
 }
 
 #[cfg(test)]
