@@ -17,19 +17,10 @@ pub struct ClassReport {
     pub name: String,
     /// VOC all-point AP at the IoU threshold (0.5 by default), over all predictions.
     pub ap50: f64,
-    /// Eq. 1 at the confidence threshold.
-    pub precision: f64,
-    /// Eq. 2.
-    pub recall: f64,
-    /// Eq. 3.
-    pub f1: f64,
-    /// True positives.
-    pub tp: usize,
-    /// False positives.
-    pub fp: usize,
-    /// False negatives.
-    #[serde(rename = "fn")]
-    pub fn_: usize,
+    /// Eq. 1-3 and the counts at the confidence threshold (flattened into the class's JSON
+    /// object: `precision`, `recall`, `f1`, `tp`, `fp`, `fn`).
+    #[serde(flatten)]
+    pub prf: PrfReport,
 }
 
 /// Eq. 1-3 of a set of counts.
@@ -144,12 +135,7 @@ impl EvaluationReport {
                     class_id,
                     name: name(class_id),
                     ap50,
-                    precision: c.precision(),
-                    recall: c.recall(),
-                    f1: c.f1(),
-                    tp: c.tp,
-                    fp: c.fp,
-                    fn_: c.fn_,
+                    prf: c.into(),
                 }
             })
             .collect();
@@ -199,20 +185,12 @@ impl EvaluationReport {
             );
         };
         for c in &self.classes {
-            let p = PrfReport {
-                precision: c.precision,
-                recall: c.recall,
-                f1: c.f1,
-                tp: c.tp,
-                fp: c.fp,
-                fn_: c.fn_,
-            };
             row(
                 &mut out,
                 &c.class_id.to_string(),
                 &c.name,
                 &format!("{:.3}", c.ap50),
-                &p,
+                &c.prf,
             );
         }
         row(
