@@ -116,15 +116,7 @@ fn hostile_inputs_allocate_what_they_hold_not_what_they_claim() {
     let (result, peak) = peak_during(|| decode_image(&wide_png, &limits));
     assert!(matches!(result, Err(InputError::DecodeLimit { .. })));
     assert!(peak < MIB, "PNG 16000x16000x8 bytes: peak {peak} bytes");
-    let mut jpeg = Vec::new();
-    image::DynamicImage::new_rgb8(8, 8)
-        .write_to(
-            &mut std::io::Cursor::new(&mut jpeg),
-            image::ImageFormat::Jpeg,
-        )
-        .unwrap();
-    let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
-    jpeg[sof + 5..sof + 9].copy_from_slice(&[0x40, 0x00, 0x40, 0x00]); // 16384 x 16384
+    let jpeg = png::jpeg_claiming(16384, 16384);
     let (result, peak) = peak_during(|| decode_image(&jpeg, &limits));
     assert!(
         matches!(result, Err(InputError::DecodeLimit { .. })),

@@ -768,15 +768,7 @@ fn zero_sized_images() {
         }
     );
     // A JPEG whose frame header says 0 x 0: built by patching a real encoding's SOF0.
-    let mut jpeg = Vec::new();
-    image::DynamicImage::new_rgb8(8, 8)
-        .write_to(
-            &mut std::io::Cursor::new(&mut jpeg),
-            image::ImageFormat::Jpeg,
-        )
-        .unwrap();
-    let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
-    jpeg[sof + 5..sof + 9].copy_from_slice(&[0, 0, 0, 0]);
+    let jpeg = png::jpeg_claiming(0, 0);
     let err = decode("image JPEG 0x0", &jpeg).unwrap_err();
     assert!(
         matches!(err, InputError::EmptyImage { .. } | InputError::Decode(_)),
@@ -859,15 +851,7 @@ fn images_beyond_the_limits_are_refused_from_the_header() {
         }
     );
     // A JPEG frame header claiming 65535 x 65535.
-    let mut jpeg = Vec::new();
-    image::DynamicImage::new_rgb8(8, 8)
-        .write_to(
-            &mut std::io::Cursor::new(&mut jpeg),
-            image::ImageFormat::Jpeg,
-        )
-        .unwrap();
-    let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
-    jpeg[sof + 5..sof + 9].copy_from_slice(&[0xff, 0xff, 0xff, 0xff]);
+    let jpeg = png::jpeg_claiming(65535, 65535);
     let err = decode("image JPEG 65535x65535", &jpeg).unwrap_err();
     assert_eq!(
         err,

@@ -1,6 +1,7 @@
 //! Hand-built PNG files for the hostile-input tests: any header (even one no encoder would
 //! write), palettes, and uncompressed ("stored") zlib data, with correct CRCs, so the decoder
-//! gets past the checksums to the part under test.
+//! gets past the checksums to the part under test. Also [`jpeg_claiming`], a real JPEG with a
+//! lying frame header.
 
 #![allow(dead_code)]
 
@@ -85,4 +86,21 @@ pub fn rows(height: usize, bytes_per_row: usize, pixel: impl Fn(usize, usize) ->
         raw.extend((0..bytes_per_row).map(|b| pixel(r, b)));
     }
     raw
+}
+
+/// An 8x8 baseline JPEG (the `image` crate's encoder) whose frame header (SOF0) claims
+/// `width` x `height` instead: the decoder reads the size before any pixel.
+pub fn jpeg_claiming(width: u16, height: u16) -> Vec<u8> {
+    let mut jpeg = Vec::new();
+    image::DynamicImage::new_rgb8(8, 8)
+        .write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+    // SOF0: ff c0, length (2), precision (1), height (2), width (2), big-endian.
+    let sof = jpeg.windows(2).position(|w| w == [0xff, 0xc0]).unwrap();
+    jpeg[sof + 5..sof + 7].copy_from_slice(&height.to_be_bytes());
+    jpeg[sof + 7..sof + 9].copy_from_slice(&width.to_be_bytes());
+    jpeg
 }
