@@ -104,6 +104,25 @@ fn shifted_copy(dst: &mut [f32], src: &[f32], offset: isize) {
     }
 }
 
+/// The phase of a row split by [`split_phases`] that a kernel tap at column shift `shift`
+/// reads, and where output column 0 falls in it: output column `ox` reads
+/// `row[ox * stride + shift] = phase[ox + offset]` (indices outside the phase are padding).
+/// A row narrower than the phase index gives an empty phase.
+fn tap_phase(
+    phases: &[f32],
+    phase_len: usize,
+    in_w: usize,
+    stride: usize,
+    shift: isize,
+) -> (&[f32], isize) {
+    let phase = shift.rem_euclid(stride as isize) as usize;
+    let len = in_w.saturating_sub(phase).div_ceil(stride);
+    (
+        &phases[phase * phase_len..phase * phase_len + len],
+        shift.div_euclid(stride as isize),
+    )
+}
+
 /// `phases[r * phase_len + q] = row[q * stride + r]`.
 fn split_phases(row: &[f32], stride: usize, phase_len: usize, phases: &mut [f32]) {
     if stride == 2 {
@@ -170,10 +189,7 @@ fn gather(
                     if sx == 1 {
                         shifted_copy(dst, src, ox0 as isize + shift);
                     } else {
-                        let phase = shift.rem_euclid(sx as isize) as usize;
-                        let offset = shift.div_euclid(sx as isize);
-                        let len = g.in_w.saturating_sub(phase).div_ceil(sx);
-                        let from = &phases[phase * phase_len..phase * phase_len + len];
+                        let (from, offset) = tap_phase(phases, phase_len, g.in_w, sx, shift);
                         shifted_copy(dst, from, ox0 as isize + offset);
                     }
                 }
@@ -392,10 +408,7 @@ fn depthwise_plane_strided(
             for kx in 0..k {
                 let weight = w[ky * k + kx];
                 let shift = kx as isize - g.pad as isize;
-                let phase = shift.rem_euclid(sx as isize) as usize;
-                let len = g.in_w.saturating_sub(phase).div_ceil(sx);
-                let from = &phases[phase * phase_len..phase * phase_len + len];
-                let offset = shift.div_euclid(sx as isize);
+                let (from, offset) = tap_phase(phases, phase_len, g.in_w, sx, shift);
                 // acc[ox] += weight * from[ox + offset] where that index exists.
                 let lo = (-offset).clamp(0, acc.len() as isize) as usize;
                 let hi =
