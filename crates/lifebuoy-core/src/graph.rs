@@ -3,12 +3,16 @@
 use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
+use std::sync::Arc;
 
 use burn::prelude::*;
 
 use crate::darknet::{ConvSpec, LayerKind, NetworkSpec, ParseOptions, WeightsHeader};
 use crate::error::{Error, InputError, WeightsError};
-use crate::nn::ops::{darknet_max_pool, downsample_sum, global_avg_pool, route, upsample_nearest};
+use crate::nn::buffers::{BufferPool, recycle};
+use crate::nn::ops::{
+    darknet_max_pool, downsample_sum, global_avg_pool, route, shortcut, upsample_nearest,
+};
 use crate::nn::{ConvBlock, ConvBlockConfig, ConvSource, DarknetWeights, RandomInit, activate};
 
 /// The [`ConvBlockConfig`] of a darknet `[convolutional]` layer with `in_channels` inputs.
@@ -97,6 +101,9 @@ pub struct DarknetNetwork {
     pub convs: Vec<ConvBlock>,
     #[module(skip)]
     plan: Plan,
+    /// Feature-map buffers freed by one pass, reused by the next layers and frames.
+    #[module(skip)]
+    buffers: Arc<BufferPool>,
 }
 
 impl DarknetNetwork {
@@ -106,6 +113,7 @@ impl DarknetNetwork {
         Ok(Self {
             convs,
             plan: Plan::new(spec),
+            buffers: Arc::default(),
         })
     }
 
@@ -134,6 +142,7 @@ impl DarknetNetwork {
             Self {
                 convs,
                 plan: Plan::new(spec),
+                buffers: Arc::default(),
             },
             header,
         ))
@@ -214,7 +223,9 @@ impl DarknetNetwork {
         input: Tensor<4>,
     ) -> Result<(Vec<Tensor<4>>, Vec<std::time::Duration>), InputError> {
         let mut times = Vec::with_capacity(self.plan.spec.layers.len());
-        let heads = self.run_inner(input, &[], Some(&mut times))?;
+        let heads = self
+            .buffers
+            .install(|| self.run_inner(input, &[], Some(&mut times)))?;
         Ok((heads, times))
     }
 
@@ -223,7 +234,8 @@ impl DarknetNetwork {
         // is then started from within the pool, instead of injecting a job from the caller's
         // thread and blocking it on a latch once per layer (two cross-thread wake-ups per
         // layer, which dominated small networks).
-        rayon::scope(|_| self.run_inner(input, extra, None))
+        // Large buffers freed by the layers are reused through the network's pool.
+        rayon::scope(|_| self.buffers.install(|| self.run_inner(input, extra, None)))
     }
 
     fn run_inner(
@@ -258,11 +270,9 @@ impl DarknetNetwork {
                     route(inputs, r.groups, r.group_id)
                 }
                 LayerKind::Shortcut(s) => {
-                    let mut sum = previous;
-                    for &j in &s.from {
-                        sum = sum + take(&mut outputs, j);
-                    }
-                    activate(sum, s.activation)
+                    let others: Vec<Tensor<4>> =
+                        s.from.iter().map(|&j| take(&mut outputs, j)).collect();
+                    shortcut(previous, others, s.activation)
                 }
                 LayerKind::MaxPool(m) => {
                     darknet_max_pool(previous, m.size, [m.stride_y, m.stride_x], m.padding)
@@ -279,7 +289,9 @@ impl DarknetNetwork {
             // Drop outputs whose last reader was this layer.
             for (j, slot) in outputs.iter_mut().enumerate().take(i) {
                 if plan.last_use[j] == i && !keep_extra(j) {
-                    *slot = None;
+                    if let Some(t) = slot.take() {
+                        recycle(t);
+                    }
                 }
             }
             if plan.last_use[i] > i || keep_extra(i) {

@@ -76,7 +76,8 @@ pub fn max_pool<const D: usize>(
     let Ok(input) = data.as_slice::<f32>() else {
         unreachable!("checked f32 above")
     };
-    let mut out = vec![0f32; planes * oh * ow];
+    let mut out = crate::nn::buffers::buffer(planes * oh * ow);
+    out.resize(planes * oh * ow, 0.0);
     out.par_chunks_mut(oh * ow)
         .zip(input.par_chunks(h * w))
         .for_each(|(out_plane, in_plane)| {
@@ -104,6 +105,9 @@ pub fn max_pool<const D: usize>(
                 }
             }
         });
+    if let Ok(v) = data.into_bytes().try_into_vec::<f32>() {
+        crate::nn::buffers::give_back(v);
+    }
     let mut shape = dims;
     shape[2] = oh;
     shape[3] = ow;

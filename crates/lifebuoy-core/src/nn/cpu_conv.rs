@@ -14,6 +14,7 @@ use burn_flex::{Flex, FlexTensor};
 use rayon::prelude::*;
 
 use crate::darknet::Activation;
+use crate::nn::buffers::{buffer, recycle};
 use crate::nn::cpu::activate_slice;
 
 /// Shape of one convolution (groups = 1, dilation = 1).
@@ -299,7 +300,7 @@ pub fn conv_into(
     // Not zeroed: every element is written by exactly one job's bias fill (the jobs' rows and
     // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
     // network's time, single-threaded.
-    let mut out = Vec::<f32>::with_capacity(batch * out_len);
+    let mut out = buffer(batch * out_len);
     let t = tile_positions(g);
     let tiles = n.div_ceil(t);
     let threads = rayon::current_num_threads().max(1);
@@ -438,7 +439,8 @@ pub fn depthwise_into(
     let k = g.k;
     let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
     let channels = bias.len().max(1);
-    let mut out = vec![0f32; planes * out_len];
+    let mut out = buffer(planes * out_len);
+    out.resize(planes * out_len, 0.0);
     out.par_chunks_mut(out_len)
         .enumerate()
         .for_each_init(Vec::new, |scratch, (plane, dst)| {
@@ -512,10 +514,11 @@ fn on_flex(
         return Err(x);
     };
     let out = kernel(values, w, b);
-    Ok(Tensor::from_data(
-        TensorData::new(out, out_shape),
-        &x.device(),
-    ))
+    let device = x.device();
+    drop(input);
+    // The input's buffer serves later layers when this block was its last reader.
+    recycle(x);
+    Ok(Tensor::from_data(TensorData::new(out, out_shape), &device))
 }
 
 /// The flex buffers of a conv block's input, weight and bias, or `None` when any of them is not
@@ -532,7 +535,7 @@ fn flex_operands(x: &Tensor<4>, weight: &Tensor<4>, bias: &Tensor<1>) -> Option<
 }
 
 /// The flex primitive of a float tensor, contiguous and at offset 0; `None` off flex.
-fn flex_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor> {
+pub(crate) fn flex_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor> {
     let p = t.try_into_primitive::<Flex>().ok()?;
     if p.dtype() != DType::F32 {
         return None;

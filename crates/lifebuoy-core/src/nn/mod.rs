@@ -2,10 +2,13 @@
 //! activation), darknet's activations and its pooling, upsampling and routing operations.
 
 pub mod activation;
+pub mod buffers;
 pub mod conv;
 pub mod cpu;
 #[cfg(feature = "flex")]
 pub mod cpu_conv;
+#[cfg(feature = "flex")]
+pub mod cpu_ops;
 pub mod ops;
 pub mod source;
 

@@ -4,6 +4,8 @@ use burn::prelude::*;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 
+use crate::darknet::Activation;
+
 /// darknet max-pooling (`forward_maxpool_layer`): window `size`, strides `[y, x]`, total
 /// padding `padding` per axis split as `padding / 2` before and the rest after, padded cells
 /// never win (`-FLT_MAX`). Output side `(in + padding - size) / stride + 1`.
@@ -34,6 +36,16 @@ pub fn darknet_max_pool(
 ///
 /// `[batch, c, h, w]` → `[batch, c, h * stride, w * stride]`.
 pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Tensor<4> {
+    #[cfg(feature = "flex")]
+    let x = match crate::nn::cpu_ops::upsample_nearest(x, stride, scale) {
+        Ok(y) => return y,
+        Err(x) => x,
+    };
+    upsample_nearest_generic(x, stride, scale)
+}
+
+/// [`upsample_nearest`] in generic tensor operations (any backend).
+pub(crate) fn upsample_nearest_generic(x: Tensor<4>, stride: usize, scale: f32) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
     let y = x
         .reshape([b, c, h, 1, w, 1])
@@ -64,6 +76,22 @@ pub fn downsample_sum(x: Tensor<4>, stride: usize, scale: f32) -> Tensor<4> {
 ///
 /// Inputs `[batch, c_i, h, w]` → `[batch, sum(c_i / groups), h, w]`.
 pub fn route(inputs: Vec<Tensor<4>>, groups: usize, group_id: usize) -> Tensor<4> {
+    #[cfg(feature = "flex")]
+    let inputs = if inputs.len() > 1 || groups > 1 {
+        let ranges = inputs
+            .into_iter()
+            .map(|t| {
+                let part = t.dims()[1] / groups.max(1);
+                (t, group_id * part..(group_id + 1) * part)
+            })
+            .collect();
+        match crate::nn::cpu_ops::concat_channels(ranges) {
+            Ok(y) => return y,
+            Err(ranges) => ranges.into_iter().map(|(t, _)| t).collect(),
+        }
+    } else {
+        inputs
+    };
     let parts: Vec<Tensor<4>> = if groups == 1 {
         inputs
     } else {
@@ -80,6 +108,19 @@ pub fn route(inputs: Vec<Tensor<4>>, groups: usize, group_id: usize) -> Tensor<4
     } else {
         Tensor::cat(parts, 1)
     }
+}
+
+/// darknet's `[shortcut]` for inputs of one shape: `activation(x + sum(others))`.
+///
+/// `[batch, c, h, w]` (every input) → `[batch, c, h, w]`.
+pub fn shortcut(x: Tensor<4>, others: Vec<Tensor<4>>, activation: Activation) -> Tensor<4> {
+    #[cfg(feature = "flex")]
+    let x = match crate::nn::cpu_ops::shortcut(x, &others, activation) {
+        Ok(y) => return y,
+        Err(x) => x,
+    };
+    let sum = others.into_iter().fold(x, |sum, o| sum + o);
+    crate::nn::activate(sum, activation)
 }
 
 /// Global average pooling (darknet `[avgpool]`). `[batch, c, h, w]` → `[batch, c, 1, 1]`.

@@ -1,0 +1,197 @@
+//! Reuse of large feature-map buffers across layers and frames.
+//!
+//! A large network's feature maps are tens of megabytes each. glibc serves every allocation
+//! above 32 MiB with a fresh `mmap` and unmaps it on free, and trims freed memory at the top of
+//! its heap, so each frame paid one page fault (and the kernel's zeroing) per 4 KiB of most
+//! large maps: about 48,000 faults per forward pass of the 4-head YOLOv4 at 608, 5-7% of its
+//! time on a 2-core machine. A [`BufferPool`] keeps the buffers that a network's layers free and
+//! hands them to the next layers and frames instead.
+//!
+//! The pool is installed for the current thread while a network runs ([`BufferPool::install`]);
+//! the fused CPU kernels take their output buffers from it ([`buffer`]) and give back inputs
+//! they were the last owner of ([`recycle`]). With no pool installed, [`buffer`] is a plain
+//! allocation and [`recycle`] a plain drop, so the kernels work the same outside a network.
+
+use std::cell::RefCell;
+use std::sync::{Arc, Mutex};
+
+use burn::tensor::Tensor;
+
+/// Buffers smaller than this many floats (256 KiB) are left to the allocator, which serves them
+/// from its heap without faults.
+const MIN_POOLED_FLOATS: usize = 1 << 16;
+
+/// At most this many free buffers are kept; a pass of the largest darknet networks frees fewer
+/// distinct large buffers than this, so the bound only stops pathological growth.
+const MAX_POOLED_BUFFERS: usize = 48;
+
+/// Free `f32` buffers of one network, shared by the threads that run it.
+#[derive(Debug, Default)]
+pub struct BufferPool {
+    free: Mutex<Vec<Vec<f32>>>,
+}
+
+thread_local! {
+    static CURRENT: RefCell<Option<Arc<BufferPool>>> = const { RefCell::new(None) };
+}
+
+impl BufferPool {
+    /// An empty pool.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Runs `f` with this pool as the current thread's buffer source, then restores the
+    /// previous one (pools nest, e.g. when a rayon worker picks up another network's pass).
+    pub fn install<R>(self: &Arc<Self>, f: impl FnOnce() -> R) -> R {
+        struct Restore(Option<Arc<BufferPool>>);
+        impl Drop for Restore {
+            fn drop(&mut self) {
+                let previous = self.0.take();
+                CURRENT.with(|c| *c.borrow_mut() = previous);
+            }
+        }
+        let previous = CURRENT.with(|c| c.borrow_mut().replace(Arc::clone(self)));
+        let _restore = Restore(previous);
+        f()
+    }
+
+    /// Number of free buffers held and their total capacity in bytes.
+    pub fn held(&self) -> (usize, usize) {
+        let free = self.lock();
+        let bytes = free.iter().map(|v| v.capacity() * 4).sum();
+        (free.len(), bytes)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Vec<f32>>> {
+        // A panic while holding the lock cannot leave the list inconsistent (push/remove only).
+        self.free.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The smallest free buffer of at least `len` floats and at most twice that, emptied.
+    fn take(&self, len: usize) -> Option<Vec<f32>> {
+        let mut free = self.lock();
+        let best = free
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.capacity() >= len && v.capacity() / 2 <= len)
+            .min_by_key(|(_, v)| v.capacity())
+            .map(|(i, _)| i)?;
+        let mut v = free.swap_remove(best);
+        v.clear();
+        Some(v)
+    }
+
+    fn give(&self, v: Vec<f32>) {
+        if v.capacity() < MIN_POOLED_FLOATS {
+            return;
+        }
+        let mut free = self.lock();
+        if free.len() < MAX_POOLED_BUFFERS {
+            free.push(v);
+        }
+    }
+}
+
+/// An empty vector with room for `len` floats: a free buffer of the current thread's pool when
+/// one fits, else a new allocation.
+pub fn buffer(len: usize) -> Vec<f32> {
+    if len >= MIN_POOLED_FLOATS
+        && let Some(v) = CURRENT.with(|c| c.borrow().as_ref().and_then(|p| p.take(len)))
+    {
+        return v;
+    }
+    Vec::with_capacity(len)
+}
+
+/// Gives `v` to the current thread's pool (or drops it when there is none).
+pub fn give_back(v: Vec<f32>) {
+    if v.capacity() >= MIN_POOLED_FLOATS {
+        CURRENT.with(|c| match c.borrow().as_ref() {
+            Some(pool) => pool.give(v),
+            None => drop(v),
+        });
+    }
+}
+
+/// Drops `t`, giving its buffer to the current thread's pool when `t` was the last owner of a
+/// contiguous `f32` flex buffer. Tensors still shared (by a route that reads them later, or by
+/// the caller) or on other backends are simply dropped.
+pub fn recycle<const D: usize>(t: Tensor<D>) {
+    #[cfg(feature = "flex")]
+    {
+        if !crate::nn::cpu::is_flex(&t) || CURRENT.with(|c| c.borrow().is_none()) {
+            return;
+        }
+        let Ok(p) = t.try_into_primitive::<burn_flex::Flex>() else {
+            return;
+        };
+        if p.dtype() != burn::tensor::DType::F32
+            || !p.is_unique()
+            || !p.is_contiguous()
+            || p.layout().start_offset() != 0
+        {
+            return;
+        }
+        // Unique, contiguous and at offset 0: no copy on either conversion.
+        if let Ok(v) = p.into_data().into_bytes().try_into_vec::<f32>() {
+            give_back(v);
+        }
+    }
+    #[cfg(not(feature = "flex"))]
+    drop(t);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buffers_are_reused_only_inside_an_installed_pool() {
+        let pool = Arc::new(BufferPool::new());
+        let n = MIN_POOLED_FLOATS * 3;
+        // Outside the pool: nothing is kept.
+        give_back(Vec::with_capacity(n));
+        assert_eq!(pool.held().0, 0);
+        pool.install(|| {
+            let v = buffer(n);
+            let ptr = v.as_ptr();
+            give_back(v);
+            assert_eq!(pool.held(), (1, n * 4));
+            // A request that fits gets the same allocation back, emptied.
+            let again = buffer(n - 10);
+            assert_eq!((again.as_ptr(), again.len()), (ptr, 0));
+            give_back(again);
+            // Far smaller requests do not pin a large buffer.
+            let small = buffer(n / 3);
+            assert_ne!(small.as_ptr(), ptr);
+            // Small buffers are not pooled.
+            give_back(Vec::with_capacity(MIN_POOLED_FLOATS - 1));
+            assert_eq!(pool.held().0, 1);
+        });
+        // Uninstalled again.
+        assert!(CURRENT.with(|c| c.borrow().is_none()));
+        assert_eq!(buffer(n).capacity(), n);
+    }
+
+    #[test]
+    fn pools_nest_and_restore() {
+        let (outer, inner) = (Arc::new(BufferPool::new()), Arc::new(BufferPool::new()));
+        outer.install(|| {
+            inner.install(|| give_back(Vec::with_capacity(MIN_POOLED_FLOATS)));
+            give_back(Vec::with_capacity(MIN_POOLED_FLOATS));
+        });
+        assert_eq!((outer.held().0, inner.held().0), (1, 1));
+    }
+
+    #[test]
+    fn the_pool_is_bounded() {
+        let pool = Arc::new(BufferPool::new());
+        pool.install(|| {
+            for _ in 0..MAX_POOLED_BUFFERS + 5 {
+                give_back(Vec::with_capacity(MIN_POOLED_FLOATS));
+            }
+        });
+        assert_eq!(pool.held().0, MAX_POOLED_BUFFERS);
+    }
+}
