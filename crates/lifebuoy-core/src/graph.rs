@@ -46,7 +46,10 @@ struct Plan {
     spec: NetworkSpec,
     /// `conv_index[layer]`: index into `convs` for conv layers.
     conv_index: Vec<Option<usize>>,
-    /// `last_use[layer]`: the last layer that reads this layer's output (itself if none).
+    /// `last_use[layer]`: the last layer that reads this layer's output by index (a route,
+    /// shortcut or scale_channels; `n` for the heads, kept to the end), itself if none. The
+    /// next layer's implicit read is not counted: it gets the output moved in, so a buffer
+    /// that nothing else reads is uniquely owned there and can be reused in place.
     last_use: Vec<usize>,
     /// The layers whose outputs are the raw yolo heads (the inputs of `[yolo]` layers).
     head_sources: Vec<usize>,
@@ -61,15 +64,12 @@ impl Plan {
         let mut head_sources = Vec::new();
         for layer in &spec.layers {
             let i = layer.index;
-            let mut reads: Vec<usize> = match &layer.kind {
+            let reads: Vec<usize> = match &layer.kind {
                 LayerKind::Route(r) => r.layers.clone(),
                 LayerKind::Shortcut(s) => s.from.clone(),
                 LayerKind::ScaleChannels(s) => vec![s.from],
                 _ => vec![],
             };
-            if i > 0 && !matches!(layer.kind, LayerKind::Route(_)) {
-                reads.push(i - 1);
-            }
             for r in reads {
                 last_use[r] = last_use[r].max(i);
             }
@@ -266,7 +266,7 @@ impl DarknetNetwork {
                 }
                 LayerKind::Route(r) => {
                     let inputs = r.layers.iter().map(|&j| take(&mut outputs, j)).collect();
-                    drop(previous);
+                    recycle(previous);
                     route(inputs, r.groups, r.group_id)
                 }
                 LayerKind::Shortcut(s) => {
@@ -288,10 +288,11 @@ impl DarknetNetwork {
             };
             // Drop outputs whose last reader was this layer.
             for (j, slot) in outputs.iter_mut().enumerate().take(i) {
-                if plan.last_use[j] == i && !keep_extra(j) {
-                    if let Some(t) = slot.take() {
-                        recycle(t);
-                    }
+                if plan.last_use[j] == i
+                    && !keep_extra(j)
+                    && let Some(t) = slot.take()
+                {
+                    recycle(t);
                 }
             }
             if plan.last_use[i] > i || keep_extra(i) {
@@ -314,5 +315,65 @@ impl DarknetNetwork {
             }
         }
         Ok(result)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::darknet::random::uniform_f32;
+
+    /// Every layer kind that takes buffers from the pool, on maps large enough to be pooled.
+    const CFG: &str = "[net]\nwidth=128\nheight=128\nchannels=3\n\
+        [convolutional]\nfilters=8\nsize=3\nstride=1\npad=1\nactivation=mish\n\
+        [convolutional]\nfilters=8\nsize=1\nstride=1\npad=1\nactivation=linear\n\
+        [shortcut]\nfrom=-2\nactivation=leaky\n\
+        [route]\nlayers=-1,-3\n\
+        [route]\nlayers=-1\ngroups=2\ngroup_id=1\n\
+        [maxpool]\nsize=2\nstride=2\n\
+        [convolutional]\nbatch_normalize=1\nfilters=16\nsize=3\nstride=1\npad=1\nactivation=leaky\n\
+        [upsample]\nstride=2\n\
+        [route]\nlayers=-1,-5\n\
+        [convolutional]\nfilters=18\nsize=1\nstride=1\npad=1\nactivation=linear\n\
+        [yolo]\nmask=0,1,2\nanchors=10,13,16,30,33,23\nclasses=1\nnum=3\n";
+
+    fn heads(net: &DarknetNetwork, seed: u64) -> Vec<Vec<f32>> {
+        let device = crate::cpu_device();
+        let x = Tensor::<4>::from_data(
+            TensorData::new(uniform_f32(seed, 3 * 128 * 128), [1, 3, 128, 128]),
+            &device,
+        );
+        let heads = net.forward(x).unwrap_or_else(|e| panic!("{e}"));
+        heads
+            .into_iter()
+            .map(|h| h.into_data().try_to_vec::<f32>().unwrap_or_default())
+            .collect()
+    }
+
+    #[test]
+    fn reused_buffers_do_not_change_the_heads() {
+        let spec = NetworkSpec::from_cfg(CFG).unwrap_or_else(|e| panic!("{e}"));
+        let device = crate::cpu_device();
+        let net = DarknetNetwork::init_random(spec, &device);
+        let first = heads(&net, 1);
+        assert!(
+            net.buffers.held().0 > 0,
+            "the pass should leave its large buffers in the pool"
+        );
+        // Another frame, then the first again: buffers now hold stale values of other frames.
+        let other = heads(&net, 2);
+        assert_ne!(other, first);
+        // From the second frame on, a frame takes from the pool what it gives back (the first
+        // frame's head buffers went to the caller).
+        let steady = net.buffers.held();
+        assert_eq!(heads(&net, 1), first);
+        assert_eq!(net.buffers.held(), steady);
+        // And a fresh network (empty pool) gives the same numbers.
+        let fresh = DarknetNetwork {
+            convs: net.convs.clone(),
+            plan: net.plan.clone(),
+            buffers: Arc::default(),
+        };
+        assert_eq!(heads(&fresh, 1), first);
     }
 }

@@ -65,7 +65,9 @@ impl BufferPool {
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Vec<f32>>> {
         // A panic while holding the lock cannot leave the list inconsistent (push/remove only).
-        self.free.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.free
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     /// The smallest free buffer of at least `len` floats and at most twice that, emptied.

@@ -79,9 +79,16 @@ pub fn concat_channels(
                 }
             }
         }
-        pieces.into_par_iter().for_each(|(dst, src)| {
-            dst.write_copy_of_slice(src);
-        });
+        if total <= 2 * CHUNK {
+            // Small maps: waking another thread costs more than the copy.
+            pieces.into_iter().for_each(|(dst, src)| {
+                dst.write_copy_of_slice(src);
+            });
+        } else {
+            pieces.into_par_iter().for_each(|(dst, src)| {
+                dst.write_copy_of_slice(src);
+            });
+        }
     }
     // SAFETY: the pieces above cover out[..total] exactly (the ranges' lengths sum to
     // `channels`), and every piece was written.
@@ -141,16 +148,14 @@ pub fn shortcut(
         v.extend_from_slice(values);
         v
     };
-    sum.par_chunks_mut(CHUNK)
-        .enumerate()
-        .for_each(|(i, dst)| {
-            for addend in &addends {
-                for (d, a) in dst.iter_mut().zip(&addend[i * CHUNK..]) {
-                    *d += a;
-                }
+    sum.par_chunks_mut(CHUNK).enumerate().for_each(|(i, dst)| {
+        for addend in &addends {
+            for (d, a) in dst.iter_mut().zip(&addend[i * CHUNK..]) {
+                *d += a;
             }
-            activate_slice(dst, activation);
-        });
+        }
+        activate_slice(dst, activation);
+    });
     Ok(Tensor::from_data(TensorData::new(sum, dims), &device))
 }
 
@@ -197,7 +202,10 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
         });
     // SAFETY: every output plane's rows were written above (`stride` copies of each input row).
     unsafe { out.set_len(total) };
-    Ok(Tensor::from_data(TensorData::new(out, [b, c, oh, ow]), &x.device()))
+    Ok(Tensor::from_data(
+        TensorData::new(out, [b, c, oh, ow]),
+        &x.device(),
+    ))
 }
 
 #[cfg(test)]
@@ -208,7 +216,9 @@ mod tests {
 
     fn tensor(dims: [usize; 4], base: f32) -> Tensor<4> {
         let n = dims.iter().product();
-        let values: Vec<f32> = (0..n).map(|i| base + (i % 97) as f32 * 0.25 - 7.0).collect();
+        let values: Vec<f32> = (0..n)
+            .map(|i| base + (i % 97) as f32 * 0.25 - 7.0)
+            .collect();
         Tensor::from_data(TensorData::new(values, dims), &crate::cpu_device())
     }
 
