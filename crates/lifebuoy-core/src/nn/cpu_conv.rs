@@ -9,6 +9,8 @@
 //! NHWC round trip, the small per-tile GEMMs and the separate bias and activation passes of a
 //! generic convolution, which dominate darknet networks' time on CPU.
 
+use std::mem::MaybeUninit;
+
 use burn::tensor::{DType, Tensor, TensorData};
 use burn_flex::{Flex, FlexTensor};
 use rayon::prelude::*;
@@ -125,6 +127,7 @@ fn tap_phase(
 }
 
 /// `phases[r * phase_len + q] = row[q * stride + r]`.
+#[inline(always)]
 fn split_phases(row: &[f32], stride: usize, phase_len: usize, phases: &mut [f32]) {
     if stride == 2 {
         let (even, odd) = phases.split_at_mut(phase_len);
@@ -245,12 +248,9 @@ unsafe fn tile(
         // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint
         // from every other job's, inside the allocation.
         let uninit = unsafe {
-            std::slice::from_raw_parts_mut(
-                out.0.add(o * n + p0).cast::<std::mem::MaybeUninit<f32>>(),
-                t,
-            )
+            std::slice::from_raw_parts_mut(out.0.add(o * n + p0).cast::<MaybeUninit<f32>>(), t)
         };
-        uninit.fill(std::mem::MaybeUninit::new(bias[o]));
+        uninit.fill(MaybeUninit::new(bias[o]));
     }
     // SAFETY (caller): as above; the row is initialised by the loop above.
     let row = |o: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
@@ -346,80 +346,173 @@ pub fn conv_into(
     out
 }
 
-/// Stride-1 depthwise plane: the input is zero-padded once into a `(h + 2p) x (w + 2p)`
-/// buffer, the output is accumulated in that padded width so that each kernel tap is one long
-/// contiguous multiply-add over the plane, and the valid columns are copied out.
-fn depthwise_plane_stride1(
+/// Per-thread buffers of the depthwise kernel.
+#[derive(Default)]
+struct DepthwiseScratch {
+    /// The padded, phase-split plane (plus slack).
+    plane: Vec<f32>,
+    /// One padded input row.
+    row: Vec<f32>,
+    /// The taps: (offset in the plane from an output row's start, weight).
+    taps: Vec<(usize, f32)>,
+    /// The geometry `plane` and `row` were laid out for: their zero borders are still zero
+    /// when the next plane has the same one, and only the interior is copied.
+    layout: Option<ConvGeometry>,
+}
+
+/// Floats of slack after the padded plane: a register block of [`depthwise_rows_avx512`]
+/// reads up to this far past the end of the last row.
+const PLANE_SLACK: usize = 64;
+
+/// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written). The input is copied once into a
+/// zero-bordered `(h + 2p) x (w + 2p)` scratch plane whose rows are split into their `stride_x`
+/// phases, so that each kernel tap of an output row is one contiguous multiply-add: output
+/// column `ox` of tap `(ky, kx)` reads row `oy * stride_y + ky`, phase `kx % stride_x`, at
+/// `ox + kx / stride_x`.
+fn depthwise_plane(
     src: &[f32],
     g: &ConvGeometry,
     w: &[f32],
     bias: f32,
-    dst: &mut [f32],
-    scratch: &mut Vec<f32>,
+    dst: &mut [MaybeUninit<f32>],
+    scratch: &mut DepthwiseScratch,
 ) {
-    let (k, p) = (g.k, g.pad);
-    let (ph, pw) = (g.in_h + 2 * p, g.in_w + 2 * p);
-    let span = (g.out_h - 1) * pw + g.out_w;
-    scratch.clear();
-    scratch.resize(ph * pw + span, 0.0);
-    let (padded, acc) = scratch.split_at_mut(ph * pw);
-    for y in 0..g.in_h {
-        padded[(y + p) * pw + p..(y + p) * pw + p + g.in_w]
-            .copy_from_slice(&src[y * g.in_w..(y + 1) * g.in_w]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        fn wide(
+            src: &[f32],
+            g: &ConvGeometry,
+            w: &[f32],
+            bias: f32,
+            dst: &mut [MaybeUninit<f32>],
+            scratch: &mut DepthwiseScratch,
+        ) {
+            let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
+            // SAFETY: AVX-512F is enabled here; `rows` is in bounds by construction.
+            unsafe { depthwise_rows_avx512(&rows, dst) }
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            return unsafe { wide(src, g, w, bias, dst, scratch) };
+        }
     }
-    acc.fill(bias);
-    for ky in 0..k {
-        for kx in 0..k {
-            let weight = w[ky * k + kx];
-            let from = &padded[ky * pw + kx..ky * pw + kx + span];
-            for (a, v) in acc.iter_mut().zip(from) {
+    let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
+    depthwise_rows(&rows, dst);
+}
+
+/// Lays out one input plane for [`DepthwiseRows`] (see [`depthwise_plane`]).
+#[inline(always)]
+fn prepare_depthwise_plane<'a>(
+    src: &[f32],
+    g: &ConvGeometry,
+    w: &[f32],
+    bias: f32,
+    scratch: &'a mut DepthwiseScratch,
+) -> DepthwiseRows<'a> {
+    let DepthwiseScratch {
+        plane,
+        row,
+        taps,
+        layout,
+    } = scratch;
+    let (k, p, [sy, sx]) = (g.k, g.pad, g.stride);
+    let (ph, pw) = (g.in_h + 2 * p, g.in_w + 2 * p);
+    let phase_len = pw.div_ceil(sx);
+    let row_len = sx * phase_len;
+    if *layout != Some(*g) {
+        plane.clear();
+        plane.resize(ph * row_len + PLANE_SLACK, 0.0);
+        row.clear();
+        row.resize(pw, 0.0);
+        *layout = Some(*g);
+    }
+    for (y, line) in src.chunks_exact(g.in_w.max(1)).take(g.in_h).enumerate() {
+        let padded = &mut plane[(y + p) * row_len..(y + p + 1) * row_len];
+        if sx == 1 {
+            padded[p..p + g.in_w].copy_from_slice(line);
+        } else {
+            row[p..p + g.in_w].copy_from_slice(line);
+            split_phases(row, sx, phase_len, padded);
+        }
+    }
+    taps.clear();
+    taps.extend((0..k * k).map(|t| {
+        let (ky, kx) = (t / k, t % k);
+        (ky * row_len + (kx % sx) * phase_len + kx / sx, w[t])
+    }));
+    DepthwiseRows {
+        plane,
+        taps,
+        row_step: sy * row_len,
+        out_w: g.out_w,
+        out_h: g.out_h,
+        bias,
+    }
+}
+
+/// A prepared depthwise plane: output row `oy`, column `ox` is
+/// `bias + sum(weight * plane[oy * row_step + offset + ox])` over `taps`. Every such index is
+/// below `plane.len() - PLANE_SLACK`.
+struct DepthwiseRows<'a> {
+    plane: &'a [f32],
+    taps: &'a [(usize, f32)],
+    row_step: usize,
+    out_w: usize,
+    out_h: usize,
+    bias: f32,
+}
+
+/// [`DepthwiseRows`] in portable code: each output row accumulates its taps in place.
+fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
+    for (oy, acc) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
+        acc.fill(MaybeUninit::new(r.bias));
+        // SAFETY: just initialised.
+        let acc = unsafe { acc.assume_init_mut() };
+        for &(offset, weight) in r.taps {
+            let start = oy * r.row_step + offset;
+            for (a, v) in acc.iter_mut().zip(&r.plane[start..start + r.out_w]) {
                 *a += weight * v;
             }
         }
     }
-    for oy in 0..g.out_h {
-        dst[oy * g.out_w..(oy + 1) * g.out_w].copy_from_slice(&acc[oy * pw..oy * pw + g.out_w]);
-    }
 }
 
-/// Strided depthwise plane: each output row starts at the bias and accumulates `k * k`
-/// shifted copies of phase-split input rows.
-fn depthwise_plane_strided(
-    src: &[f32],
-    g: &ConvGeometry,
-    w: &[f32],
-    bias: f32,
-    dst: &mut [f32],
-    phases: &mut Vec<f32>,
-) {
-    let (k, sx) = (g.k, g.stride[1]);
-    let phase_len = g.in_w.div_ceil(sx);
-    phases.resize(sx * phase_len, 0.0);
-    for oy in 0..g.out_h {
-        let acc = &mut dst[oy * g.out_w..(oy + 1) * g.out_w];
-        acc.fill(bias);
-        for ky in 0..k {
-            let Some(iy) = (oy * g.stride[0] + ky)
-                .checked_sub(g.pad)
-                .filter(|&iy| iy < g.in_h)
-            else {
-                continue;
-            };
-            split_phases(&src[iy * g.in_w..(iy + 1) * g.in_w], sx, phase_len, phases);
-            for kx in 0..k {
-                let weight = w[ky * k + kx];
-                let shift = kx as isize - g.pad as isize;
-                let (from, offset) = tap_phase(phases, phase_len, g.in_w, sx, shift);
-                // acc[ox] += weight * from[ox + offset] where that index exists.
-                let lo = (-offset).clamp(0, acc.len() as isize) as usize;
-                let hi =
-                    (from.len() as isize - offset).clamp(lo as isize, acc.len() as isize) as usize;
-                if hi > lo {
-                    let start = (lo as isize + offset) as usize;
-                    for (a, v) in acc[lo..hi].iter_mut().zip(&from[start..start + (hi - lo)]) {
-                        *a += weight * v;
-                    }
+/// [`DepthwiseRows`] with AVX-512: four 16-column register blocks accumulate all taps at once
+/// (four independent FMA chains), and only the valid columns are stored.
+///
+/// # Safety
+/// The CPU must support AVX-512F, and `r` must satisfy its bounds invariant.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn depthwise_rows_avx512(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
+    use std::arch::x86_64::*;
+    const GROUP: usize = 4;
+    let blocks = r.out_w.div_ceil(16);
+    let plane = r.plane.as_ptr();
+    for (oy, out) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
+        let row = oy * r.row_step;
+        for first in (0..blocks).step_by(GROUP) {
+            let mut acc = [_mm512_set1_ps(r.bias); GROUP];
+            for &(offset, weight) in r.taps {
+                let wv = _mm512_set1_ps(weight);
+                // SAFETY: the last lane read is at most row + offset + (out_w - 1) rounded up
+                // to the group, which the plane's PLANE_SLACK floats of slack cover.
+                let from = unsafe { plane.add(row + offset + first * 16) };
+                for (j, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(wv, unsafe { _mm512_loadu_ps(from.add(16 * j)) }, *a);
                 }
+            }
+            for (j, a) in acc.iter().enumerate() {
+                let ox = (first + j) * 16;
+                if ox >= r.out_w {
+                    break;
+                }
+                let n = (r.out_w - ox).min(16);
+                let mask: __mmask16 = if n == 16 { 0xffff } else { (1 << n) - 1 };
+                // SAFETY: columns ox..ox + n of this output row exist.
+                unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(ox).cast(), mask, *a) };
             }
         }
     }
@@ -439,21 +532,21 @@ pub fn depthwise_into(
     let k = g.k;
     let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
     let channels = bias.len().max(1);
-    let mut out = buffer(planes * out_len);
-    out.resize(planes * out_len, 0.0);
-    out.par_chunks_mut(out_len)
+    let total = planes * out_len;
+    let mut out = buffer(total);
+    out.spare_capacity_mut()[..total]
+        .par_chunks_mut(out_len.max(1))
         .enumerate()
-        .for_each_init(Vec::new, |scratch, (plane, dst)| {
+        .for_each_init(DepthwiseScratch::default, |scratch, (plane, dst)| {
             let c = plane % channels;
             let src = &input[plane * in_len..(plane + 1) * in_len];
             let w = &weight[c * k * k..(c + 1) * k * k];
-            if g.stride == [1, 1] {
-                depthwise_plane_stride1(src, g, w, bias[c], dst, scratch);
-            } else {
-                depthwise_plane_strided(src, g, w, bias[c], dst, scratch);
-            }
-            activate_slice(dst, activation);
+            depthwise_plane(src, g, w, bias[c], dst, scratch);
+            // SAFETY: `depthwise_plane` wrote every element of `dst`.
+            activate_slice(unsafe { dst.assume_init_mut() }, activation);
         });
+    // SAFETY: the planes above cover out[..total], each fully written.
+    unsafe { out.set_len(total) };
     out
 }
 
@@ -606,17 +699,61 @@ mod tests {
     }
 
     #[test]
+    fn depthwise_portable_rows_equal_the_simd_rows() {
+        for (k, s, pad, h, w) in [
+            (3, [1, 1], 1, 6, 150),
+            (5, [2, 1], 2, 9, 33),
+            (3, [1, 3], 0, 4, 7),
+        ] {
+            let g = ConvGeometry::new(1, h, w, 1, k, s, pad).unwrap_or_else(|| unreachable!());
+            let src = crate::darknet::random::uniform_f32(3, h * w);
+            let weight = crate::darknet::random::uniform_f32(4, k * k);
+            let mut scratch = DepthwiseScratch::default();
+            let rows = prepare_depthwise_plane(&src, &g, &weight, 0.25, &mut scratch);
+            let n = g.out_h * g.out_w;
+            // Both start as NaN (initialised), so a missed element fails the comparison.
+            let values = |v: Vec<MaybeUninit<f32>>| -> Vec<f32> {
+                // SAFETY: every element was initialised (to NaN, then by the kernel).
+                v.into_iter().map(|x| unsafe { x.assume_init() }).collect()
+            };
+            let mut portable = vec![MaybeUninit::new(f32::NAN); n];
+            depthwise_rows(&rows, &mut portable);
+            let portable = values(portable);
+            let mut simd = vec![MaybeUninit::new(f32::NAN); n];
+            depthwise_plane(
+                &src,
+                &g,
+                &weight,
+                0.25,
+                &mut simd,
+                &mut DepthwiseScratch::default(),
+            );
+            let out = values(simd);
+            for (a, b) in portable.iter().zip(&out) {
+                assert!(
+                    (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+                    "k{k} s{s:?}: {a} vs {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn depthwise_equals_burn_grouped_conv() {
         let device = crate::cpu_device();
         for (b, c, k, s, pad, h, w, act) in [
-            (1, 8, 3, 1, 1, 17, 23, Activation::Leaky),
-            (2, 5, 3, 2, 1, 16, 15, Activation::Linear),
-            (1, 6, 5, 1, 2, 9, 8, Activation::Mish),
-            (1, 4, 3, 2, 1, 7, 7, Activation::Relu),
-            (1, 3, 3, 3, 0, 10, 11, Activation::Leaky),
+            (1, 8, 3, [1, 1], 1, 17, 23, Activation::Leaky),
+            (2, 5, 3, [2, 2], 1, 16, 15, Activation::Linear),
+            (1, 6, 5, [1, 1], 2, 9, 8, Activation::Mish),
+            (1, 4, 3, [2, 2], 1, 7, 7, Activation::Relu),
+            (1, 3, 3, [3, 3], 0, 10, 11, Activation::Leaky),
+            // Rows wider than a few register blocks, and unequal strides.
+            (1, 3, 3, [1, 1], 1, 5, 150, Activation::Leaky),
+            (1, 3, 3, [2, 1], 1, 9, 70, Activation::Linear),
+            (1, 3, 5, [1, 2], 2, 11, 37, Activation::Leaky),
             // Rows narrower than the stride (a fuzzer find: the phase length underflowed).
-            (1, 4, 3, 3, 1, 4, 1, Activation::Leaky),
-            (1, 2, 5, 4, 2, 3, 2, Activation::Linear),
+            (1, 4, 3, [3, 3], 1, 4, 1, Activation::Leaky),
+            (1, 2, 5, [4, 4], 2, 3, 2, Activation::Linear),
         ] {
             let v = |seed, n: usize| {
                 crate::darknet::random::uniform_f32(seed, n)
@@ -634,15 +771,15 @@ mod tests {
                     x.clone(),
                     weight.clone(),
                     Some(bias.clone()),
-                    ConvOptions::new([s, s], [pad, pad], [1, 1], c),
+                    ConvOptions::new(s, [pad, pad], [1, 1], c),
                 ),
                 act,
             );
-            let Ok(ours) = depthwise_block(x, &weight, &bias, [s, s], pad, act) else {
+            let Ok(ours) = depthwise_block(x, &weight, &bias, s, pad, act) else {
                 panic!("flex")
             };
             let worst = worst_relative_diff(ours, reference);
-            assert!(worst < 1e-5, "c{c} k{k} s{s}: {worst}");
+            assert!(worst < 1e-5, "c{c} k{k} s{s:?}: {worst}");
         }
     }
 
