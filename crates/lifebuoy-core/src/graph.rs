@@ -4,6 +4,7 @@ use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::prelude::*;
 
@@ -235,7 +236,16 @@ impl DarknetNetwork {
         // thread and blocking it on a latch once per layer (two cross-thread wake-ups per
         // layer, which dominated small networks).
         // Large buffers freed by the layers are reused through the network's pool.
-        rayon::scope(|_| self.buffers.install(|| self.run_inner(input, extra, None)))
+        let done = AtomicBool::new(false);
+        let done = &done;
+        rayon::scope(|scope| {
+            for _ in 1..rayon::current_num_threads() {
+                scope.spawn(move |_| keep_warm(done));
+            }
+            // Set even if the pass panics, or the scope would wait for the helpers forever.
+            let _finish = SetOnDrop(done);
+            self.buffers.install(|| self.run_inner(input, extra, None))
+        })
     }
 
     fn run_inner(
@@ -315,6 +325,32 @@ impl DarknetNetwork {
             }
         }
         Ok(result)
+    }
+}
+
+/// Runs pending pool work until `done`, spinning in between instead of sleeping.
+///
+/// Between two layers the other workers find no work; rayon lets an idle worker sleep after a
+/// few rounds, and waking it for the next layer's kernel costs two futex calls and a context
+/// switch, which was about 15% of a small network's time. During a pass the other workers
+/// therefore run this: they pick up each kernel's jobs as soon as they are queued (like
+/// OpenMP's active wait). A helper is spawned first in the pass's scope, so any other worker
+/// steals it before the pass's own jobs, and it never waits on the pass; it returns when the
+/// pass sets `done`.
+fn keep_warm(done: &AtomicBool) {
+    while !done.load(Ordering::Acquire) {
+        if rayon::yield_now() != Some(rayon::Yield::Executed) {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Sets the flag when dropped.
+struct SetOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
     }
 }
 
