@@ -2,7 +2,7 @@
 //! commands on stdin so that another process can alternate its own runs with this library's.
 //!
 //! ```sh
-//! cargo run --release --example forward_timer -- --cfg C [--weights W | --write-random-weights W] --size 416
+//! cargo run --release --example forward_timer -- --cfg C [--weights W | --write-random-weights W] --size 416 [--bf16]
 //! ```
 //!
 //! With `--write-random-weights W` it first writes deterministic random weights for the cfg at
@@ -18,7 +18,7 @@ use std::time::Instant;
 use clap::Parser;
 use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
-use lifebuoy::core::{DarknetNetwork, Tensor, TensorData, cpu_device};
+use lifebuoy::core::{DarknetNetwork, Precision, Tensor, TensorData, cpu_device};
 
 #[derive(Parser)]
 #[command(about = "Forward-pass timing server (see tools/bench_vs_opencv.py)")]
@@ -35,6 +35,9 @@ struct Args {
     /// Square input size (replaces the cfg's width and height).
     #[arg(long)]
     size: usize,
+    /// Run the convolutions in bf16 on AMX (the opt-in `Precision::Bf16`); fails without AMX.
+    #[arg(long)]
+    bf16: bool,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -62,8 +65,11 @@ fn run(args: Args) -> Result<(), String> {
         .metadata()
         .map_err(|e| format!("{}: {e}", path.display()))?
         .len();
-    let (net, _) = DarknetNetwork::load(spec, std::io::BufReader::new(file), len, &device)
+    let (mut net, _) = DarknetNetwork::load(spec, std::io::BufReader::new(file), len, &device)
         .map_err(|e| format!("{}: {e}", path.display()))?;
+    if args.bf16 && net.set_precision(Precision::Bf16) != Precision::Bf16 {
+        return Err("--bf16: this CPU or OS does not offer AMX bf16".into());
+    }
     let input = uniform_f32(2, 3 * args.size * args.size);
     println!("ready {bflops:.3}");
     let stdin = std::io::stdin();

@@ -46,8 +46,8 @@ pub use lifebuoy_ranging as ranging;
 pub use classes::ClassNames;
 pub use error::{Error, Result};
 pub use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ImageLimits, ResizeMode, YoloNetwork,
-    cpu_device, decode_image, decode_image_file,
+    DarknetNetwork, DetectOptions, Detector, Device, ImageLimits, Precision, ResizeMode,
+    YoloNetwork, cpu_device, decode_image, decode_image_file,
 };
 pub use lifebuoy_postprocess::{NmsMethod, NmsMethodName};
 pub use lifebuoy_ranging::{

@@ -7,7 +7,7 @@ use std::path::Path;
 use image::DynamicImage;
 use lifebuoy_core::darknet::ParseOptions;
 use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ImageCandidates, YoloNetwork,
+    DarknetNetwork, DetectOptions, Detector, Device, ImageCandidates, Precision, YoloNetwork,
 };
 use lifebuoy_postprocess::{
     BBox, Candidate, NmsConfig, NmsMethod, NmsMethodName, expand_multilabel, nms,
@@ -169,6 +169,12 @@ impl RescuePipeline<DarknetNetwork> {
             None => ClassNames::default_for(classes),
         };
         Self::new(detector, names, config)
+    }
+
+    /// Sets the arithmetic of the network's convolutions and returns the one in effect (see
+    /// [`DarknetNetwork::set_precision`]; [`Precision::Bf16`] is an opt-in that needs AMX).
+    pub fn set_precision(&mut self, precision: Precision) -> Precision {
+        self.detector.network_mut().set_precision(precision)
     }
 }
 

@@ -12,6 +12,12 @@
 //! every reference object above 0.30 to be found with |dconf| <= 0.03 and IoU >= 0.85, and every
 //! detection of ours above 0.33 to be in the reference. Measured: 63 objects, max |dconf| 5.9e-3,
 //! min IoU 0.9974, so the bounds hold a 5x margin.
+//!
+//! With the opt-in bf16 convolutions (`Precision::Bf16`, AMX) on the PNGs, every reference object
+//! above 0.30 must be found with |dconf| <= 0.1 and IoU >= 0.9, and every detection of ours
+//! above 0.35 must be in the reference (confidences near the 0.25 threshold may cross it).
+//! Measured on 2026-12-15: 63 objects, max |dconf| 4.2e-2, min IoU 0.9799. Where the CPU has no
+//! AMX the network reports f32 and the same bounds apply to it.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "support/shared.rs"]
@@ -19,7 +25,7 @@ mod support;
 
 use std::path::Path;
 
-use lifebuoy::{Detection, PipelineConfig, RescuePipeline, cpu_device};
+use lifebuoy::{Detection, PipelineConfig, Precision, RescuePipeline, cpu_device};
 use serde_json::Value;
 
 struct Reference {
@@ -135,10 +141,10 @@ fn check_image(
     }
 }
 
-fn run(extension: &str, tolerances: (f32, f32, f32, f32)) {
+fn run(extension: &str, precision: Precision, tolerances: (f32, f32, f32, f32)) {
     let device = cpu_device();
     for (name, cfg, weights, names) in support::shared_models() {
-        let pipeline = RescuePipeline::from_files(
+        let mut pipeline = RescuePipeline::from_files(
             &cfg,
             &weights,
             Some(&names),
@@ -146,6 +152,12 @@ fn run(extension: &str, tolerances: (f32, f32, f32, f32)) {
             &device,
         )
         .unwrap();
+        let effective = pipeline.set_precision(precision);
+        assert_eq!(
+            effective == precision,
+            precision.is_available(),
+            "{precision:?} is available here iff the network takes it"
+        );
         let mut stats = Stats {
             worst_conf: 0.0,
             worst_iou: 1.0,
@@ -165,7 +177,8 @@ fn run(extension: &str, tolerances: (f32, f32, f32, f32)) {
             );
         }
         eprintln!(
-            "{name} ({extension}): {} darknet objects matched, max |dconf| {:.2e}, min IoU {:.5}",
+            "{name} ({extension}, {effective:?}): {} darknet objects matched, max |dconf| {:.2e}, \
+             min IoU {:.5}",
             stats.objects, stats.worst_conf, stats.worst_iou
         );
         assert!(stats.objects > 0);
@@ -174,10 +187,15 @@ fn run(extension: &str, tolerances: (f32, f32, f32, f32)) {
 
 #[test]
 fn png_detections_equal_darknets() {
-    run("png", (0.0, 0.01, 0.9, 0.27));
+    run("png", Precision::F32, (0.0, 0.01, 0.9, 0.27));
 }
 
 #[test]
 fn jpeg_detections_are_close_to_darknets() {
-    run("jpg", (0.30, 0.03, 0.85, 0.33));
+    run("jpg", Precision::F32, (0.30, 0.03, 0.85, 0.33));
+}
+
+#[test]
+fn bf16_png_detections_are_close_to_darknets() {
+    run("png", Precision::Bf16, (0.30, 0.1, 0.9, 0.35));
 }

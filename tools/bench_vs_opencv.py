@@ -53,9 +53,10 @@ def sized_cfg(path, size, tmp):
 
 
 class Timer:
-    def __init__(self, cfg, size, weights, random_out):
+    def __init__(self, cfg, size, weights, random_out, bf16=False):
         args = [TIMER, "--cfg", cfg, "--size", str(size)]
         args += ["--weights", weights] if weights else ["--write-random-weights", random_out]
+        args += ["--bf16"] if bf16 else []
         self.p = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         line = self.p.stdout.readline().split()
         if not line or line[0] != "ready":
@@ -81,6 +82,8 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--only", default="")
+    ap.add_argument("--bf16", action="store_true",
+                    help="time lifebuoy with the opt-in bf16 (AMX) convolutions")
     a = ap.parse_args()
     if not os.path.exists(TIMER):
         sys.exit("build it first: cargo build --release --example forward_timer")
@@ -94,7 +97,7 @@ def main():
                 continue
             cfg = sized_cfg(cfg_path, size, tmp)
             wfile = weights or os.path.join(tmp, name + ".weights")
-            ours = Timer(cfg, size, weights, wfile)
+            ours = Timer(cfg, size, weights, wfile, a.bf16)
             if peak is None:
                 peak = float(ours.ask("peak")[1])
             net = cv2.dnn.readNetFromDarknet(cfg, wfile)
@@ -119,7 +122,7 @@ def main():
             rows.append((name, ours.bflops, m_us, m_cv, m_us / m_cv, ours.bflops / m_us))
             print(f"{name:22} {ours.bflops:7.2f} BFLOP  lifebuoy {m_us:7.3f} s  opencv {m_cv:7.3f} s  "
                   f"ratio {m_us / m_cv:5.2f}  {ours.bflops / m_us:6.1f} GFLOP/s", flush=True)
-    print(f"\nGEMM peak (2048^3 f32, lifebuoy's backend): {peak:.1f} GFLOP/s; OpenCV {cv2.__version__}, "
+    print(("\nlifebuoy in bf16 (AMX). " if a.bf16 else "\n") + f"GEMM peak (2048^3 f32, lifebuoy's backend): {peak:.1f} GFLOP/s; OpenCV {cv2.__version__}, "
           f"{a.threads} threads, median of {a.runs} alternating runs after {a.warmup} warm-up")
     print("| model | BFLOP | lifebuoy (s) | OpenCV (s) | ratio | lifebuoy GFLOP/s | % of GEMM peak |")
     print("|---|---|---|---|---|---|---|")

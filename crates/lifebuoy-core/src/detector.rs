@@ -108,6 +108,11 @@ impl<N: YoloNetwork> Detector<N> {
         &self.network
     }
 
+    /// The network, to change it in place (e.g. [`DarknetNetwork::set_precision`]).
+    pub fn network_mut(&mut self) -> &mut N {
+        &mut self.network
+    }
+
     /// The device.
     pub fn device(&self) -> &Device {
         &self.device

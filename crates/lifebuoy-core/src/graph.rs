@@ -14,7 +14,9 @@ use crate::nn::buffers::{BufferPool, recycle};
 use crate::nn::ops::{
     darknet_max_pool, downsample_sum, global_avg_pool, route, shortcut, upsample_nearest,
 };
-use crate::nn::{ConvBlock, ConvBlockConfig, ConvSource, DarknetWeights, RandomInit, activate};
+use crate::nn::{
+    ConvBlock, ConvBlockConfig, ConvSource, DarknetWeights, Precision, RandomInit, activate,
+};
 
 /// The [`ConvBlockConfig`] of a darknet `[convolutional]` layer with `in_channels` inputs.
 pub fn conv_block_config(conv: &ConvSpec, in_channels: usize) -> ConvBlockConfig {
@@ -182,6 +184,42 @@ impl DarknetNetwork {
                 source,
             })?;
         Ok(net)
+    }
+
+    /// Sets the arithmetic of the CPU convolutions (see [`Precision`]) and returns the one in
+    /// effect: [`Precision::Bf16`] when AMX is available, else [`Precision::F32`].
+    ///
+    /// In bf16 the first convolution (raw pixels in) and the convolutions feeding the `[yolo]`
+    /// layers (box regression out) stay f32, as do depthwise and grouped ones: together a few
+    /// percent of the arithmetic, and the layers the detections are most sensitive to. On the
+    /// shared models this kept every darknet box at IoU >= 0.979 instead of 0.64 (see the
+    /// README's accuracy table).
+    pub fn set_precision(&mut self, precision: Precision) -> Precision {
+        let mut effective = Precision::F32;
+        for layer in &self.plan.spec.layers {
+            let Some(index) = self.plan.conv_index[layer.index] else {
+                continue;
+            };
+            let feeds_a_head = self.plan.head_sources.contains(&(layer.index + 1));
+            let kept = if layer.index == 0 || feeds_a_head {
+                Precision::F32
+            } else {
+                precision
+            };
+            if self.convs[index].set_precision(kept) == Precision::Bf16 {
+                effective = Precision::Bf16;
+            }
+        }
+        effective
+    }
+
+    /// [`Precision::Bf16`] when any convolution runs in bf16, else [`Precision::F32`].
+    pub fn precision(&self) -> Precision {
+        if self.convs.iter().any(|c| c.precision() == Precision::Bf16) {
+            Precision::Bf16
+        } else {
+            Precision::F32
+        }
     }
 
     /// The network description.
@@ -411,5 +449,37 @@ mod tests {
             buffers: Arc::default(),
         };
         assert_eq!(heads(&fresh, 1), first);
+    }
+
+    #[test]
+    fn bf16_precision_is_an_opt_in_that_can_be_undone() {
+        let spec = NetworkSpec::from_cfg(CFG).unwrap_or_else(|e| panic!("{e}"));
+        let mut net = DarknetNetwork::init_random(spec, &crate::cpu_device());
+        assert_eq!(net.precision(), Precision::F32);
+        let exact = heads(&net, 1);
+        let effective = net.set_precision(Precision::Bf16);
+        assert_eq!(effective, net.precision());
+        assert_eq!(effective == Precision::Bf16, Precision::Bf16.is_available());
+        // The first conv and the head conv stay f32; the two in between run in bf16.
+        let bf16_convs = net
+            .convs
+            .iter()
+            .filter(|c| c.precision() == Precision::Bf16)
+            .count();
+        assert_eq!(bf16_convs, if effective == Precision::Bf16 { 2 } else { 0 });
+        let reduced = heads(&net, 1);
+        let worst = exact[0]
+            .iter()
+            .zip(&reduced[0])
+            .map(|(a, b)| (a - b).abs() / a.abs().max(1.0))
+            .fold(0f32, f32::max);
+        // Two bf16 layers: inputs and weights rounded to 8 bits of mantissa (2^-9 relative
+        // each), sums of up to 72 products in f32.
+        assert!(worst < 2e-2, "bf16 heads differ from f32 by {worst}");
+        if effective == Precision::Bf16 {
+            assert!(worst > 0.0, "bf16 must change the arithmetic");
+        }
+        assert_eq!(net.set_precision(Precision::F32), Precision::F32);
+        assert_eq!(heads(&net, 1), exact);
     }
 }

@@ -25,6 +25,7 @@ pub mod yolov4;
 pub use detector::{DetectOptions, Detector, ImageCandidates, YoloNetwork};
 pub use error::{CfgError, Error, InputError, Result, WeightsError};
 pub use graph::DarknetNetwork;
+pub use nn::Precision;
 pub use preprocess::{ImageLimits, ResizeMode, decode_image, decode_image_file};
 
 /// Burn types users need to drive the detector.

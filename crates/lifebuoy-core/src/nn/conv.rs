@@ -103,6 +103,35 @@ impl ConvBlockConfig {
         ConvBlock {
             conv,
             activation: self.activation,
+            #[cfg(all(feature = "flex", target_arch = "x86_64"))]
+            bf16: None,
+        }
+    }
+}
+
+/// Arithmetic of the fused CPU convolutions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// f32 throughout (darknet's arithmetic; the default).
+    #[default]
+    F32,
+    /// Weights and inputs of each convolution rounded to bf16, products summed in f32, on
+    /// Intel AMX (`tdpbf16ps`). An explicit opt-in: faster on large networks, with the accuracy
+    /// cost measured in the README. Depthwise convolutions and every other layer stay f32.
+    Bf16,
+}
+
+impl Precision {
+    /// Whether this precision can run here: always for [`Precision::F32`]; for
+    /// [`Precision::Bf16`], an x86_64 CPU with AMX-BF16 whose OS grants the tile state (Linux),
+    /// with the `flex` backend compiled in.
+    pub fn is_available(self) -> bool {
+        match self {
+            Precision::F32 => true,
+            #[cfg(all(feature = "flex", target_arch = "x86_64"))]
+            Precision::Bf16 => crate::nn::amx::available(),
+            #[cfg(not(all(feature = "flex", target_arch = "x86_64")))]
+            Precision::Bf16 => false,
         }
     }
 }
@@ -115,9 +144,50 @@ pub struct ConvBlock {
     /// The activation.
     #[module(skip)]
     pub activation: Activation,
+    /// The weights rounded to bf16 when this block runs in [`Precision::Bf16`].
+    #[cfg(all(feature = "flex", target_arch = "x86_64"))]
+    #[module(skip)]
+    bf16: Option<std::sync::Arc<crate::nn::amx::PackedBf16>>,
 }
 
 impl ConvBlock {
+    /// Sets the arithmetic of this block's fused CPU convolution and returns the one in effect:
+    /// [`Precision::Bf16`] needs AMX (and an ungrouped, undilated block on flex), otherwise the
+    /// block stays [`Precision::F32`]. The bf16 weights are a copy taken now: call this again
+    /// after changing the weights.
+    pub fn set_precision(&mut self, precision: Precision) -> Precision {
+        #[cfg(all(feature = "flex", target_arch = "x86_64"))]
+        {
+            self.bf16 = None;
+            if precision == Precision::Bf16
+                && crate::nn::amx::available()
+                && self.conv.groups == 1
+                && self.conv.dilation == [1, 1]
+            {
+                let [out_c, in_c, k, k2] = self.conv.weight.dims();
+                let weight = self.conv.weight.val().into_data();
+                if let Ok(values) = weight.as_slice::<f32>() {
+                    self.bf16 = crate::nn::amx::PackedBf16::new(values, out_c, in_c * k * k2)
+                        .map(std::sync::Arc::new);
+                }
+            }
+            if self.bf16.is_some() {
+                return Precision::Bf16;
+            }
+        }
+        let _ = precision;
+        Precision::F32
+    }
+
+    /// The arithmetic of this block's fused CPU convolution (see [`Self::set_precision`]).
+    pub fn precision(&self) -> Precision {
+        #[cfg(all(feature = "flex", target_arch = "x86_64"))]
+        if self.bf16.is_some() {
+            return Precision::Bf16;
+        }
+        Precision::F32
+    }
+
     /// `[batch, in_channels, h, w]` → `[batch, filters, h', w']`.
     ///
     /// On the flex CPU backend, undilated ungrouped blocks run as one fused tiled
@@ -132,6 +202,10 @@ impl ConvBlock {
             {
                 let (weight, bias) = (self.conv.weight.val(), bias.val());
                 let fused = if self.conv.groups == 1 {
+                    #[cfg(target_arch = "x86_64")]
+                    let bf16 = self.bf16.as_deref();
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let bf16 = None;
                     crate::nn::cpu_conv::conv_block(
                         x,
                         &weight,
@@ -139,6 +213,7 @@ impl ConvBlock {
                         self.conv.stride,
                         *t,
                         self.activation,
+                        bf16,
                     )
                 } else {
                     crate::nn::cpu_conv::depthwise_block(

@@ -19,6 +19,18 @@ use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, recycle};
 use crate::nn::cpu::activate_slice;
 
+/// A conv block's weights in reduced precision ([`crate::nn::Precision::Bf16`]); uninhabited
+/// where there is no AMX kernel.
+#[cfg(target_arch = "x86_64")]
+pub use crate::nn::amx::PackedBf16 as ReducedWeights;
+/// A conv block's weights in reduced precision; uninhabited where there is no AMX kernel.
+#[cfg(not(target_arch = "x86_64"))]
+#[derive(Debug)]
+pub enum ReducedWeights {}
+
+/// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
+type TileScratch = (Vec<f32>, Vec<f32>, Vec<u16>);
+
 /// Shape of one convolution (groups = 1, dilation = 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConvGeometry {
@@ -230,8 +242,8 @@ unsafe fn tile(
     out: OutPtr,
     (p0, t): (usize, usize),
     rows: std::ops::Range<usize>,
-    (cols, phases): (&mut Vec<f32>, &mut Vec<f32>),
-    parallelism: gemm::Parallelism,
+    (cols, phases, packed): &mut TileScratch,
+    reduced: Option<&ReducedWeights>,
 ) {
     let n = g.out_h * g.out_w;
     let depth = g.depth();
@@ -242,6 +254,37 @@ unsafe fn tile(
         gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
+    #[cfg(target_arch = "x86_64")]
+    if let Some(w16) = reduced.filter(|w| w.rows() == g.out_c && w.depth() == depth) {
+        let rhs_len = (depth - 1) * rhs_rs as usize + t;
+        // SAFETY: `reduced` exists only when `amx::available()` (see `ConvBlock::set_precision`);
+        // rhs holds depth rows of t floats at stride rhs_rs (x from p0 for 1x1 convs, else the
+        // gathered cols); the caller owns rows `rows`, columns p0..p0 + t of `out`.
+        unsafe {
+            crate::nn::amx::gemm_bf16(
+                w16,
+                rows.clone(),
+                std::slice::from_raw_parts(rhs, rhs_len),
+                rhs_rs as usize,
+                t,
+                bias,
+                out.0.add(p0),
+                n,
+                packed,
+            );
+        }
+        if activation != Activation::Linear {
+            for o in rows {
+                // SAFETY: row o of the tile was fully written by the kernel.
+                activate_slice(
+                    unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) },
+                    activation,
+                );
+            }
+        }
+        return;
+    }
+    let _ = (&reduced, &packed);
     // The output may not be initialised yet (see `conv_into`): each row of the tile is first
     // written through `MaybeUninit`, and only then viewed as floats.
     for o in rows.clone() {
@@ -276,7 +319,7 @@ unsafe fn tile(
             false,
             false,
             false,
-            parallelism,
+            gemm::Parallelism::None,
         );
     }
     if activation != Activation::Linear {
@@ -294,6 +337,7 @@ pub fn conv_into(
     weight: &[f32],
     bias: &[f32],
     activation: Activation,
+    reduced: Option<&ReducedWeights>,
 ) -> Vec<f32> {
     let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
     let out_len = g.out_c * n;
@@ -312,9 +356,9 @@ pub fn conv_into(
         .clamp(1, g.out_c.div_ceil(16).max(1));
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
-    (0..jobs).into_par_iter().for_each_init(
-        || (Vec::new(), Vec::new()),
-        |(cols, phases), job| {
+    (0..jobs)
+        .into_par_iter()
+        .for_each_init(TileScratch::default, |scratch, job| {
             let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
             let (i, s) = (rest / splits, rest % splits);
             let rows = s * block..((s + 1) * block).min(g.out_c);
@@ -335,12 +379,11 @@ pub fn conv_into(
                     base.offset(b * out_len),
                     (p0, t.min(n - p0)),
                     rows,
-                    (cols, phases),
-                    gemm::Parallelism::None,
+                    scratch,
+                    reduced,
                 );
             }
-        },
-    );
+        });
     // SAFETY: the jobs above initialised all `batch * out_len` floats (see the allocation).
     unsafe { out.set_len(batch * out_len) };
     out
@@ -650,6 +693,7 @@ pub fn conv_block(
     stride: [usize; 2],
     pad: usize,
     activation: Activation,
+    reduced: Option<&ReducedWeights>,
 ) -> Result<Tensor<4>, Tensor<4>> {
     let [batch, in_c, in_h, in_w] = x.dims();
     let [out_c, w_in, k, k2] = weight.dims();
@@ -672,6 +716,7 @@ pub fn conv_block(
                 &w[..out_c * in_c * k * k],
                 &b[..out_c],
                 activation,
+                reduced,
             )
         },
     )
@@ -824,11 +869,49 @@ mod tests {
                 ),
                 act,
             );
-            let Ok(ours) = conv_block(x, &weight, &bias, [s, s], pad, act) else {
+            let Ok(ours) = conv_block(x.clone(), &weight, &bias, [s, s], pad, act, None) else {
                 panic!("flex")
             };
             let worst = worst_relative_diff(ours, reference);
             assert!(worst < 1e-5, "{cin}->{cout} k{k} s{s}: {worst}");
+            #[cfg(target_arch = "x86_64")]
+            if crate::nn::amx::available() {
+                // bf16: equal to the f32 convolution of the bf16-rounded input and weights
+                // (up to f32 summation order).
+                let round = |t: Tensor<4>| {
+                    let dims = t.dims();
+                    let v: Vec<f32> = t.into_data().try_to_vec::<f32>().unwrap_or_default();
+                    let r: Vec<f32> = v
+                        .iter()
+                        .map(|x| {
+                            f32::from_bits(
+                                (x.to_bits() + 0x7fff + ((x.to_bits() >> 16) & 1)) & 0xffff_0000,
+                            )
+                        })
+                        .collect();
+                    (v, Tensor::<4>::from_data(TensorData::new(r, dims), &device))
+                };
+                let (w_values, w_rounded) = round(weight.clone());
+                let (_, x_rounded) = round(x);
+                let reference = composed(
+                    conv2d(
+                        x_rounded.clone(),
+                        w_rounded,
+                        Some(bias.clone()),
+                        ConvOptions::new([s, s], [pad, pad], [1, 1], 1),
+                    ),
+                    act,
+                );
+                let packed = ReducedWeights::new(&w_values, cout, cin * k * k)
+                    .unwrap_or_else(|| unreachable!());
+                let Ok(ours) =
+                    conv_block(x_rounded, &weight, &bias, [s, s], pad, act, Some(&packed))
+                else {
+                    panic!("flex")
+                };
+                let worst = worst_relative_diff(ours, reference);
+                assert!(worst < 1e-5, "bf16 {cin}->{cout} k{k} s{s}: {worst}");
+            }
         }
     }
 }

@@ -2,6 +2,8 @@
 //! activation), darknet's activations and its pooling, upsampling and routing operations.
 
 pub mod activation;
+#[cfg(all(feature = "flex", target_arch = "x86_64"))]
+pub mod amx;
 pub mod buffers;
 pub mod conv;
 pub mod cpu;
@@ -13,5 +15,5 @@ pub mod ops;
 pub mod source;
 
 pub use activation::activate;
-pub use conv::{ConvBlock, ConvBlockConfig};
+pub use conv::{ConvBlock, ConvBlockConfig, Precision};
 pub use source::{ConvSource, DarknetWeights, RandomInit};
