@@ -3,6 +3,7 @@
 //! `cargo bench --bench forward` — models in `../shared/models` with their real weights, and
 //! yolov4 / yolov4-tiny / the improved 4-head YOLOv4 with deterministic random weights (timing
 //! does not depend on the values). `LIFEBUOY_BENCH_LARGE=0` skips the 416/608 YOLOv4 variants.
+//! On CPUs with AMX the 4-head YOLOv4 is also timed with the opt-in bf16 convolutions.
 //!
 //! `LIFEBUOY_BENCH_DEVICE=wgpu cargo bench --bench forward --features wgpu` runs the same on
 //! the default wgpu device (a GPU, or Mesa's lavapipe on a machine without one).
@@ -15,7 +16,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
 use lifebuoy::core::yolov4::YoloV4Config;
-use lifebuoy::core::{DarknetNetwork, Device, Tensor, TensorData};
+use lifebuoy::core::{DarknetNetwork, Device, Precision, Tensor, TensorData};
 
 /// The device under test: the CPU backend, or wgpu with `LIFEBUOY_BENCH_DEVICE=wgpu`.
 fn bench_device() -> Device {
@@ -77,11 +78,12 @@ fn forward(c: &mut Criterion) {
         let lifebuoy = YoloV4Config::lifebuoy().to_cfg().expect("cfg");
         for size in [416, 608] {
             bench_network(c, "yolov4", &random_network(&v4, size));
-            bench_network(
-                c,
-                "yolov4-lifebuoy (4 heads)",
-                &random_network(&lifebuoy, size),
-            );
+            let mut improved = random_network(&lifebuoy, size);
+            bench_network(c, "yolov4-lifebuoy (4 heads)", &improved);
+            // The opt-in reduced precision, where the CPU has AMX.
+            if improved.set_precision(Precision::Bf16) == Precision::Bf16 {
+                bench_network(c, "yolov4-lifebuoy (4 heads) bf16", &improved);
+            }
         }
     }
 }

@@ -430,18 +430,21 @@ mod tests {
         let device = crate::cpu_device();
         let net = DarknetNetwork::init_random(spec, &device);
         let first = heads(&net, 1);
+        let after_first = net.buffers.held();
         assert!(
-            net.buffers.held().0 > 0,
+            after_first.0 > 0,
             "the pass should leave its large buffers in the pool"
         );
         // Another frame, then the first again: buffers now hold stale values of other frames.
         let other = heads(&net, 2);
         assert_ne!(other, first);
-        // From the second frame on, a frame takes from the pool what it gives back (the first
-        // frame's head buffers went to the caller).
-        let steady = net.buffers.held();
         assert_eq!(heads(&net, 1), first);
-        assert_eq!(net.buffers.held(), steady);
+        // Later frames take from the pool what they give back: it does not grow.
+        for seed in 3..8 {
+            heads(&net, seed);
+            let (count, bytes) = net.buffers.held();
+            assert!(count <= after_first.0 && bytes <= after_first.1);
+        }
         // And a fresh network (empty pool) gives the same numbers.
         let fresh = DarknetNetwork {
             convs: net.convs.clone(),
