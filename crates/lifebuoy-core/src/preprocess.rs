@@ -9,6 +9,7 @@ use std::io::{BufRead, BufReader, Cursor, Seek};
 use std::path::Path;
 
 use image::{DynamicImage, ImageDecoder, ImageError, ImageReader};
+use rayon::prelude::*;
 
 use crate::error::{Error, InputError};
 
@@ -188,14 +189,24 @@ impl PlanarImage {
             other => std::borrow::Cow::Owned(other.to_rgb8()),
         };
         let (w, h) = (width as usize, height as usize);
+        // darknet: (float)data[src] / 255. — a double division rounded to float, per value.
+        let level: [f32; 256] = std::array::from_fn(|v| (v as f64 / 255.0) as f32);
         let mut data = vec![0f32; 3 * w * h];
         let plane = w * h;
-        for (i, px) in rgb.pixels().enumerate() {
-            for k in 0..3 {
-                // darknet: (float)data[src] / 255. — a double division rounded to float.
-                data[k * plane + i] = (f64::from(px.0[k]) / 255.0) as f32;
-            }
-        }
+        let (r, rest) = data.split_at_mut(plane);
+        let (g, b) = rest.split_at_mut(plane);
+        // Rows in parallel: one pass reads each RGB row and writes the three planes' rows.
+        r.par_chunks_mut(w)
+            .zip(g.par_chunks_mut(w))
+            .zip(b.par_chunks_mut(w))
+            .zip(rgb.as_raw().par_chunks(3 * w))
+            .for_each(|(((r, g), b), src)| {
+                for (((r, g), b), px) in r.iter_mut().zip(g).zip(b).zip(src.chunks_exact(3)) {
+                    *r = level[usize::from(px[0])];
+                    *g = level[usize::from(px[1])];
+                    *b = level[usize::from(px[2])];
+                }
+            });
         Ok(Self {
             width: w,
             height: h,
@@ -214,6 +225,7 @@ impl PlanarImage {
         }
     }
 
+    #[cfg(test)]
     fn at(&self, x: usize, y: usize, c: usize) -> f32 {
         self.data[c * self.width * self.height + y * self.width + x]
     }
@@ -228,29 +240,37 @@ impl PlanarImage {
         let (iw, ih, c) = (self.width, self.height, self.channels);
         let w_scale = (iw as f32 - 1.0) / (w as f32 - 1.0);
         let h_scale = (ih as f32 - 1.0) / (h as f32 - 1.0);
-        // Horizontal pass: part is w x ih.
+        // Each output column's source column and weight, computed once for all rows. The last
+        // column (and every column of a 1-pixel-wide source) copies the source's last column.
+        let columns: Vec<Option<(usize, f32)>> = (0..w)
+            .map(|col| {
+                (col != w - 1 && iw != 1).then(|| {
+                    let sx = col as f32 * w_scale;
+                    // `min` never binds for sane sizes (sx < iw - 1); it keeps `ix + 1` in the
+                    // image whatever rounding does.
+                    let ix = (sx as usize).min(iw - 2);
+                    (ix, sx - ix as f32)
+                })
+            })
+            .collect();
+        // Horizontal pass: part is w x ih per channel, one source row per task.
         let mut part = vec![0f32; w * ih * c];
-        for k in 0..c {
-            for r in 0..ih {
-                for col in 0..w {
-                    let val = if col == w - 1 || iw == 1 {
-                        self.at(iw - 1, r, k)
-                    } else {
-                        let sx = col as f32 * w_scale;
-                        // `min` never binds for sane sizes (sx < iw - 1); it keeps `ix + 1` in
-                        // the image whatever rounding does.
-                        let ix = (sx as usize).min(iw - 2);
-                        let dx = sx - ix as f32;
-                        (1.0 - dx) * self.at(ix, r, k) + dx * self.at(ix + 1, r, k)
+        part.par_chunks_mut(w.max(1))
+            .zip(self.data.par_chunks(iw.max(1)))
+            .for_each(|(dst, src)| {
+                for (d, tap) in dst.iter_mut().zip(&columns) {
+                    *d = match *tap {
+                        Some((ix, dx)) => (1.0 - dx) * src[ix] + dx * src[ix + 1],
+                        None => src[iw - 1],
                     };
-                    part[k * w * ih + r * w + col] = val;
                 }
-            }
-        }
-        // Vertical pass.
+            });
+        // Vertical pass, one output row per task.
         let mut out = vec![0f32; w * h * c];
-        for k in 0..c {
-            for r in 0..h {
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(i, row)| {
+                let (k, r) = (i / h, i % h);
                 // A 1-row output takes the last row, as a 1-column output takes the last column
                 // (darknet computes 0 * inf = NaN here and returns a NaN image).
                 let (iy, dy) = if h == 1 {
@@ -260,20 +280,18 @@ impl PlanarImage {
                     let iy = (sy as usize).min(ih - 1);
                     (iy, sy - iy as f32)
                 };
-                let row = &mut out[k * w * h + r * w..k * w * h + (r + 1) * w];
                 let src = &part[k * w * ih + iy * w..k * w * ih + (iy + 1) * w];
                 for (o, s) in row.iter_mut().zip(src) {
                     *o = (1.0 - dy) * s;
                 }
                 if r == h - 1 || ih == 1 || iy + 1 >= ih {
-                    continue;
+                    return;
                 }
                 let next = &part[k * w * ih + (iy + 1) * w..k * w * ih + (iy + 2) * w];
                 for (o, s) in row.iter_mut().zip(next) {
                     *o += dy * s;
                 }
-            }
-        }
+            });
         Self {
             width: w,
             height: h,
@@ -399,6 +417,83 @@ mod tests {
             height: h,
             channels: 3,
             data,
+        }
+    }
+
+    /// darknet's `resize_image` (src/image.c) transcribed loop for loop, pixel by pixel.
+    fn darknet_resize(im: &PlanarImage, w: usize, h: usize) -> Vec<f32> {
+        let (iw, ih, c) = (im.width, im.height, im.channels);
+        let w_scale = (iw as f32 - 1.0) / (w as f32 - 1.0);
+        let h_scale = (ih as f32 - 1.0) / (h as f32 - 1.0);
+        let mut part = vec![0f32; w * ih * c];
+        for k in 0..c {
+            for r in 0..ih {
+                for col in 0..w {
+                    part[k * w * ih + r * w + col] = if col == w - 1 || iw == 1 {
+                        im.at(iw - 1, r, k)
+                    } else {
+                        let sx = col as f32 * w_scale;
+                        let ix = sx as usize;
+                        let dx = sx - ix as f32;
+                        (1.0 - dx) * im.at(ix, r, k) + dx * im.at(ix + 1, r, k)
+                    };
+                }
+            }
+        }
+        let mut out = vec![0f32; w * h * c];
+        for k in 0..c {
+            for r in 0..h {
+                let sy = r as f32 * h_scale;
+                let iy = sy as usize;
+                let dy = sy - iy as f32;
+                for col in 0..w {
+                    out[k * w * h + r * w + col] = (1.0 - dy) * part[k * w * ih + iy * w + col];
+                }
+                if r == h - 1 || ih == 1 {
+                    continue;
+                }
+                for col in 0..w {
+                    out[k * w * h + r * w + col] += dy * part[k * w * ih + (iy + 1) * w + col];
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn resize_equals_darknets_loop_bit_for_bit() {
+        for (iw, ih, w, h) in [
+            (640, 424, 320, 320),
+            (17, 9, 608, 416),
+            (1, 5, 7, 3),
+            (300, 1, 416, 2),
+        ] {
+            let img = ramp(iw, ih);
+            let ours = img.resize(w, h).data;
+            let theirs = darknet_resize(&img, w, h);
+            assert!(
+                ours.iter()
+                    .zip(&theirs)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{iw}x{ih} -> {w}x{h}"
+            );
+        }
+    }
+
+    #[test]
+    fn from_image_scales_like_darknet() {
+        let rgb =
+            image::RgbImage::from_fn(5, 3, |x, y| image::Rgb([x as u8 * 50, y as u8 * 100, 255]));
+        let planar = PlanarImage::from_image(&DynamicImage::ImageRgb8(rgb.clone()))
+            .unwrap_or_else(|e| panic!("{e}"));
+        for (x, y, px) in rgb.enumerate_pixels() {
+            for k in 0..3 {
+                let expected = (f64::from(px.0[k]) / 255.0) as f32;
+                assert_eq!(
+                    planar.at(x as usize, y as usize, k).to_bits(),
+                    expected.to_bits()
+                );
+            }
         }
     }
 
