@@ -254,77 +254,78 @@ unsafe fn tile(
         gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
-    #[cfg(target_arch = "x86_64")]
-    if let Some(w16) = reduced.filter(|w| w.rows() == g.out_c && w.depth() == depth) {
-        let rhs_len = (depth - 1) * rhs_rs as usize + t;
-        // SAFETY: `reduced` exists only when `amx::available()` (see `ConvBlock::set_precision`);
-        // rhs holds depth rows of t floats at stride rhs_rs (x from p0 for 1x1 convs, else the
-        // gathered cols); the caller owns rows `rows`, columns p0..p0 + t of `out`.
-        unsafe {
-            crate::nn::amx::gemm_bf16(
-                w16,
-                rows.clone(),
-                std::slice::from_raw_parts(rhs, rhs_len),
-                rhs_rs as usize,
-                t,
-                bias,
-                out.0.add(p0),
-                n,
-                packed,
-            );
-        }
-        if activation != Activation::Linear {
-            for o in rows {
-                // SAFETY: row o of the tile was fully written by the kernel.
-                activate_slice(
-                    unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) },
-                    activation,
+    match reduced.filter(|w| w.rows() == g.out_c && w.depth() == depth) {
+        #[cfg(target_arch = "x86_64")]
+        Some(w16) => {
+            let rhs_len = (depth - 1) * rhs_rs as usize + t;
+            // SAFETY: `reduced` exists only when `amx::available()` (see
+            // `ConvBlock::set_precision`); rhs holds depth rows of t floats at stride rhs_rs (x
+            // from p0 for 1x1 convs, else the gathered cols); the caller owns rows `rows`,
+            // columns p0..p0 + t of `out`, and the kernel writes all of them.
+            unsafe {
+                crate::nn::amx::gemm_bf16(
+                    w16,
+                    rows.clone(),
+                    std::slice::from_raw_parts(rhs, rhs_len),
+                    rhs_rs as usize,
+                    t,
+                    bias,
+                    out.0.add(p0),
+                    n,
+                    packed,
                 );
             }
         }
-        return;
-    }
-    let _ = (&reduced, &packed);
-    // The output may not be initialised yet (see `conv_into`): each row of the tile is first
-    // written through `MaybeUninit`, and only then viewed as floats.
-    for o in rows.clone() {
-        // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t], disjoint
-        // from every other job's, inside the allocation.
-        let uninit = unsafe {
-            std::slice::from_raw_parts_mut(out.0.add(o * n + p0).cast::<MaybeUninit<f32>>(), t)
-        };
-        uninit.fill(MaybeUninit::new(bias[o]));
-    }
-    // SAFETY (caller): as above; the row is initialised by the loop above.
-    let row = |o: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
-    // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with row stride
-    // rhs_rs, dst rows x t with row stride n; all in bounds by construction of the geometry.
-    unsafe {
-        gemm::gemm(
-            rows.len(),
-            t,
-            depth,
-            out.0.add(rows.start * n + p0),
-            1,
-            n as isize,
-            true,
-            weight[rows.start * depth..].as_ptr(),
-            1,
-            depth as isize,
-            rhs,
-            1,
-            rhs_rs,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
+        _ => {
+            let _ = &packed;
+            // The output may not be initialised yet (see `conv_into`): each row of the tile is
+            // first written through `MaybeUninit`, and only then viewed as floats.
+            for o in rows.clone() {
+                // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t],
+                // disjoint from every other job's, inside the allocation.
+                let uninit = unsafe {
+                    std::slice::from_raw_parts_mut(
+                        out.0.add(o * n + p0).cast::<MaybeUninit<f32>>(),
+                        t,
+                    )
+                };
+                uninit.fill(MaybeUninit::new(bias[o]));
+            }
+            // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with
+            // row stride rhs_rs, dst rows x t with row stride n; all in bounds by construction
+            // of the geometry; dst is initialised by the loop above.
+            unsafe {
+                gemm::gemm(
+                    rows.len(),
+                    t,
+                    depth,
+                    out.0.add(rows.start * n + p0),
+                    1,
+                    n as isize,
+                    true,
+                    weight[rows.start * depth..].as_ptr(),
+                    1,
+                    depth as isize,
+                    rhs,
+                    1,
+                    rhs_rs,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        }
     }
     if activation != Activation::Linear {
         for o in rows {
-            activate_slice(row(o), activation);
+            // SAFETY (caller): row o of the tile, written by the GEMM above.
+            activate_slice(
+                unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) },
+                activation,
+            );
         }
     }
 }
@@ -407,8 +408,8 @@ struct DepthwiseScratch {
 /// reads up to this far past the end of the last row.
 const PLANE_SLACK: usize = 64;
 
-/// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written). The input is copied once into a
-/// zero-bordered `(h + 2p) x (w + 2p)` scratch plane whose rows are split into their `stride_x`
+/// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written). The
+/// input is copied once into a zero-bordered `(h + 2p) x (w + 2p)` scratch plane whose rows are split into their `stride_x`
 /// phases, so that each kernel tap of an output row is one contiguous multiply-add: output
 /// column `ox` of tap `(ky, kx)` reads row `oy * stride_y + ky`, phase `kx % stride_x`, at
 /// `ox + kx / stride_x`.
@@ -420,32 +421,17 @@ fn depthwise_plane(
     dst: &mut [MaybeUninit<f32>],
     scratch: &mut DepthwiseScratch,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        fn wide(
-            src: &[f32],
-            g: &ConvGeometry,
-            w: &[f32],
-            bias: f32,
-            dst: &mut [MaybeUninit<f32>],
-            scratch: &mut DepthwiseScratch,
-        ) {
-            let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
-            // SAFETY: AVX-512F is enabled here; `rows` is in bounds by construction.
-            unsafe { depthwise_rows_avx512(&rows, dst) }
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { wide(src, g, w, bias, dst, scratch) };
-        }
-    }
     let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above); `rows` is in bounds by
+        // construction.
+        return unsafe { depthwise_rows_avx512(&rows, dst) };
+    }
     depthwise_rows(&rows, dst);
 }
 
 /// Lays out one input plane for [`DepthwiseRows`] (see [`depthwise_plane`]).
-#[inline(always)]
 fn prepare_depthwise_plane<'a>(
     src: &[f32],
     g: &ConvGeometry,
@@ -528,7 +514,6 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
 /// The CPU must support AVX-512F, and `r` must satisfy its bounds invariant.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[inline]
 unsafe fn depthwise_rows_avx512(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
     use std::arch::x86_64::*;
     const GROUP: usize = 4;
