@@ -485,4 +485,32 @@ mod tests {
         assert_eq!(net.set_precision(Precision::F32), Precision::F32);
         assert_eq!(heads(&net, 1), exact);
     }
+
+    #[test]
+    fn passes_run_from_inside_rayon_jobs_and_side_by_side() {
+        use rayon::prelude::*;
+        // Each pass spawns helpers that spin until it is done; passes nested in rayon jobs (a
+        // user's parallel batch) must neither deadlock nor change the numbers.
+        let spec = NetworkSpec::from_cfg(CFG).unwrap_or_else(|e| panic!("{e}"));
+        let net = DarknetNetwork::init_random(spec, &crate::cpu_device());
+        let expected: Vec<_> = (0..6).map(|seed| heads(&net, seed)).collect();
+        let nested: Vec<_> = (0..6)
+            .into_par_iter()
+            .map(|seed| heads(&net, seed))
+            .collect();
+        assert_eq!(nested, expected);
+        let threads: Vec<_> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..3)
+                .map(|seed| {
+                    let net = &net;
+                    scope.spawn(move || heads(net, seed))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|_| panic!("pass panicked")))
+                .collect()
+        });
+        assert_eq!(threads, expected[..3]);
+    }
 }
