@@ -6,9 +6,9 @@
 //! Tolerance: |ours - opencv| <= 1e-4 * max(1, max|head|) + 1e-4. The weights are calibrated so
 //! activations stay of order one (rms 0.5-3.5 through yolov4); the two sides differ only in f32
 //! summation order (GEMM blocking) and in the batch-norm epsilon (OpenCV 1e-6, darknet 1e-5, on
-//! variances >= 100, where it changes a folded factor by < 5e-8). Measured (2026-12-14, flex
-//! backend): max |diff| 6.3e-5 on heads up to 13.8 (relative 5e-6) after 160+ layers, 1.1e-5 for
-//! yolov4-tiny. The bound leaves a 15x margin while any wrong operation moves heads by O(0.1).
+//! variances >= 100, where it changes a folded factor by < 5e-8). Measured (2026-12-15, flex
+//! backend): max |diff| 7.0e-5 on heads up to 13.8 (relative 5e-6) after 160+ layers, 1.2e-5 for
+//! yolov4-tiny. The bound leaves a 12x margin while any wrong operation moves heads by O(0.1).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
 #[path = "../../../tests/support/shared.rs"]
