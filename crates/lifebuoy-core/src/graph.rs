@@ -194,6 +194,9 @@ impl DarknetNetwork {
     /// percent of the arithmetic, and the layers the detections are most sensitive to. On the
     /// shared models this kept every darknet box at IoU >= 0.979 instead of 0.64 (see the
     /// README's accuracy table).
+    ///
+    /// The bf16 weights are a copy taken now: after replacing the weights (e.g. loading a
+    /// record), call this again, or the convolutions keep using the old copy.
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
         let mut effective = Precision::F32;
         for layer in &self.plan.spec.layers {
