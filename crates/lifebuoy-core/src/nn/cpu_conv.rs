@@ -28,6 +28,19 @@ pub use crate::nn::amx::PackedBf16 as ReducedWeights;
 #[derive(Debug)]
 pub enum ReducedWeights {}
 
+#[cfg(not(target_arch = "x86_64"))]
+impl ReducedWeights {
+    /// Output channels (never called: there is no value).
+    pub fn rows(&self) -> usize {
+        match *self {}
+    }
+
+    /// Reduction length (never called: there is no value).
+    pub fn depth(&self) -> usize {
+        match *self {}
+    }
+}
+
 /// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
 type TileScratch = (Vec<f32>, Vec<f32>, Vec<u16>);
 
