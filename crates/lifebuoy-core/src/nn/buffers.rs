@@ -110,12 +110,10 @@ pub fn buffer(len: usize) -> Vec<f32> {
 
 /// Gives `v` to the current thread's pool (or drops it when there is none).
 pub fn give_back(v: Vec<f32>) {
-    if v.capacity() >= MIN_POOLED_FLOATS {
-        CURRENT.with(|c| match c.borrow().as_ref() {
-            Some(pool) => pool.give(v),
-            None => drop(v),
-        });
-    }
+    CURRENT.with(|c| match c.borrow().as_ref() {
+        Some(pool) => pool.give(v),
+        None => drop(v),
+    });
 }
 
 /// Drops `t`, giving its buffer to the current thread's pool when `t` was the last owner of a
@@ -127,23 +125,33 @@ pub fn recycle<const D: usize>(t: Tensor<D>) {
         if !crate::nn::cpu::is_flex(&t) || CURRENT.with(|c| c.borrow().is_none()) {
             return;
         }
-        let Ok(p) = t.try_into_primitive::<burn_flex::Flex>() else {
-            return;
-        };
-        if p.dtype() != burn::tensor::DType::F32
-            || !p.is_unique()
-            || !p.is_contiguous()
-            || p.layout().start_offset() != 0
+        if let Ok(p) = t.try_into_primitive::<burn_flex::Flex>()
+            && let Ok(v) = owned_floats(p)
         {
-            return;
-        }
-        // Unique, contiguous and at offset 0: no copy on either conversion.
-        if let Ok(v) = p.into_data().into_bytes().try_into_vec::<f32>() {
             give_back(v);
         }
     }
     #[cfg(not(feature = "flex"))]
     drop(t);
+}
+
+/// The floats of `p` as a `Vec` without copying, when `p` is the last owner of a contiguous
+/// `f32` buffer starting at offset 0 that was allocated as `f32`s; `p` itself otherwise.
+#[cfg(feature = "flex")]
+pub(crate) fn owned_floats(p: burn_flex::FlexTensor) -> Result<Vec<f32>, burn_flex::FlexTensor> {
+    if p.dtype() != burn::tensor::DType::F32
+        || !p.is_unique()
+        || !p.is_contiguous()
+        || p.layout().start_offset() != 0
+    {
+        return Err(p);
+    }
+    let layout = p.layout().clone();
+    // Unique, contiguous and at offset 0: no copy on either conversion.
+    p.into_data()
+        .into_bytes()
+        .try_into_vec::<f32>()
+        .map_err(|bytes| burn_flex::FlexTensor::new(bytes, layout, burn::tensor::DType::F32))
 }
 
 #[cfg(test)]

@@ -160,7 +160,7 @@ impl ConvBlock {
         {
             self.bf16 = None;
             if precision == Precision::Bf16
-                && crate::nn::amx::available()
+                && precision.is_available()
                 && self.conv.groups == 1
                 && self.conv.dilation == [1, 1]
             {

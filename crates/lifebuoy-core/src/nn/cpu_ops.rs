@@ -15,7 +15,7 @@ use burn_flex::{Flex, FlexTensor};
 use rayon::prelude::*;
 
 use crate::darknet::Activation;
-use crate::nn::buffers::buffer;
+use crate::nn::buffers::{buffer, owned_floats};
 use crate::nn::cpu::{activate_slice, is_flex};
 use crate::nn::cpu_conv::flex_primitive;
 
@@ -128,25 +128,22 @@ pub fn shortcut(
     let Ok(p) = x.try_into_primitive::<Flex>() else {
         unreachable!("checked flex above")
     };
-    let owned = p.is_unique() && p.is_contiguous() && p.layout().start_offset() == 0;
-    let mut sum: Vec<f32> = if owned {
-        // Unique, contiguous, at offset 0: no copy.
-        match p.into_data().into_bytes().try_into_vec::<f32>() {
-            Ok(v) => v,
-            Err(bytes) => bytes_to_vec(&bytes),
+    // Added in place when `x` is the last owner of its buffer, else into a copy.
+    let mut sum: Vec<f32> = match owned_floats(p) {
+        Ok(v) => v,
+        Err(p) => {
+            let p = if p.is_contiguous() && p.layout().start_offset() == 0 {
+                p
+            } else {
+                p.to_contiguous()
+            };
+            let Some(values) = p.as_slice::<f32>() else {
+                unreachable!("checked f32 above")
+            };
+            let mut v = buffer(n);
+            v.extend_from_slice(values);
+            v
         }
-    } else {
-        let p = if p.is_contiguous() && p.layout().start_offset() == 0 {
-            p
-        } else {
-            p.to_contiguous()
-        };
-        let Some(values) = p.as_slice::<f32>() else {
-            unreachable!("checked f32 above")
-        };
-        let mut v = buffer(n);
-        v.extend_from_slice(values);
-        v
     };
     sum.par_chunks_mut(CHUNK).enumerate().for_each(|(i, dst)| {
         for addend in &addends {
@@ -157,14 +154,6 @@ pub fn shortcut(
         activate_slice(dst, activation);
     });
     Ok(Tensor::from_data(TensorData::new(sum, dims), &device))
-}
-
-/// A copy of f32 bytes whose allocation cannot become a `Vec<f32>` as it is.
-fn bytes_to_vec(bytes: &[u8]) -> Vec<f32> {
-    bytes
-        .chunks_exact(4)
-        .map(|b| f32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
-        .collect()
 }
 
 /// Nearest-neighbour upsampling by `stride`, times `scale` (darknet `upsample_cpu`), one plane
