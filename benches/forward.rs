@@ -9,8 +9,7 @@
 //! the default wgpu device (a GPU, or Mesa's lavapipe on a machine without one).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};

@@ -4,8 +4,7 @@
 //! `cargo bench --bench pipeline`
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy::core::preprocess::{PlanarImage, fit_to_network};

@@ -48,7 +48,7 @@ struct Args {
     /// Class names (.names; default: the paper's six labels for 6 classes, else class_<i>).
     #[arg(long)]
     names: Option<PathBuf>,
-    /// Directory of images (jpg, jpeg, png, bmp, tif, tiff, webp).
+    /// Directory of images (png, jpg, jpeg).
     #[arg(long)]
     images: PathBuf,
     /// Directory of label files, <image stem>.txt (yolo) or <image stem>.xml (voc).

@@ -65,7 +65,7 @@ struct Args {
     /// Camera horizontal field of view, degrees.
     #[arg(long, default_value_t = 120.0)]
     fov: f64,
-    /// The folder of frames (png, jpg, jpeg, bmp).
+    /// The folder of frames (png, jpg, jpeg).
     frames: PathBuf,
 }
 
@@ -103,16 +103,13 @@ fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, String> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                matches!(
-                    e.to_ascii_lowercase().as_str(),
-                    "png" | "jpg" | "jpeg" | "bmp"
-                )
+                lifebuoy::IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str())
             })
         })
         .collect();
     frames.sort();
     if frames.is_empty() {
-        return Err(format!("{}: no png/jpg/bmp frames", dir.display()));
+        return Err(format!("{}: no png/jpg/jpeg frames", dir.display()));
     }
     Ok(frames)
 }

@@ -25,6 +25,7 @@
 //! are re-exported at the root.
 
 #![warn(missing_docs)]
+#![forbid(unsafe_code)]
 // Library code returns typed errors instead of panicking; tests may unwrap.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 // `Error` carries the file, line, layer and byte offsets a user needs to fix a model, and the
@@ -45,9 +46,12 @@ pub use lifebuoy_ranging as ranging;
 
 pub use classes::ClassNames;
 pub use error::{Error, Result};
+/// The `image` crate, whose `DynamicImage` the pipeline takes: a dependent needs no
+/// `image` dependency of its own (and gets the same version).
+pub use image;
 pub use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ImageLimits, Precision, ResizeMode,
-    YoloNetwork, cpu_device, decode_image, decode_image_file,
+    DarknetNetwork, DetectOptions, Detector, Device, ExecutionPolicy, IMAGE_EXTENSIONS,
+    ImageLimits, Precision, ResizeMode, YoloNetwork, cpu_device, decode_image, decode_image_file,
 };
 pub use lifebuoy_postprocess::{NmsMethod, NmsMethodName};
 pub use lifebuoy_ranging::{
@@ -56,3 +60,8 @@ pub use lifebuoy_ranging::{
 };
 pub use pipeline::{Detection, FrameReport, NmsChoice, PipelineConfig, RescuePipeline};
 pub use report::{DetectionRecord, ImageReport};
+
+/// The README's Rust snippets, compiled and run as doctests against this crate alone.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -7,7 +7,8 @@ use std::path::Path;
 use image::DynamicImage;
 use lifebuoy_core::darknet::ParseOptions;
 use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ImageCandidates, Precision, YoloNetwork,
+    DarknetNetwork, DetectOptions, Detector, Device, ExecutionPolicy, ImageCandidates, Precision,
+    YoloNetwork,
 };
 use lifebuoy_postprocess::{
     BBox, Candidate, NmsConfig, NmsMethod, NmsMethodName, expand_multilabel, nms,
@@ -175,6 +176,12 @@ impl RescuePipeline<DarknetNetwork> {
     /// [`DarknetNetwork::set_precision`]; [`Precision::Bf16`] is an opt-in that needs AMX).
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
         self.detector.network_mut().set_precision(precision)
+    }
+
+    /// Sets which threads run the network and whether they spin between layers (see
+    /// [`ExecutionPolicy`]): e.g. a pool of two of a board's four cores.
+    pub fn set_execution(&mut self, execution: ExecutionPolicy) {
+        self.detector.network_mut().set_execution(execution);
     }
 }
 

@@ -3,9 +3,11 @@
 //! `darknet detector test ... -thresh 0.25`).
 //!
 //! On the PNGs (exactly the pixels darknet's stb_image decoder produced from the JPEGs) every
-//! reference object must be found — same class, IoU >= 0.9 — with |confidence difference| <=
-//! 0.01, and no detection above 0.27 may be missing from the reference. Measured on 2026-12-14
-//! (flex backend): 95 objects, max |dconf| 2.2e-6, min IoU 0.99998.
+//! reference object must be found — same class, IoU >= 0.9999 — with |confidence difference|
+//! <= 2e-5, and no detection above 0.27 may be missing from the reference. Measured on
+//! 2026-12-15 (flex backend, x86-64 AVX-512): 95 objects, max |dconf| 2.7e-6, min IoU 0.99998.
+//! The bounds sit within 10x of the measured figures, so a regression of 10x fails; they hold
+//! the f32 summation-order differences between the AVX-512 and portable (aarch64) kernels.
 //!
 //! On the JPEGs, decoded by the `image` crate (zune-jpeg) instead of stb_image, pixels differ by
 //! a few grey levels and confidences near the 0.25 threshold may cross it; the test requires
@@ -20,8 +22,7 @@
 //! AMX the network reports f32 and the same bounds apply to it.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use std::path::Path;
 
@@ -187,7 +188,7 @@ fn run(extension: &str, precision: Precision, tolerances: (f32, f32, f32, f32)) 
 
 #[test]
 fn png_detections_equal_darknets() {
-    run("png", Precision::F32, (0.0, 0.01, 0.9, 0.27));
+    run("png", Precision::F32, (0.0, 2e-5, 0.9999, 0.27));
 }
 
 #[test]

@@ -13,8 +13,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-#[path = "support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use std::path::Path;
 

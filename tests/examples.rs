@@ -2,8 +2,7 @@
 //! message on bad input. `cargo test` builds the examples next to the test binaries.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -264,7 +263,7 @@ fn rescue_runs_a_folder_in_name_order() {
         .arg(temp_dir("rescue-empty"))
         .output()
         .unwrap();
-    fails(out, "no png/jpg/bmp frames");
+    fails(out, "no png/jpg/jpeg frames");
 }
 
 #[test]

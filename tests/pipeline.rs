@@ -2,8 +2,7 @@
 //! order, temporal correction with the own speed, batch consistency and bad inputs.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use lifebuoy::{
     Detection, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, SpeedLevel, cpu_device,
@@ -92,6 +91,11 @@ fn batch_detection_equals_single_images() {
     let b = image::open(support::shared("images/dog.png")).unwrap();
     let batch = p.detect_batch(&[&a, &b]).unwrap();
     let single = [p.detect(&a).unwrap(), p.detect(&b).unwrap()];
+    assert_eq!(batch.len(), single.len());
+    assert!(
+        single.iter().all(|d| !d.is_empty()),
+        "both images hold detections"
+    );
     for (x, y) in batch.iter().zip(&single) {
         assert_eq!(x.len(), y.len());
         for (d, e) in x.iter().zip(y) {
@@ -147,4 +151,40 @@ fn bad_inputs_are_typed_errors() {
             .contains("1 names for a model with 80 classes"),
         "{err}"
     );
+}
+
+#[test]
+fn listed_image_extensions_are_exactly_the_decoders_formats() {
+    let sorted = |list: &[&'static str]| {
+        let mut v = list.to_vec();
+        v.sort_unstable();
+        v
+    };
+    assert_eq!(
+        sorted(lifebuoy::eval::labels::IMAGE_EXTENSIONS),
+        sorted(lifebuoy::IMAGE_EXTENSIONS)
+    );
+    // Every listed extension decodes (PNG for png, JPEG for the others), and a format that is
+    // not listed (BMP) is refused by the decoder.
+    let dir = std::env::temp_dir().join(format!("lifebuoy-ext-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let img = lifebuoy::image::DynamicImage::new_rgb8(8, 6);
+    for ext in lifebuoy::IMAGE_EXTENSIONS {
+        let format = if *ext == "png" {
+            lifebuoy::image::ImageFormat::Png
+        } else {
+            lifebuoy::image::ImageFormat::Jpeg
+        };
+        let path = dir.join(format!("frame.{ext}"));
+        img.save_with_format(&path, format).unwrap();
+        let decoded = lifebuoy::decode_image_file(&path, &Default::default()).unwrap();
+        assert_eq!((decoded.width(), decoded.height()), (8, 6), "{ext}");
+    }
+    let bmp = [
+        b"BM".as_slice(),
+        &[0u8; 52], // a BMP signature and a zeroed header: not PNG or JPEG
+    ]
+    .concat();
+    assert!(lifebuoy::decode_image(&bmp, &Default::default()).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -107,6 +107,50 @@ pub struct DarknetNetwork {
     /// Feature-map buffers freed by one pass, reused by the next layers and frames.
     #[module(skip)]
     buffers: Arc<BufferPool>,
+    /// Which threads run a pass, and whether they spin between layers.
+    #[module(skip)]
+    execution: ExecutionPolicy,
+}
+
+/// How a forward pass on the CPU backend uses rayon's threads.
+///
+/// By default a pass runs on rayon's global pool (`RAYON_NUM_THREADS` threads, else one per
+/// core) and, on the CPU backend, keeps that pool's other workers spinning between layers
+/// (see [`ExecutionPolicy::spin_between_layers`]). A board that also runs the autopilot link can
+/// give the network a pool of its own, e.g. two of four cores:
+///
+/// ```no_run
+/// # fn demo(net: &mut lifebuoy_core::DarknetNetwork) -> Result<(), Box<dyn std::error::Error>> {
+/// use std::sync::Arc;
+/// use lifebuoy_core::ExecutionPolicy;
+/// let pool = lifebuoy_core::rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
+/// net.set_execution(ExecutionPolicy {
+///     thread_pool: Some(Arc::new(pool)),
+///     ..ExecutionPolicy::default()
+/// });
+/// # Ok(()) }
+/// ```
+#[derive(Debug, Clone)]
+pub struct ExecutionPolicy {
+    /// The pool a pass runs on; `None`: the caller's pool (rayon's global one, or the pool of
+    /// the rayon job that calls `forward`).
+    pub thread_pool: Option<Arc<rayon::ThreadPool>>,
+    /// Whether the pool's other workers spin (running any pending rayon work) between the
+    /// layers of a pass instead of going to sleep. It saves the two futex calls and context
+    /// switch that wake a sleeping worker for each layer's kernel, at the price of keeping
+    /// every thread of the pool busy until the pass returns, even in its single-threaded
+    /// stretches. Only the CPU (flex) backend spins; GPU backends never do. The README gives
+    /// measured figures for both settings.
+    pub spin_between_layers: bool,
+}
+
+impl Default for ExecutionPolicy {
+    fn default() -> Self {
+        Self {
+            thread_pool: None,
+            spin_between_layers: true,
+        }
+    }
 }
 
 impl DarknetNetwork {
@@ -117,6 +161,7 @@ impl DarknetNetwork {
             convs,
             plan: Plan::new(spec),
             buffers: Arc::default(),
+            execution: ExecutionPolicy::default(),
         })
     }
 
@@ -146,6 +191,7 @@ impl DarknetNetwork {
                 convs,
                 plan: Plan::new(spec),
                 buffers: Arc::default(),
+                execution: ExecutionPolicy::default(),
             },
             header,
         ))
@@ -216,6 +262,17 @@ impl DarknetNetwork {
         effective
     }
 
+    /// Sets which threads run a forward pass and whether they spin between layers (see
+    /// [`ExecutionPolicy`]).
+    pub fn set_execution(&mut self, execution: ExecutionPolicy) {
+        self.execution = execution;
+    }
+
+    /// The execution policy in effect.
+    pub fn execution(&self) -> &ExecutionPolicy {
+        &self.execution
+    }
+
     /// [`Precision::Bf16`] when any convolution runs in bf16, else [`Precision::F32`].
     pub fn precision(&self) -> Precision {
         if self.convs.iter().any(|c| c.precision() == Precision::Bf16) {
@@ -265,10 +322,19 @@ impl DarknetNetwork {
         input: Tensor<4>,
     ) -> Result<(Vec<Tensor<4>>, Vec<std::time::Duration>), InputError> {
         let mut times = Vec::with_capacity(self.plan.spec.layers.len());
-        let heads = self
-            .buffers
-            .install(|| self.run_inner(input, &[], Some(&mut times)))?;
+        let heads = self.on_pool(|| {
+            self.buffers
+                .install(|| self.run_inner(input, &[], Some(&mut times)))
+        })?;
         Ok((heads, times))
+    }
+
+    /// `f` on the policy's thread pool, or on the caller's.
+    fn on_pool<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        match &self.execution.thread_pool {
+            Some(pool) => pool.install(f),
+            None => f(),
+        }
     }
 
     fn run(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
@@ -277,15 +343,20 @@ impl DarknetNetwork {
         // thread and blocking it on a latch once per layer (two cross-thread wake-ups per
         // layer, which dominated small networks).
         // Large buffers freed by the layers are reused through the network's pool.
-        let done = AtomicBool::new(false);
-        let done = &done;
-        rayon::scope(|scope| {
-            for _ in 1..rayon::current_num_threads() {
-                scope.spawn(move |_| keep_warm(done));
-            }
-            // Set even if the pass panics, or the scope would wait for the helpers forever.
-            let _finish = SetOnDrop(done);
-            self.buffers.install(|| self.run_inner(input, extra, None))
+        let spin = self.execution.spin_between_layers && crate::nn::is_cpu_tensor(&input);
+        self.on_pool(|| {
+            let done = AtomicBool::new(false);
+            let done = &done;
+            rayon::scope(|scope| {
+                if spin {
+                    for _ in 1..rayon::current_num_threads() {
+                        scope.spawn(move |_| keep_warm(done));
+                    }
+                }
+                // Set even if the pass panics, or the scope would wait for the helpers forever.
+                let _finish = SetOnDrop(done);
+                self.buffers.install(|| self.run_inner(input, extra, None))
+            })
         })
     }
 
@@ -453,6 +524,7 @@ mod tests {
             convs: net.convs.clone(),
             plan: net.plan.clone(),
             buffers: Arc::default(),
+            execution: ExecutionPolicy::default(),
         };
         assert_eq!(heads(&fresh, 1), first);
     }
@@ -474,11 +546,7 @@ mod tests {
             .count();
         assert_eq!(bf16_convs, if effective == Precision::Bf16 { 2 } else { 0 });
         let reduced = heads(&net, 1);
-        let worst = exact[0]
-            .iter()
-            .zip(&reduced[0])
-            .map(|(a, b)| (a - b).abs() / a.abs().max(1.0))
-            .fold(0f32, f32::max);
+        let worst = lifebuoy_test_support::max_rel_diff(&reduced[0], &exact[0]);
         // Two bf16 layers: inputs and weights rounded to 8 bits of mantissa (2^-9 relative
         // each), sums of up to 72 products in f32.
         assert!(worst < 2e-2, "bf16 heads differ from f32 by {worst}");
@@ -515,5 +583,31 @@ mod tests {
                 .collect()
         });
         assert_eq!(threads, expected[..3]);
+    }
+
+    #[test]
+    fn a_pass_runs_on_the_policys_own_pool_with_or_without_spinning() {
+        let spec = NetworkSpec::from_cfg(CFG).unwrap_or_else(|e| panic!("{e}"));
+        let mut net = DarknetNetwork::init_random(spec, &crate::cpu_device());
+        let expected = heads(&net, 4);
+        assert!(net.execution().spin_between_layers && net.execution().thread_pool.is_none());
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap_or_else(|e| panic!("{e}"));
+            let pool = Arc::new(pool);
+            for spin_between_layers in [true, false] {
+                net.set_execution(ExecutionPolicy {
+                    thread_pool: Some(pool.clone()),
+                    spin_between_layers,
+                });
+                assert_eq!(
+                    heads(&net, 4),
+                    expected,
+                    "{threads} threads, spin {spin_between_layers}"
+                );
+            }
+        }
     }
 }

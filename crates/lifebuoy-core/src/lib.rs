@@ -11,6 +11,9 @@
 // fused kernels hand their input tensor back on `Err` for the fallback path: neither is on a
 // hot path, so their size is not boxed away.
 #![allow(clippy::result_large_err)]
+// The CPU kernels are the only unsafe code of the project: every unsafe operation sits in its
+// own block with the reason it is sound.
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 pub mod darknet;
 pub mod decode;
@@ -24,9 +27,11 @@ pub mod yolov4;
 
 pub use detector::{DetectOptions, Detector, ImageCandidates, YoloNetwork};
 pub use error::{CfgError, Error, InputError, Result, WeightsError};
-pub use graph::DarknetNetwork;
+pub use graph::{DarknetNetwork, ExecutionPolicy};
 pub use nn::Precision;
-pub use preprocess::{ImageLimits, ResizeMode, decode_image, decode_image_file};
+pub use preprocess::{IMAGE_EXTENSIONS, ImageLimits, ResizeMode, decode_image, decode_image_file};
+/// The rayon crate, whose `ThreadPool` an [`ExecutionPolicy`] takes.
+pub use rayon;
 
 /// Burn types users need to drive the detector.
 pub use burn::tensor::{Device, Tensor, TensorData};

@@ -53,6 +53,11 @@ impl ImageLimits {
     }
 }
 
+/// The file extensions of the formats [`decode_image`] accepts (PNG and JPEG), lower-case:
+/// what a folder of frames or a data set may hold. Other formats are reported as
+/// [`InputError::UnknownFormat`] rather than listed and then failing.
+pub const IMAGE_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
+
 /// Decodes a PNG or JPEG image from memory under `limits` (format guessed from the content).
 ///
 /// Every bit depth and colour type the `image` crate decodes is returned as it is (grey, grey +

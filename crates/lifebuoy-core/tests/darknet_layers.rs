@@ -2,8 +2,7 @@
 //! (`../shared/reference/darknet/<model>.layers.txt`) and weights file sizes.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../../../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use lifebuoy_core::darknet::{LayerKind, NetworkSpec, weights::expected_len};
 use support::{shared, shared_models};

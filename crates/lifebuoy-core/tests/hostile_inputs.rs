@@ -5,16 +5,12 @@
 //! Run with `--nocapture` to print every case's error message.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../../../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 #[path = "hostile/harness.rs"]
 mod harness;
 
-#[path = "../../../tests/support/hostile_replay.rs"]
-mod hostile_replay;
-
-use hostile_replay::replay;
+use lifebuoy_test_support::replay;
 
 #[path = "hostile/png.rs"]
 mod png;
@@ -42,32 +38,32 @@ fn show(case: &str, error: &dyn std::fmt::Display) {
 
 #[test]
 fn replay_cfg_corpus() {
-    replay("cfg", harness::cfg);
+    replay!("cfg", harness::cfg);
 }
 
 #[test]
 fn replay_cfg_forward_corpus() {
-    replay("cfg_forward", harness::cfg_forward);
+    replay!("cfg_forward", harness::cfg_forward);
 }
 
 #[test]
 fn replay_weights_corpus() {
-    replay("weights", harness::weights);
+    replay!("weights", harness::weights);
 }
 
 #[test]
 fn replay_cfg_weights_corpus() {
-    replay("cfg_weights", harness::cfg_weights);
+    replay!("cfg_weights", harness::cfg_weights);
 }
 
 #[test]
 fn replay_image_corpus() {
-    replay("image", harness::image);
+    replay!("image", harness::image);
 }
 
 #[test]
 fn replay_npy_corpus() {
-    replay("npy", harness::npy);
+    replay!("npy", harness::npy);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -11,8 +11,7 @@
 //! yolov4-tiny. The bound leaves a 12x margin while any wrong operation moves heads by O(0.1).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../../../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use std::path::PathBuf;
 
@@ -85,12 +84,8 @@ fn check(name: &str) {
                 .unwrap();
         assert_eq!(head.dims().to_vec(), reference.shape, "{name}: head shape");
         let ours = head.into_data().try_into_vec::<f32>().unwrap();
-        let scale = reference.data.iter().fold(1f32, |m, v| m.max(v.abs()));
-        let worst = ours
-            .iter()
-            .zip(&reference.data)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0f32, f32::max);
+        let scale = support::max_abs_or_one(&reference.data);
+        let worst = support::max_abs_diff(&ours, &reference.data);
         let tolerance = 1e-4 * scale + 1e-4;
         eprintln!(
             "{name} head {}: max |diff| {worst:.2e} (max |head| {scale:.2}, tolerance {tolerance:.2e})",

@@ -6,8 +6,7 @@
 #![cfg(feature = "wgpu")]
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../../../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
@@ -35,13 +34,10 @@ fn compare(cfg: &str, size: (usize, usize), seed: u64) {
     };
     let cpu = run(lifebuoy_core::cpu_device());
     let gpu = run(Device::wgpu(Default::default()));
+    assert_eq!(cpu.len(), gpu.len(), "{cfg}: heads on flex and wgpu");
     for (a, b) in cpu.iter().zip(&gpu) {
-        let scale = a.iter().fold(1f32, |m, v| m.max(v.abs()));
-        let worst = a
-            .iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0f32, f32::max);
+        let scale = support::max_abs_or_one(a);
+        let worst = support::max_abs_diff(a, b);
         eprintln!("{cfg}: wgpu vs flex max |diff| {worst:.2e} (max |head| {scale:.2})");
         assert!(worst <= 1e-4 * scale + 1e-4, "{cfg}: {worst}");
     }

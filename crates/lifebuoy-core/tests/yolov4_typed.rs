@@ -3,8 +3,7 @@
 //! against the unmodified `yolov4.cfg` and for the 4-scale network against its emitted cfg.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
-#[path = "../../../tests/support/shared.rs"]
-mod support;
+use lifebuoy_test_support as support;
 
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
 use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
@@ -46,11 +45,7 @@ fn heads_equal(config: YoloV4Config, cfg_text: &str, seed: u64) {
             x.into_data().try_into_vec::<f32>().unwrap(),
             y.into_data().try_into_vec::<f32>().unwrap(),
         );
-        let worst = x
-            .iter()
-            .zip(&y)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0f32, f32::max);
+        let worst = support::max_abs_diff(&x, &y);
         assert_eq!(worst, 0.0, "typed and graph heads differ by {worst}");
     }
 }

@@ -585,8 +585,10 @@ impl std::str::FromStr for LabelFormat {
     }
 }
 
-/// Image file extensions [`pair_by_stem`] picks up (case-insensitive).
-pub const IMAGE_EXTENSIONS: &[&str] = &["jpg", "jpeg", "png", "bmp", "tif", "tiff", "webp"];
+/// Image file extensions [`pair_by_stem`] picks up (case-insensitive): exactly the formats
+/// lifebuoy's decoder accepts (`lifebuoy_core::IMAGE_EXTENSIONS`, checked by a test of the
+/// `lifebuoy` crate), so a listed image never fails for its format.
+pub const IMAGE_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
 
 /// An image and its label file.
 #[derive(Debug, Clone, PartialEq, Eq)]

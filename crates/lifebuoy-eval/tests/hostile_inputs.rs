@@ -6,10 +6,7 @@
 #[path = "hostile/harness.rs"]
 mod harness;
 
-#[path = "../../../tests/support/hostile_replay.rs"]
-mod hostile_replay;
-
-use hostile_replay::replay;
+use lifebuoy_test_support::replay;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -18,12 +15,12 @@ use lifebuoy_eval::{ClassList, LabelErrorKind, LabelOptions, parse_voc, parse_yo
 
 #[test]
 fn replay_voc_labels_corpus() {
-    replay("voc_labels", harness::voc_labels);
+    replay!("voc_labels", harness::voc_labels);
 }
 
 #[test]
 fn replay_yolo_labels_corpus() {
-    replay("yolo_labels", harness::yolo_labels);
+    replay!("yolo_labels", harness::yolo_labels);
 }
 
 fn classes() -> ClassList {

@@ -6,10 +6,7 @@
 #[path = "hostile/harness.rs"]
 mod harness;
 
-#[path = "../../../tests/support/hostile_replay.rs"]
-mod hostile_replay;
-
-use hostile_replay::replay;
+use lifebuoy_test_support::replay;
 
 use std::time::{Duration, Instant};
 
@@ -19,7 +16,7 @@ use lifebuoy_postprocess::{
 
 #[test]
 fn replay_nms_corpus() {
-    replay("nms", harness::nms_target);
+    replay!("nms", harness::nms_target);
 }
 
 fn nms_err(case: &str, candidates: &[Candidate], config: &NmsConfig) -> NmsError {

@@ -6,10 +6,7 @@
 #[path = "hostile/harness.rs"]
 mod harness;
 
-#[path = "../../../tests/support/hostile_replay.rs"]
-mod hostile_replay;
-
-use hostile_replay::replay;
+use lifebuoy_test_support::replay;
 
 use std::time::{Duration, Instant};
 
@@ -18,7 +15,7 @@ use lifebuoy_ranging::{CsvIssue, RangingError, RealSizeTable};
 
 #[test]
 fn replay_calibration_csv_corpus() {
-    replay("calibration_csv", harness::calibration_csv);
+    replay!("calibration_csv", harness::calibration_csv);
 }
 
 const HEADER: &str = "class,xmin,ymin,xmax,ymax,distance_m\n";

@@ -37,6 +37,7 @@ thread_local! {
 
 impl BufferPool {
     /// An empty pool.
+    #[cfg(test)]
     pub fn new() -> Self {
         Self::default()
     }
@@ -57,6 +58,7 @@ impl BufferPool {
     }
 
     /// Number of free buffers held and their total capacity in bytes.
+    #[cfg(test)]
     pub fn held(&self) -> (usize, usize) {
         let free = self.lock();
         let bytes = free.iter().map(|v| v.capacity() * 4).sum();

@@ -41,6 +41,14 @@ impl ReducedWeights {
     }
 }
 
+/// Whether [`ReducedWeights`] can be used on this CPU (AMX bf16).
+fn reduced_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return crate::nn::amx::available();
+    #[cfg(not(target_arch = "x86_64"))]
+    return false;
+}
+
 /// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
 type TileScratch = (Vec<f32>, Vec<f32>, Vec<u16>);
 
@@ -68,7 +76,8 @@ pub struct ConvGeometry {
 }
 
 impl ConvGeometry {
-    /// The geometry, or `None` if the kernel does not fit.
+    /// The geometry, or `None` if the kernel is empty, a stride is zero, the kernel does not
+    /// fit the padded input or a size overflows.
     pub fn new(
         in_c: usize,
         in_h: usize,
@@ -78,9 +87,19 @@ impl ConvGeometry {
         stride: [usize; 2],
         pad: usize,
     ) -> Option<Self> {
-        let out_h = (in_h + 2 * pad).checked_sub(k)? / stride[0] + 1;
-        let out_w = (in_w + 2 * pad).checked_sub(k)? / stride[1] + 1;
-        (stride[0] > 0 && stride[1] > 0).then_some(Self {
+        if k == 0 || stride[0] == 0 || stride[1] == 0 {
+            return None;
+        }
+        let padded = |side: usize| side.checked_add(pad.checked_mul(2)?);
+        let out_h = padded(in_h)?.checked_sub(k)? / stride[0] + 1;
+        let out_w = padded(in_w)?.checked_sub(k)? / stride[1] + 1;
+        // Every buffer size the kernels compute must fit in usize.
+        in_c.checked_mul(in_h)?.checked_mul(in_w)?;
+        out_c.checked_mul(out_h)?.checked_mul(out_w)?;
+        in_c.checked_mul(k)?
+            .checked_mul(k)?
+            .checked_mul(out_c.max(1))?;
+        Some(Self {
             in_c,
             in_h,
             in_w,
@@ -91,6 +110,22 @@ impl ConvGeometry {
             out_h,
             out_w,
         })
+    }
+
+    /// Whether this is the geometry [`ConvGeometry::new`] gives for its own inputs (the output
+    /// size follows from the rest, nothing overflows). The kernels check it once per call.
+    fn is_consistent(&self) -> bool {
+        Self::new(
+            self.in_c,
+            self.in_h,
+            self.in_w,
+            self.out_c,
+            self.k,
+            self.stride,
+            self.pad,
+        )
+        .as_ref()
+            == Some(self)
     }
 
     fn is_pointwise(&self) -> bool {
@@ -113,8 +148,12 @@ unsafe impl Sync for OutPtr {}
 
 impl OutPtr {
     /// The pointer `offset` floats further (a method, so closures capture the whole `OutPtr`).
-    fn offset(self, offset: usize) -> OutPtr {
-        // SAFETY: callers stay within the output allocation.
+    ///
+    /// # Safety
+    /// `offset` floats past the pointer must stay inside (or one past the end of) the
+    /// allocation it points into.
+    unsafe fn offset(self, offset: usize) -> OutPtr {
+        // SAFETY: the caller keeps the result inside the allocation.
         OutPtr(unsafe { self.0.add(offset) })
     }
 }
@@ -245,8 +284,10 @@ fn tile_positions(g: &ConvGeometry) -> usize {
 /// `rows`.
 ///
 /// # Safety
-/// `out` must point to `out_c * out_h * out_w` writable floats of this image that no other
-/// thread writes in rows `rows`, columns `p0..p0 + t`.
+/// `g` must be consistent ([`ConvGeometry::is_consistent`]), `x` hold `in_c * in_h * in_w`
+/// floats, `weight` `out_c * in_c * k * k` and `bias` `out_c`; `rows.end <= out_c` and
+/// `p0 + t <= out_h * out_w`. `out` must point to `out_c * out_h * out_w` writable floats of
+/// this image that no other thread writes in rows `rows`, columns `p0..p0 + t`.
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile(
     x: &[f32],
@@ -269,14 +310,14 @@ unsafe fn tile(
         gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
-    match reduced.filter(|w| w.rows() == g.out_c && w.depth() == depth) {
+    match reduced.filter(|w| w.rows() == g.out_c && w.depth() == depth && reduced_available()) {
         #[cfg(target_arch = "x86_64")]
         Some(w16) => {
             let rhs_len = (depth - 1) * rhs_rs as usize + t;
-            // SAFETY: `reduced` exists only when `amx::available()` (see
-            // `ConvBlock::set_precision`); rhs holds depth rows of t floats at stride rhs_rs (x
-            // from p0 for 1x1 convs, else the gathered cols); the caller owns rows `rows`,
-            // columns p0..p0 + t of `out`, and the kernel writes all of them.
+            // SAFETY: `amx::available()` was checked in the match guard; rhs holds depth rows
+            // of t floats at stride rhs_rs (x from p0 for 1x1 convs, else the gathered cols);
+            // the caller owns rows `rows`, columns p0..p0 + t of `out`, and the kernel writes
+            // all of them.
             unsafe {
                 crate::nn::amx::gemm_bf16(
                     w16,
@@ -345,7 +386,13 @@ unsafe fn tile(
     }
 }
 
-/// `batch` images of `input` (NCHW) through the convolution; returns NCHW output floats.
+/// `batch` images of `input` (NCHW, `batch x in_c x in_h x in_w`) through the convolution of
+/// `weight` (`out_c x in_c x k x k`) and `bias` (`out_c`); returns the NCHW output floats.
+///
+/// `None`, before any work, when the slices' lengths disagree with the geometry or the
+/// geometry is not one [`ConvGeometry::new`] gives: every pointer the tiles form is derived
+/// from these checked lengths. `reduced` weights are used only when their shape matches and
+/// AMX is usable; otherwise the f32 weights serve.
 pub fn conv_into(
     input: &[f32],
     batch: usize,
@@ -354,13 +401,26 @@ pub fn conv_into(
     bias: &[f32],
     activation: Activation,
     reduced: Option<&ReducedWeights>,
-) -> Vec<f32> {
+) -> Option<Vec<f32>> {
+    if !g.is_consistent() {
+        return None;
+    }
     let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
     let out_len = g.out_c * n;
+    let total = batch.checked_mul(out_len)?;
+    if input.len() != batch.checked_mul(in_len)?
+        || weight.len() != g.out_c * g.depth()
+        || bias.len() != g.out_c
+    {
+        return None;
+    }
+    if total == 0 {
+        return Some(Vec::new());
+    }
     // Not zeroed: every element is written by exactly one job's bias fill (the jobs' rows and
     // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
     // network's time, single-threaded.
-    let mut out = buffer(batch * out_len);
+    let mut out = buffer(total);
     let t = tile_positions(g);
     let tiles = n.div_ceil(t);
     let threads = rayon::current_num_threads().max(1);
@@ -383,8 +443,9 @@ pub fn conv_into(
             }
             let p0 = i * t;
             let x = &input[b * in_len..(b + 1) * in_len];
-            // SAFETY: image b's output at offset b * out_len; this job writes rows `rows` of
-            // columns p0..p0+t only, disjoint from every other job.
+            // SAFETY: image b's output starts at b * out_len < total (checked lengths above);
+            // this job writes rows `rows` of columns p0..p0+t only, disjoint from every other
+            // job; x, weight and bias have the geometry's lengths (checked above).
             unsafe {
                 tile(
                     x,
@@ -401,8 +462,8 @@ pub fn conv_into(
             }
         });
     // SAFETY: the jobs above initialised all `batch * out_len` floats (see the allocation).
-    unsafe { out.set_len(batch * out_len) };
-    out
+    unsafe { out.set_len(total) };
+    Some(out)
 }
 
 /// Per-thread buffers of the depthwise kernel.
@@ -562,8 +623,12 @@ unsafe fn depthwise_rows_avx512(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>])
 }
 
 /// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
-/// activation fused. `geometry` describes one plane (`in_c = out_c =
-/// 1`); `weight` is `[channels, 1, k, k]`.
+/// activation fused. `geometry` describes one plane (`in_c = out_c = 1`); `input` is
+/// `planes` planes of `in_h x in_w`, plane `p` of channel `p % channels`; `weight` is
+/// `[channels, 1, k, k]` and `bias` `[channels]`.
+///
+/// `None`, before any work, when the slices' lengths disagree with the geometry, `planes` is
+/// not a multiple of the channels, or the geometry is not one [`ConvGeometry::new`] gives.
 pub fn depthwise_into(
     input: &[f32],
     planes: usize,
@@ -571,11 +636,24 @@ pub fn depthwise_into(
     weight: &[f32],
     bias: &[f32],
     activation: Activation,
-) -> Vec<f32> {
+) -> Option<Vec<f32>> {
     let k = g.k;
     let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
-    let channels = bias.len().max(1);
-    let total = planes * out_len;
+    let channels = bias.len();
+    let total = planes.checked_mul(out_len)?;
+    if !g.is_consistent()
+        || g.in_c != 1
+        || g.out_c != 1
+        || channels == 0
+        || !planes.is_multiple_of(channels)
+        || input.len() != planes.checked_mul(in_len)?
+        || weight.len() != channels.checked_mul(k * k)?
+    {
+        return None;
+    }
+    if total == 0 {
+        return Some(Vec::new());
+    }
     let mut out = buffer(total);
     out.spare_capacity_mut()[..total]
         .par_chunks_mut(out_len.max(1))
@@ -590,7 +668,7 @@ pub fn depthwise_into(
         });
     // SAFETY: the planes above cover out[..total], each fully written.
     unsafe { out.set_len(total) };
-    out
+    Some(out)
 }
 
 /// The depthwise conv block on flex (`groups = in_c = out_c`, dilation 1): `x` `[b, c, h, w]`,
@@ -617,12 +695,14 @@ pub fn depthwise_block(
         bias,
         [batch, c, g.out_h, g.out_w],
         |values, w, b| {
+            // The buffers may be longer than the tensors (pooled storage): their heads serve.
+            let input = values.get(..batch.checked_mul(c * in_h * in_w)?)?;
             depthwise_into(
-                &values[..batch * c * in_h * in_w],
+                input,
                 batch * c,
                 &g,
-                &w[..c * k * k],
-                &b[..c],
+                w.get(..c * k * k)?,
+                b.get(..c)?,
                 activation,
             )
         },
@@ -631,13 +711,13 @@ pub fn depthwise_block(
 
 /// Runs `kernel` on the f32 buffers of `x`, `weight` and `bias` and wraps its output as a tensor
 /// of `out_shape` on `x`'s device; `Err(x)` (untouched) when any of them is not an f32 flex
-/// tensor.
+/// tensor or the kernel declines (`None`: the buffers disagree with the shapes).
 fn on_flex(
     x: Tensor<4>,
     weight: &Tensor<4>,
     bias: &Tensor<1>,
     out_shape: [usize; 4],
-    kernel: impl FnOnce(&[f32], &[f32], &[f32]) -> Vec<f32>,
+    kernel: impl FnOnce(&[f32], &[f32], &[f32]) -> Option<Vec<f32>>,
 ) -> Result<Tensor<4>, Tensor<4>> {
     let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
         return Err(x);
@@ -649,7 +729,9 @@ fn on_flex(
     ) else {
         return Err(x);
     };
-    let out = kernel(values, w, b);
+    let Some(out) = kernel(values, w, b) else {
+        return Err(x);
+    };
     let device = x.device();
     drop(input);
     // The input's buffer serves later layers when this block was its last reader.
@@ -709,15 +791,10 @@ pub fn conv_block(
         bias,
         [batch, out_c, g.out_h, g.out_w],
         |values, w, b| {
-            conv_into(
-                &values[..batch * in_c * in_h * in_w],
-                batch,
-                &g,
-                &w[..out_c * in_c * k * k],
-                &b[..out_c],
-                activation,
-                reduced,
-            )
+            // The buffers may be longer than the tensors (pooled storage): their heads serve.
+            let input = values.get(..batch.checked_mul(in_c * in_h * in_w)?)?;
+            let w = w.get(..out_c * in_c * k * k)?;
+            conv_into(input, batch, &g, w, b.get(..out_c)?, activation, reduced)
         },
     )
 }
@@ -733,14 +810,116 @@ mod tests {
     /// `max(|reference|, 1)`.
     fn worst_relative_diff(ours: Tensor<4>, reference: Tensor<4>) -> f32 {
         assert_eq!(ours.dims(), reference.dims());
-        let (a, r) = (
-            ours.into_data().try_into_vec::<f32>().unwrap(),
-            reference.into_data().try_into_vec::<f32>().unwrap(),
-        );
-        a.iter()
-            .zip(&r)
-            .map(|(p, q)| (p - q).abs() / q.abs().max(1.0))
-            .fold(0f32, f32::max)
+        lifebuoy_test_support::max_rel_diff(
+            &ours.into_data().try_into_vec::<f32>().unwrap(),
+            &reference.into_data().try_into_vec::<f32>().unwrap(),
+        )
+    }
+
+    /// The kernels' entry points refuse slices and geometries that disagree, before any work:
+    /// the pointers their tiles form come only from checked lengths.
+    #[test]
+    fn kernel_entry_points_refuse_inconsistent_geometries_and_short_slices() {
+        let g = ConvGeometry::new(3, 8, 8, 4, 3, [1, 1], 1).unwrap_or_else(|| unreachable!());
+        assert_eq!((g.out_h, g.out_w), (8, 8));
+        let input = vec![0.5f32; 3 * 64];
+        let weight = vec![0.1f32; 4 * 3 * 9];
+        let bias = vec![0.0f32; 4];
+        let conv = |input: &[f32], batch, g: &ConvGeometry, weight: &[f32], bias: &[f32]| {
+            conv_into(input, batch, g, weight, bias, Activation::Leaky, None)
+        };
+        let out = conv(&input, 1, &g, &weight, &bias).unwrap_or_else(|| unreachable!());
+        assert_eq!(out.len(), 4 * 64);
+        // A geometry whose output size does not follow from the rest (a hand-built one).
+        for bad in [
+            ConvGeometry { out_h: 9, ..g },
+            ConvGeometry { out_w: 100, ..g },
+            ConvGeometry { k: 0, ..g },
+            ConvGeometry {
+                stride: [0, 1],
+                ..g
+            },
+            ConvGeometry {
+                in_c: usize::MAX,
+                ..g
+            },
+        ] {
+            assert!(conv(&input, 1, &bad, &weight, &bias).is_none(), "{bad:?}");
+        }
+        // Short and long slices, and a batch the input does not hold.
+        assert!(conv(&input[1..], 1, &g, &weight, &bias).is_none());
+        assert!(conv(&input, 2, &g, &weight, &bias).is_none());
+        assert!(conv(&input, usize::MAX, &g, &weight, &bias).is_none());
+        assert!(conv(&input, 1, &g, &weight[1..], &bias).is_none());
+        assert!(conv(&input, 1, &g, &[weight.as_slice(), &[0.0]].concat(), &bias).is_none());
+        assert!(conv(&input, 1, &g, &weight, &bias[1..]).is_none());
+        assert!(conv(&[], 1, &g, &[], &[]).is_none());
+        // Reduced weights of another shape are ignored (the f32 weights serve).
+        #[cfg(target_arch = "x86_64")]
+        {
+            let other = ReducedWeights::new(&[0.25; 6], 2, 3).unwrap_or_else(|| unreachable!());
+            let with = conv_into(
+                &input,
+                1,
+                &g,
+                &weight,
+                &bias,
+                Activation::Leaky,
+                Some(&other),
+            );
+            assert_eq!(with.as_deref(), Some(out.as_slice()));
+        }
+
+        // Depthwise: one plane's geometry, `planes` planes of `channels`.
+        let d = ConvGeometry::new(1, 8, 8, 1, 3, [2, 2], 1).unwrap_or_else(|| unreachable!());
+        let planes = vec![0.5f32; 2 * 3 * 64];
+        let (dw, db) = (vec![0.1f32; 3 * 9], vec![0.0f32; 3]);
+        let depthwise = |input: &[f32], planes, g: &ConvGeometry, w: &[f32], b: &[f32]| {
+            depthwise_into(input, planes, g, w, b, Activation::Linear)
+        };
+        let out = depthwise(&planes, 6, &d, &dw, &db).unwrap_or_else(|| unreachable!());
+        assert_eq!(out.len(), 6 * d.out_h * d.out_w);
+        assert!(depthwise(&planes, 6, &ConvGeometry { out_h: 8, ..d }, &dw, &db).is_none());
+        assert!(depthwise(&planes, 6, &ConvGeometry { in_c: 3, ..d }, &dw, &db).is_none());
+        assert!(depthwise(&planes, 6, &ConvGeometry { out_c: 3, ..d }, &dw, &db).is_none());
+        assert!(depthwise(&planes[1..], 6, &d, &dw, &db).is_none());
+        assert!(depthwise(&planes, 7, &d, &dw, &db).is_none());
+        assert!(depthwise(&planes, 5, &d, &dw, &db).is_none());
+        assert!(depthwise(&planes, 6, &d, &dw[1..], &db).is_none());
+        assert!(depthwise(&planes, 6, &d, &dw, &[]).is_none());
+        assert!(depthwise(&planes, usize::MAX, &d, &dw, &db).is_none());
+    }
+
+    /// The tensor-level blocks hand back their input (for Burn's convolution) when the shapes
+    /// disagree, and never read past a tensor.
+    #[test]
+    fn conv_blocks_fall_back_on_mismatched_shapes() {
+        let device = crate::cpu_device();
+        let t4 = |shape: [usize; 4]| Tensor::<4>::ones(shape, &device);
+        let bias = |n: usize| Tensor::<1>::zeros([n], &device);
+        let act = Activation::Linear;
+        let x = t4([1, 3, 8, 8]);
+        assert!(conv_block(x.clone(), &t4([4, 3, 3, 3]), &bias(4), [1, 1], 1, act, None).is_ok());
+        for (w, b, s, pad) in [
+            (t4([4, 2, 3, 3]), bias(4), [1, 1], 1),
+            (t4([4, 3, 3, 2]), bias(4), [1, 1], 1),
+            (t4([4, 3, 3, 3]), bias(3), [1, 1], 1),
+            (t4([4, 3, 3, 3]), bias(4), [0, 1], 1),
+            (t4([4, 3, 11, 11]), bias(4), [1, 1], 1),
+        ] {
+            let back = conv_block(x.clone(), &w, &b, s, pad, act, None);
+            assert_eq!(back.err().map(|t| t.dims()), Some([1, 3, 8, 8]));
+        }
+        assert!(depthwise_block(x.clone(), &t4([3, 1, 3, 3]), &bias(3), [1, 1], 1, act).is_ok());
+        for (w, b) in [
+            (t4([4, 1, 3, 3]), bias(4)),
+            (t4([3, 2, 3, 3]), bias(3)),
+            (t4([3, 1, 3, 3]), bias(2)),
+            (t4([3, 1, 11, 11]), bias(3)),
+        ] {
+            let back = depthwise_block(x.clone(), &w, &b, [1, 1], 1, act);
+            assert_eq!(back.err().map(|t| t.dims()), Some([1, 3, 8, 8]));
+        }
     }
 
     #[test]
@@ -774,12 +953,8 @@ mod tests {
                 &mut DepthwiseScratch::default(),
             );
             let out = values(simd);
-            for (a, b) in portable.iter().zip(&out) {
-                assert!(
-                    (a - b).abs() <= 1e-6 * a.abs().max(1.0),
-                    "k{k} s{s:?}: {a} vs {b}"
-                );
-            }
+            let worst = lifebuoy_test_support::max_rel_diff(&out, &portable);
+            assert!(worst <= 1e-6, "k{k} s{s:?}: {worst}");
         }
     }
 

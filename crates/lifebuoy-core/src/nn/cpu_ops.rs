@@ -120,11 +120,14 @@ pub fn shortcut(
     else {
         return Err(x);
     };
+    let n = x.shape().num_elements();
     let Some(addends) = slices(&prims) else {
         return Err(x);
     };
+    if addends.iter().any(|a| a.len() < n) {
+        return Err(x);
+    }
     let device = x.device();
-    let n = x.shape().num_elements();
     let Ok(p) = x.try_into_primitive::<Flex>() else {
         unreachable!("checked flex above")
     };
@@ -168,11 +171,22 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
     let Some(p) = flex_primitive(x.clone()) else {
         return Err(x);
     };
-    let Some(input) = p.as_slice::<f32>() else {
+    let (Some(oh), Some(ow)) = (h.checked_mul(stride), w.checked_mul(stride)) else {
         return Err(x);
     };
-    let (oh, ow) = (h * stride, w * stride);
-    let total = b * c * oh * ow;
+    let Some(total) = (b * c).checked_mul(oh).and_then(|n| n.checked_mul(ow)) else {
+        return Err(x);
+    };
+    // Every plane of the output is written from one input plane (see the SAFETY below).
+    let Some(input) = p.as_slice::<f32>().and_then(|v| v.get(..b * c * h * w)) else {
+        return Err(x);
+    };
+    if total == 0 {
+        return Ok(Tensor::from_data(
+            TensorData::new(Vec::<f32>::new(), [b, c, oh, ow]),
+            &x.device(),
+        ));
+    }
     let mut out = buffer(total);
     out.spare_capacity_mut()[..total]
         .par_chunks_mut(oh * ow)
@@ -269,6 +283,11 @@ mod tests {
             };
             assert_eq!(got.dims(), [2, 3, 5 * stride, 4 * stride]);
             assert_eq!(values(got), expected);
+        }
+        // A stride of 0, or one whose output size overflows, falls back untouched.
+        for stride in [0, usize::MAX / 2] {
+            let back = upsample_nearest(x.clone(), stride, 1.0);
+            assert_eq!(back.err().map(|t| t.dims()), Some([2, 3, 5, 4]));
         }
     }
 

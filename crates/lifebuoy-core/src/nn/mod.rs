@@ -1,19 +1,24 @@
 //! Building blocks shared by every network: the conv block (conv + folded batch norm +
 //! activation), darknet's activations and its pooling, upsampling and routing operations.
+//!
+//! The CPU kernels behind them (fused convolutions, AMX, the buffer pool, the single-pass
+//! route/shortcut/upsample) are private to this crate: they take raw geometries and slices,
+//! check them once per call, and are reached only through the tensor-level blocks here.
 
 pub mod activation;
 #[cfg(all(feature = "flex", target_arch = "x86_64"))]
-pub mod amx;
-pub mod buffers;
+mod amx;
+pub(crate) mod buffers;
 pub mod conv;
-pub mod cpu;
+mod cpu;
 #[cfg(feature = "flex")]
-pub mod cpu_conv;
+mod cpu_conv;
 #[cfg(feature = "flex")]
-pub mod cpu_ops;
+mod cpu_ops;
 pub mod ops;
 pub mod source;
 
 pub use activation::activate;
 pub use conv::{ConvBlock, ConvBlockConfig, Precision};
+pub(crate) use cpu::is_flex as is_cpu_tensor;
 pub use source::{ConvSource, DarknetWeights, RandomInit};
