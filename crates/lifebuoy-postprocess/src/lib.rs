@@ -86,6 +86,7 @@
 //! `std` (default) only enables `std` integration of the error type; the crate never needs
 //! `std` (`cargo build --no-default-features` proves it).
 #![no_std]
+#![forbid(unsafe_code)]
 // Library code returns typed errors instead of panicking; tests may unwrap.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 // `!(x > t)` is deliberate throughout: it sends NaN to the "no" branch.
