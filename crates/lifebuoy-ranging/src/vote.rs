@@ -42,9 +42,11 @@ pub struct Tolerance {
 }
 
 impl Tolerance {
-    fn validate(&self) -> Result<()> {
-        require_non_negative("tolerance.absolute", self.absolute)?;
-        require_non_negative("tolerance.relative", self.relative)
+    /// Checks that both parts are finite and ≥ 0; `names` are those of `absolute` and
+    /// `relative` in the error.
+    fn validate(&self, names: [&'static str; 2]) -> Result<()> {
+        require_non_negative(names[0], self.absolute)?;
+        require_non_negative(names[1], self.relative)
     }
 }
 
@@ -102,8 +104,14 @@ impl VoteConfig {
                 expected: "a finite number >= 1",
             });
         }
-        self.bearing_tolerance.validate()?;
-        self.distance_tolerance.validate()
+        self.bearing_tolerance.validate([
+            "vote.bearing_tolerance.absolute",
+            "vote.bearing_tolerance.relative",
+        ])?;
+        self.distance_tolerance.validate([
+            "vote.distance_tolerance.absolute",
+            "vote.distance_tolerance.relative",
+        ])
     }
 }
 
@@ -336,7 +344,13 @@ mod tests {
             },
             ..VoteConfig::default()
         };
-        assert!(c.validate().is_err());
+        assert!(matches!(
+            c.validate(),
+            Err(RangingError::InvalidParameter {
+                name: "vote.distance_tolerance.absolute",
+                ..
+            })
+        ));
         assert_eq!(VoteConfig::default().validate(), Ok(()));
     }
 
