@@ -10,7 +10,15 @@ use crate::camera::Camera;
 use crate::error::Result;
 
 /// How a box centre maps to an angle.
+///
+/// With the `serde` feature, the variant's name in snake case: `bearing_model = "linear"` or
+/// `"pinhole"`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum BearingModel {
     /// The paper's Eq. 5: the angle is linear in the pixel column,
     /// `θ = (x_c − Rx/2) / Rx × ω`. Exact at the centre and the edges, but for a rectilinear
@@ -129,6 +137,25 @@ mod tests {
             let offset = f64::from(offset_256ths) / 256.0;
             prop_assert_eq!(m.bearing_deg(c - offset), -m.bearing_deg(c + offset));
             prop_assert!(m.bearing_deg(c + offset + step) > m.bearing_deg(c + offset));
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn names_round_trip() {
+            for (model, name) in [
+                (BearingModel::Linear, "\"linear\""),
+                (BearingModel::Pinhole, "\"pinhole\""),
+            ] {
+                assert_eq!(serde_json::to_string(&model).unwrap(), name);
+                assert_eq!(serde_json::from_str::<BearingModel>(name).unwrap(), model);
+            }
+            let e = json_error::<BearingModel>("\"Pinhole\"");
+            assert!(e.contains("unknown variant `Pinhole`"), "{e}");
         }
     }
 }

@@ -52,8 +52,9 @@ impl CalibrationSample {
     }
 }
 
-/// The result of [`fit_calibration`].
+/// The result of [`fit_calibration`]. (With the `serde` feature, `Serialize` only.)
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct CalibrationFit {
     /// The fitted a (m·px/cm), b (m) and the reference resolution.
     pub calibration: Calibration,

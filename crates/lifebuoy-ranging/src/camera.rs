@@ -7,7 +7,16 @@ use crate::error::{RangingError, Result};
 /// `width_px` × `height_px` is the resolution of the frames whose boxes are passed to
 /// [`FrameRanger::locate`](crate::FrameRanger::locate) (the paper's Rx × Ry), and `fov_deg`
 /// is the horizontal field of view ω *of those frames*. Pixels are assumed square.
+///
+/// With the `serde` feature, a table of its fields; missing keys take the paper's values and
+/// the result is [validated](Self::validate):
+/// ```toml
+/// fov_deg = 120.0
+/// width_px = 1920
+/// height_px = 1080
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Camera {
     /// Horizontal field of view ω in degrees, strictly between 0 and 180 (paper: 120).
     pub fov_deg: f64,
@@ -50,6 +59,13 @@ impl Camera {
         self.centre_x_px() / libm::tan(self.fov_deg.to_radians() / 2.0)
     }
 }
+
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(Camera as "Camera" via CameraFields {
+    fov_deg: f64,
+    width_px: u32,
+    height_px: u32,
+});
 
 /// Checks that neither side of a resolution is zero.
 pub(crate) fn validate_resolution(width_px: u32, height_px: u32) -> Result<()> {
@@ -107,5 +123,56 @@ mod tests {
                 height_px: 1080
             })
         );
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn default_round_trips() {
+            assert_round_trips(&Camera::default());
+            assert_eq!(
+                to_toml(&Camera::default()),
+                "fov_deg = 120.0\nwidth_px = 1920\nheight_px = 1080\n"
+            );
+        }
+
+        #[test]
+        fn missing_keys_take_the_paper_values() {
+            let camera: Camera = toml::from_str("width_px = 1280\nheight_px = 720").unwrap();
+            let expected = Camera {
+                width_px: 1280,
+                height_px: 720,
+                ..Camera::default()
+            };
+            assert_eq!(camera, expected);
+            assert_eq!(
+                serde_json::from_str::<Camera>("{}").unwrap(),
+                Camera::default()
+            );
+        }
+
+        #[test]
+        fn unknown_key_is_named() {
+            let e = toml_error::<Camera>("fov = 90.0");
+            assert!(e.contains("unknown field `fov`"), "{e}");
+            assert!(e.contains("`fov_deg`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<Camera>("fov_deg = 200.0");
+            assert_eq!(e, "fov_deg: field of view 200 deg is outside (0, 180)");
+            let e = json_error::<Camera>(r#"{"fov_deg": 0}"#);
+            assert!(e.starts_with("fov_deg: "), "{e}");
+            let e = toml_error::<Camera>("height_px = 0");
+            assert!(e.starts_with("height_px: "), "{e}");
+            let e = toml_error::<Camera>("width_px = 0");
+            assert!(e.starts_with("width_px: "), "{e}");
+            let e = toml_error::<Camera>("width_px = -1920");
+            assert!(e.contains("-1920"), "{e}");
+        }
     }
 }

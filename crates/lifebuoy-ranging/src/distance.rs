@@ -37,7 +37,17 @@ use crate::camera::{Camera, validate_resolution};
 use crate::error::{RangingError, Result};
 
 /// The coefficients of Eq. 9, `D = a × (W / w) + b`, and the resolution they were fitted at.
+///
+/// With the `serde` feature, a table of its fields; missing keys take Eq. 13's values and the
+/// result is [validated](Self::validate):
+/// ```toml
+/// a = 66.38
+/// b = -2.71
+/// reference_width_px = 1920
+/// reference_height_px = 1080
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Calibration {
     /// Slope a in m·px/cm (finite, positive). Paper (Eq. 13): 66.38.
     pub a: f64,
@@ -87,6 +97,14 @@ impl Calibration {
         f64::from(self.reference_width_px) / f64::from(camera.width_px)
     }
 }
+
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(Calibration as "Calibration" via CalibrationFields {
+    a: f64,
+    b: f64,
+    reference_width_px: u32,
+    reference_height_px: u32,
+} resolution ["reference_width_px", "reference_height_px"]);
 
 /// A [`Calibration`] bound to a validated [`Camera`], with the resolution scale precomputed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -213,6 +231,51 @@ mod tests {
             let far = m.distance_m(real_size_cm, w);
             prop_assert!(near <= far, "{near} > {far}");
             prop_assert!(near >= 0.0 && near.is_finite());
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn default_round_trips() {
+            assert_round_trips(&Calibration::default());
+        }
+
+        #[test]
+        fn missing_keys_take_eq_13() {
+            let c: Calibration = toml::from_str("a = 5.54\nb = 0.0").unwrap();
+            let expected = Calibration {
+                a: 5.54,
+                b: 0.0,
+                ..Calibration::default()
+            };
+            assert_eq!(c, expected);
+        }
+
+        #[test]
+        fn unknown_key_is_named() {
+            let e = toml_error::<Calibration>("reference_width = 1280");
+            assert!(e.contains("unknown field `reference_width`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<Calibration>("a = -66.38");
+            assert!(e.starts_with("a: calibration a = -66.38"), "{e}");
+            let e = json_error::<Calibration>(r#"{"a": 0.0}"#);
+            assert!(e.starts_with("a: "), "{e}");
+            let e = toml_error::<Calibration>("reference_height_px = 0");
+            assert!(e.starts_with("reference_height_px: "), "{e}");
+            let e = toml_error::<Calibration>("reference_width_px = 0");
+            assert!(e.starts_with("reference_width_px: "), "{e}");
+            // b is only checked for finiteness, which TOML can violate.
+            let e = toml_error::<Calibration>("b = inf");
+            assert!(e.starts_with("b: "), "{e}");
+            let e = toml_error::<Calibration>("b = nan");
+            assert!(e.starts_with("b: "), "{e}");
         }
     }
 }

@@ -3,8 +3,9 @@
 /// Default identification threshold P_thresh of Eq. 4 (the paper's 0.8).
 pub const PAPER_IDENTIFICATION_THRESHOLD: f64 = 0.8;
 
-/// The result of Eq. 4 for one frame.
+/// The result of Eq. 4 for one frame. (With the `serde` feature, `Serialize` only.)
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Identification {
     /// Σ P_i over the body-part detections of the frame.
     pub confidence_sum: f64,

@@ -34,7 +34,12 @@ use crate::error::{RangingError, Result, require_non_negative, require_positive}
 use crate::temporal::{RangeFilter, TrackClock, check_max_prediction, check_update};
 
 /// Parameters of [`KalmanFilter`]. Defaults are engineering choices, not from the paper.
+///
+/// With the `serde` feature, a table of its fields; missing keys take the defaults and the
+/// result is [validated](Self::validate). As for [`BlendConfig`](crate::BlendConfig),
+/// `max_prediction_s = inf` has a TOML form but no JSON one.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct KalmanConfig {
     /// σ_a, standard deviation of the unmodelled acceleration of the range, m/s² (default
     /// 0.5: waves, the person's drift, speed changes of the lifebuoy).
@@ -98,6 +103,17 @@ impl KalmanConfig {
         std * std
     }
 }
+
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(KalmanConfig as "KalmanConfig" via KalmanConfigFields {
+    accel_std_mps2: f64,
+    measurement_std_floor_m: f64,
+    measurement_std_fraction: f64,
+    initial_rate_std_mps: f64,
+    gate_sigma: f64,
+    max_consecutive_rejections: u32,
+    max_prediction_s: f64,
+});
 
 /// The filter's state and its uncertainty.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -412,6 +428,43 @@ mod tests {
             let u = f.state().unwrap().range_rate_mps;
             let expected_u = own_speed - closing_mps;
             prop_assert!((u - expected_u).abs() < 0.5, "u = {u}, expected {expected_u}");
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn default_round_trips() {
+            assert_round_trips(&KalmanConfig::default());
+        }
+
+        #[test]
+        fn missing_keys_take_the_defaults() {
+            let c: KalmanConfig = toml::from_str("accel_std_mps2 = 0.0").unwrap();
+            let expected = KalmanConfig {
+                accel_std_mps2: 0.0,
+                ..KalmanConfig::default()
+            };
+            assert_eq!(c, expected);
+        }
+
+        #[test]
+        fn unknown_key_is_named() {
+            let e = json_error::<KalmanConfig>(r#"{"gate": 3.0}"#);
+            assert!(e.contains("unknown field `gate`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<KalmanConfig>("measurement_std_floor_m = 0.0");
+            assert!(e.contains("`kalman.measurement_std_floor_m` = 0"), "{e}");
+            let e = toml_error::<KalmanConfig>("accel_std_mps2 = -0.5");
+            assert!(e.contains("`kalman.accel_std_mps2` = -0.5"), "{e}");
+            let e = toml_error::<KalmanConfig>("gate_sigma = nan");
+            assert!(e.contains("`kalman.gate_sigma` = NaN"), "{e}");
         }
     }
 }

@@ -63,6 +63,22 @@
 //! # Features
 //! `std` (default) only adds `std` integration of the error type; the crate is always
 //! `#![no_std]` with `alloc`, and all math goes through `libm`.
+//!
+//! `serde` (off by default, still `no_std`: serde with `alloc` only) derives `Serialize` and
+//! `Deserialize` for every configuration type ([`RangingConfig`] and everything in it,
+//! [`TemporalConfig`], [`SpeedConfig`]) and `Serialize` for the outputs ([`FrameMeasurement`],
+//! [`SpeedCommand`], [`SpeedLevel`], [`Identification`], [`CalibrationFit`]). Keys are the
+//! field names (they carry the units); a missing key takes its [`Default`] value, an unknown
+//! key is an error, and a loaded configuration has passed its `validate`, so a value out of
+//! range is an error naming its key. In TOML, the paper's setup with a wider camera:
+//! ```toml
+//! [camera]
+//! fov_deg = 90.0
+//!
+//! [real_sizes]   # replaces Table I as a whole: list every body-part class, in cm
+//! face = 30.0
+//! hand = 20.0
+//! ```
 
 extern crate alloc;
 #[cfg(any(test, feature = "std"))]
@@ -78,6 +94,8 @@ pub mod kalman;
 pub mod observation;
 pub mod ranger;
 pub mod real_size;
+#[cfg(feature = "serde")]
+mod serde_support;
 pub mod speed;
 pub mod temporal;
 pub mod vote;

@@ -13,7 +13,27 @@ use crate::real_size::RealSizeTable;
 use crate::vote::{Ballot, Tolerance, VoteConfig, vote_weighted_mean};
 
 /// Everything [`FrameRanger`] needs. `Default` is the paper's setup.
+///
+/// # Serde
+/// With the `serde` feature, a table of its fields whose sub-tables are those of [`Camera`],
+/// [`RealSizeTable`] (a map from class name to cm, replacing Table I as a whole),
+/// [`VoteConfig`] and [`Calibration`]; `bearing_model` is `"linear"` or `"pinhole"`. Every
+/// missing key takes the paper's value, an unknown key is an error, and the result is
+/// [validated](Self::validate). The paper's setup with a pinhole bearing and a `person` class:
+/// ```toml
+/// bearing_model = "pinhole"
+///
+/// [real_sizes]
+/// face = 30.0
+/// face_side = 30.0
+/// arm = 50.0
+/// hand = 20.0
+/// back = 70.0
+/// lifejacket = 70.0
+/// person = 180.0
+/// ```
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct RangingConfig {
     /// The camera whose frames are ranged (paper: ω = 120°, 1920 × 1080).
     pub camera: Camera,
@@ -55,8 +75,20 @@ impl RangingConfig {
     }
 }
 
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(RangingConfig as "RangingConfig" via RangingConfigFields {
+    camera: Camera,
+    identification_threshold: f64,
+    real_sizes: RealSizeTable,
+    bearing_model: BearingModel,
+    vote: VoteConfig,
+    calibration: Calibration,
+});
+
 /// What the ranging made of one observation; same index as in the input slice.
+/// (With the `serde` feature, `Serialize` only.)
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ObservationRange {
     /// Real size W in cm if the class is a body part (in the real-size table), else `None`:
     /// such observations take no further part.
@@ -89,8 +121,9 @@ impl ObservationRange {
 /// overflows, and non-finite
 /// values never take part in the vote, so a frame made only of such boxes has no distance.)
 /// The per-observation values are filled for every body part regardless, for display and
-/// logging.
+/// logging. (With the `serde` feature, `Serialize` only.)
 #[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct FrameMeasurement {
     /// IR of Eq. 4.
     pub identified: bool,
@@ -350,5 +383,83 @@ mod tests {
             FrameRanger::try_new(config),
             Err(RangingError::InvalidFov { fov_deg: 0.0 })
         );
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn default_round_trips() {
+            assert_round_trips(&RangingConfig::default());
+            let custom = RangingConfig {
+                real_sizes: RealSizeTable::with_person(),
+                bearing_model: BearingModel::Pinhole,
+                vote: VoteConfig {
+                    min_values: 1000,
+                    ..VoteConfig::default()
+                },
+                ..RangingConfig::default()
+            };
+            assert_round_trips(&custom);
+        }
+
+        #[test]
+        fn partial_document_fills_defaults() {
+            let text = "bearing_model = \"pinhole\"\n[camera]\nfov_deg = 90.0\n\n[real_sizes]\nface = 30.0\nperson = 180.0\n";
+            let config: RangingConfig = toml::from_str(text).unwrap();
+            let expected = RangingConfig {
+                camera: Camera {
+                    fov_deg: 90.0,
+                    ..Camera::default()
+                },
+                real_sizes: RealSizeTable::empty()
+                    .with("face", 30.0)
+                    .and_then(|t| t.with("person", 180.0))
+                    .unwrap(),
+                bearing_model: BearingModel::Pinhole,
+                ..RangingConfig::default()
+            };
+            assert_eq!(config, expected);
+            let empty: RangingConfig = toml::from_str("").unwrap();
+            assert_eq!(empty, RangingConfig::default());
+        }
+
+        #[test]
+        fn unknown_keys_are_named() {
+            let e = toml_error::<RangingConfig>("identification_treshold = 0.5");
+            assert!(e.contains("unknown field `identification_treshold`"), "{e}");
+            let e = toml_error::<RangingConfig>("[camera]\nfov_dg = 90.0");
+            assert!(e.contains("unknown field `fov_dg`"), "{e}");
+            let e = toml_error::<RangingConfig>("bearing_model = \"fisheye\"");
+            assert!(e.contains("unknown variant `fisheye`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<RangingConfig>("[camera]\nfov_deg = 200");
+            assert_eq!(e, "fov_deg: field of view 200 deg is outside (0, 180)");
+            let e = toml_error::<RangingConfig>("identification_threshold = -0.8");
+            assert!(e.contains("`identification_threshold` = -0.8"), "{e}");
+            let e = toml_error::<RangingConfig>("[real_sizes]\nface = -30.0");
+            assert!(e.contains("real size of `face` is -30 cm"), "{e}");
+            let e = toml_error::<RangingConfig>("[calibration]\na = 0");
+            assert!(e.starts_with("a: "), "{e}");
+        }
+
+        #[test]
+        fn measurements_serialize() {
+            let ranger = FrameRanger::try_new(RangingConfig::default()).unwrap();
+            let face = crate::BoxXyxy::new(420.0, 300.0, 540.0, 460.0);
+            let m = ranger
+                .locate(&[PartObservation::new("face", face, 0.9)])
+                .unwrap();
+            let json: serde_json::Value = serde_json::to_value(&m).unwrap();
+            assert_eq!(json["identified"], true);
+            assert_eq!(json["bearing_deg"], -30.0);
+            assert_eq!(json["observations"][0]["distance_kept"], true);
+            assert_eq!(json["observations"][0]["real_size_cm"], 30.0);
+        }
     }
 }

@@ -30,7 +30,12 @@ pub const TABLE_I_CM: [(&str, f64); 6] = [
 pub const PERSON_REAL_SIZE_CM: f64 = 180.0;
 
 /// One entry of a [`RealSizeTable`].
+///
+/// With the `serde` feature it serializes as `{ class_name, real_size_cm }` (a table is
+/// serialized as a map instead, see [`RealSizeTable`]); there is no `Deserialize`, since an
+/// entry alone is not checked: load a [`RealSizeTable`].
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct RealSize {
     /// The detector's class name.
     pub class_name: String,
@@ -40,6 +45,24 @@ pub struct RealSize {
 
 /// Real sizes W per class name (Table I), extendable. Entries are always valid: names are
 /// non-empty and unique, sizes finite and positive (checked on insertion).
+///
+/// # Serde
+/// With the `serde` feature, a map from class name to real size W in centimetres, serialized
+/// in the table's order; deserializing inserts the entries in the order the format hands
+/// them over, each through [`insert`](Self::insert), so an empty name or a size that is not
+/// finite and positive is an error naming the class, and so is a class listed twice (JSON
+/// allows that; TOML does not). A loaded table **replaces** Table I as a whole (list every
+/// body-part class; an empty map means that nothing is a body part). In a
+/// [`RangingConfig`](crate::RangingConfig):
+/// ```toml
+/// [real_sizes]
+/// face = 30.0
+/// face_side = 30.0
+/// hand = 20.0
+/// person = 180.0
+/// ```
+/// The order only matters for [`iter`](Self::iter) (and `==`); note that the `toml` crate
+/// hands a table's keys over sorted unless its `preserve_order` feature is on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RealSizeTable {
     entries: Vec<RealSize>,
@@ -137,6 +160,59 @@ impl RealSizeTable {
     }
 }
 
+#[cfg(feature = "serde")]
+impl serde::Serialize for RealSizeTable {
+    fn serialize<S: serde::Serializer>(
+        &self,
+        serializer: S,
+    ) -> core::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(self.len()))?;
+        for entry in self.iter() {
+            map.serialize_entry(&entry.class_name, &entry.real_size_cm)?;
+        }
+        map.end()
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<'de> serde::Deserialize<'de> for RealSizeTable {
+    fn deserialize<D: serde::Deserializer<'de>>(
+        deserializer: D,
+    ) -> core::result::Result<Self, D::Error> {
+        struct TableVisitor;
+
+        impl<'de> serde::de::Visitor<'de> for TableVisitor {
+            type Value = RealSizeTable;
+
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("a map from class name to real size in cm")
+            }
+
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> core::result::Result<RealSizeTable, A::Error> {
+                use serde::de::Error;
+                let mut table = RealSizeTable::empty();
+                while let Some((class_name, real_size_cm)) = map.next_entry::<String, f64>()? {
+                    if table.get(&class_name).is_some() {
+                        return Err(A::Error::custom(format_args!(
+                            "class `{class_name}` is listed twice in the real-size table"
+                        )));
+                    }
+                    table
+                        .insert(&class_name, real_size_cm)
+                        .map_err(A::Error::custom)?;
+                }
+                Ok(table)
+            }
+        }
+
+        deserializer.deserialize_map(TableVisitor)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,5 +255,57 @@ mod tests {
             ));
         }
         assert!(t.is_empty());
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn table_i_round_trips_in_order() {
+            assert_round_trips(&RealSizeTable::default());
+            assert_round_trips(&RealSizeTable::with_person());
+            assert_round_trips(&RealSizeTable::empty());
+            assert_eq!(
+                serde_json::to_string(&RealSizeTable::default()).unwrap(),
+                r#"{"face":30.0,"face_side":30.0,"arm":50.0,"hand":20.0,"back":70.0,"lifejacket":70.0}"#
+            );
+        }
+
+        #[test]
+        fn file_order_is_kept() {
+            let t: RealSizeTable = toml::from_str("hand = 22.0\nface = 31").unwrap();
+            let names: Vec<&str> = t.iter().map(|e| e.class_name.as_str()).collect();
+            assert_eq!(names, ["hand", "face"]);
+            assert_eq!(
+                (t.get("hand"), t.get("face"), t.len()),
+                (Some(22.0), Some(31.0), 2)
+            );
+        }
+
+        #[test]
+        fn bad_entries_are_named() {
+            let e = toml_error::<RealSizeTable>("face = 30.0\nhand = -20.0");
+            assert_eq!(
+                e,
+                "real size of `hand` is -20 cm; it must be finite and positive"
+            );
+            let e = toml_error::<RealSizeTable>("arm = 0");
+            assert!(e.contains("`arm`"), "{e}");
+            let e = toml_error::<RealSizeTable>("back = inf");
+            assert!(e.contains("`back`"), "{e}");
+            let e = toml_error::<RealSizeTable>("\"\" = 10.0");
+            assert_eq!(e, "a class name in the real-size table is empty");
+            let e = json_error::<RealSizeTable>(r#"{"face": 30.0, "face": 25.0}"#);
+            assert!(e.contains("class `face` is listed twice"), "{e}");
+            let e = json_error::<RealSizeTable>(r#"{"face": "30 cm"}"#);
+            assert!(e.contains("invalid type"), "{e}");
+            let e = json_error::<RealSizeTable>(r#"[["face", 30.0]]"#);
+            assert!(
+                e.contains("a map from class name to real size in cm"),
+                "{e}"
+            );
+        }
     }
 }

@@ -11,7 +11,15 @@
 use crate::error::{RangingError, Result, require_non_negative};
 
 /// The speed level of a command.
+///
+/// With the `serde` feature it serializes as its name in snake case (`"full"`, `"cruise"`,
+/// `"coast"`, `"search"`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum SpeedLevel {
     /// Beyond the far threshold (paper: > 10 m): the highest speed.
     Full,
@@ -45,7 +53,12 @@ impl SpeedLevel {
 }
 
 /// Thresholds and speeds of the levels. `Default` is §V.C.
+///
+/// With the `serde` feature, a table of its fields; missing keys take the defaults and the
+/// result is [validated](Self::validate) (so the thresholds and speeds must still be ordered
+/// after the missing keys are filled in).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct SpeedConfig {
     /// Full speed beyond this distance, m (paper: 10).
     pub full_above_m: f64,
@@ -163,8 +176,20 @@ impl SpeedConfig {
     }
 }
 
-/// What the lifebuoy should do this frame.
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(SpeedConfig as "SpeedConfig" via SpeedConfigFields {
+    full_above_m: f64,
+    coast_below_m: f64,
+    hysteresis_m: f64,
+    full_speed_mps: f64,
+    cruise_speed_mps: f64,
+    coast_speed_mps: f64,
+    search_speed_mps: f64,
+});
+
+/// What the lifebuoy should do this frame (with the `serde` feature, `Serialize` only).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct SpeedCommand {
     /// The level.
     pub level: SpeedLevel,
@@ -390,6 +415,62 @@ mod tests {
                 last = Some(level);
             }
             proptest::prop_assert!(switches <= 1, "{switches} switches");
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn default_round_trips() {
+            assert_round_trips(&SpeedConfig::default());
+        }
+
+        #[test]
+        fn missing_keys_take_the_defaults() {
+            let c: SpeedConfig = toml::from_str("full_speed_mps = 4.0").unwrap();
+            let expected = SpeedConfig {
+                full_speed_mps: 4.0,
+                ..SpeedConfig::default()
+            };
+            assert_eq!(c, expected);
+        }
+
+        #[test]
+        fn unknown_key_is_named() {
+            let e = toml_error::<SpeedConfig>("full_speed = 4.0");
+            assert!(e.contains("unknown field `full_speed`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<SpeedConfig>("coast_speed_mps = -1.0");
+            assert_eq!(
+                e,
+                "parameter `speed.coast_speed_mps` = -1: expected a finite number >= 0"
+            );
+            // Ordered against the defaults of the missing keys: cruise 2 m/s > full 1.5 m/s.
+            let e = toml_error::<SpeedConfig>("full_speed_mps = 1.5");
+            assert!(e.contains("`speed.full_speed_mps` = 1.5"), "{e}");
+            let e = json_error::<SpeedConfig>(r#"{"coast_below_m": 12.0}"#);
+            assert!(e.contains("`speed.full_above_m` = 10"), "{e}");
+        }
+
+        #[test]
+        fn commands_serialize_with_level_names() {
+            let mut c = SpeedController::try_new(SpeedConfig::default()).unwrap();
+            let command = c.update(Some(7.0), Some(-12.5)).unwrap();
+            assert_eq!(
+                serde_json::to_string(&command).unwrap(),
+                r#"{"level":"cruise","speed_mps":2.0,"heading_deg":-12.5}"#
+            );
+            let command = c.update(None, None).unwrap();
+            assert_eq!(
+                serde_json::to_string(&command).unwrap(),
+                r#"{"level":"search","speed_mps":0.0,"heading_deg":null}"#
+            );
         }
     }
 }

@@ -133,7 +133,12 @@ impl RangeFilter for Passthrough {
 }
 
 /// Parameters of the paper's blend (Eq. 11-12).
+///
+/// With the `serde` feature, a table of its fields; missing keys take the defaults and the
+/// result is [validated](Self::validate). `max_prediction_s = inf` (never drop the track) can
+/// be written in TOML but not in JSON, which has no infinity (serde_json writes `null`).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct BlendConfig {
     /// λ of Eq. 12, the weight of the prediction, in [0, 1]. The paper gives no value; the
     /// default 0.5 trusts prediction and image equally.
@@ -162,6 +167,12 @@ impl BlendConfig {
         check_max_prediction(self.max_prediction_s)
     }
 }
+
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(BlendConfig as "BlendConfig" via BlendConfigFields {
+    lambda: f64,
+    max_prediction_s: f64,
+});
 
 /// The paper's temporal correction: predict with Eq. 11 from the previous output, blend
 /// with the frame's distance by Eq. 12.
@@ -221,7 +232,25 @@ impl RangeFilter for BlendFilter {
 }
 
 /// Which temporal filter to use. `Default` is the paper's blend.
+///
+/// # Serde
+/// With the `serde` feature, an internally tagged table: `kind` is `"none"`, `"blend"` or
+/// `"kalman"`, and the other keys are those of the variant's [`BlendConfig`] or
+/// [`KalmanConfig`] (missing ones take their defaults; `"none"` takes no other key). In a
+/// pipeline file:
+/// ```toml
+/// [temporal]
+/// kind = "kalman"
+/// gate_sigma = 2.5
+/// ```
+/// or `temporal = { kind = "blend", lambda = 0.3 }`, or `temporal = { kind = "none" }`. The
+/// `kind` key is required.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(tag = "kind", rename_all = "snake_case")
+)]
 pub enum TemporalConfig {
     /// No correction ([`Passthrough`]).
     None,
@@ -234,6 +263,37 @@ pub enum TemporalConfig {
 impl Default for TemporalConfig {
     fn default() -> Self {
         Self::Blend(BlendConfig::default())
+    }
+}
+
+/// The mirror [`TemporalConfig`]'s `Deserialize` goes through: `None` as an empty struct, so
+/// that a key next to `kind = "none"` is an error rather than ignored.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+#[serde(rename = "TemporalConfig", tag = "kind", rename_all = "snake_case")]
+enum TemporalConfigFields {
+    None(NoParameters),
+    Blend(BlendConfig),
+    Kalman(KalmanConfig),
+}
+
+/// The (absent) keys of `kind = "none"`.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoParameters {}
+
+#[cfg(feature = "serde")]
+impl<'de> serde::Deserialize<'de> for TemporalConfig {
+    fn deserialize<D: serde::Deserializer<'de>>(
+        deserializer: D,
+    ) -> core::result::Result<Self, D::Error> {
+        // The variants' configurations validate themselves.
+        Ok(match TemporalConfigFields::deserialize(deserializer)? {
+            TemporalConfigFields::None(NoParameters {}) => Self::None,
+            TemporalConfigFields::Blend(c) => Self::Blend(c),
+            TemporalConfigFields::Kalman(c) => Self::Kalman(c),
+        })
     }
 }
 
@@ -473,6 +533,78 @@ mod tests {
                 }
                 prop_assert_eq!(out, f.estimate_m());
             }
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn every_kind_round_trips() {
+            assert_round_trips(&TemporalConfig::default());
+            assert_round_trips(&TemporalConfig::None);
+            assert_round_trips(&TemporalConfig::Kalman(KalmanConfig::default()));
+            assert_round_trips(&BlendConfig::default());
+            assert_eq!(
+                to_toml(&TemporalConfig::default()),
+                "kind = \"blend\"\nlambda = 0.5\nmax_prediction_s = 2.0\n"
+            );
+            assert_eq!(to_toml(&TemporalConfig::None), "kind = \"none\"\n");
+            // Infinity: TOML has it.
+            let forever = BlendConfig {
+                max_prediction_s: f64::INFINITY,
+                ..BlendConfig::default()
+            };
+            assert_eq!(
+                toml::from_str::<BlendConfig>(&to_toml(&forever)).unwrap(),
+                forever
+            );
+        }
+
+        #[test]
+        fn missing_keys_take_the_defaults() {
+            let t: TemporalConfig = toml::from_str("kind = \"blend\"\nlambda = 0.3").unwrap();
+            let expected = BlendConfig {
+                lambda: 0.3,
+                ..BlendConfig::default()
+            };
+            assert_eq!(t, TemporalConfig::Blend(expected));
+            let t: TemporalConfig = toml::from_str("kind = \"kalman\"\ngate_sigma = 2").unwrap();
+            let expected = KalmanConfig {
+                gate_sigma: 2.0,
+                ..KalmanConfig::default()
+            };
+            assert_eq!(t, TemporalConfig::Kalman(expected));
+            let t: TemporalConfig = serde_json::from_str(r#"{"kind": "none"}"#).unwrap();
+            assert_eq!(t, TemporalConfig::None);
+        }
+
+        #[test]
+        fn unknown_keys_and_kinds_are_named() {
+            let e = toml_error::<TemporalConfig>("kind = \"blend\"\nlamda = 0.3");
+            assert!(e.contains("unknown field `lamda`"), "{e}");
+            // The Kalman keys do not belong to the blend.
+            let e = toml_error::<TemporalConfig>("kind = \"blend\"\ngate_sigma = 3.0");
+            assert!(e.contains("unknown field `gate_sigma`"), "{e}");
+            let e = toml_error::<TemporalConfig>("kind = \"none\"\nlambda = 0.3");
+            assert!(e.contains("unknown field `lambda`"), "{e}");
+            let e = toml_error::<TemporalConfig>("kind = \"ekf\"");
+            assert!(e.contains("unknown variant `ekf`"), "{e}");
+            let e = toml_error::<TemporalConfig>("lambda = 0.3");
+            assert!(e.contains("missing field `kind`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<TemporalConfig>("kind = \"blend\"\nlambda = 1.5");
+            assert_eq!(e, "lambda: lambda 1.5 is outside [0, 1]");
+            let e = toml_error::<BlendConfig>("max_prediction_s = 0.0");
+            assert!(e.contains("`max_prediction_s` = 0"), "{e}");
+            let e =
+                toml_error::<TemporalConfig>("kind = \"kalman\"\nmax_consecutive_rejections = 0");
+            assert!(e.contains("`kalman.max_consecutive_rejections` = 0"), "{e}");
         }
     }
 }

@@ -33,7 +33,12 @@ use crate::error::{RangingError, Result, require_non_negative};
 pub const MAD_TO_SIGMA: f64 = 1.4826;
 
 /// The smallest acceptance radius of the vote: `absolute + relative * |median|`.
+///
+/// With the `serde` feature, a table `{ absolute = 0.5, relative = 0.2 }` in which **both
+/// keys are required**: the two tolerances of a [`VoteConfig`] have different defaults, so a
+/// half-written one would be ambiguous. Both must be finite and ≥ 0.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Tolerance {
     /// Fixed part, in the unit of the voted quantity (degrees or metres).
     pub absolute: f64,
@@ -50,8 +55,63 @@ impl Tolerance {
     }
 }
 
+/// The keys of a [`Tolerance`], both required (the mirror its `Deserialize` goes through).
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+#[serde(rename = "Tolerance", deny_unknown_fields)]
+struct ToleranceFields {
+    absolute: f64,
+    relative: f64,
+}
+
+#[cfg(feature = "serde")]
+impl From<ToleranceFields> for Tolerance {
+    fn from(ToleranceFields { absolute, relative }: ToleranceFields) -> Self {
+        Self { absolute, relative }
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<Tolerance> for ToleranceFields {
+    fn from(Tolerance { absolute, relative }: Tolerance) -> Self {
+        Self { absolute, relative }
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<'de> serde::Deserialize<'de> for Tolerance {
+    fn deserialize<D: serde::Deserializer<'de>>(
+        deserializer: D,
+    ) -> core::result::Result<Self, D::Error> {
+        let tolerance = Self::from(ToleranceFields::deserialize(deserializer)?);
+        tolerance
+            .validate(["absolute", "relative"])
+            .map_err(|e| crate::serde_support::invalid(e, ["width_px", "height_px"]))?;
+        Ok(tolerance)
+    }
+}
+
 /// Parameters of the vote (see the [module documentation](self) for the rule).
+///
+/// With the `serde` feature, a table of its fields (missing keys take the defaults, each
+/// tolerance is a whole [`Tolerance`] table); the result is [validated](Self::validate):
+/// ```toml
+/// mad_multiplier = 3.0
+/// min_values = 3
+///
+/// [bearing_tolerance]
+/// absolute = 5.0
+/// relative = 0.0
+///
+/// [distance_tolerance]
+/// absolute = 0.5
+/// relative = 0.2
+/// ```
+/// TOML integers stop at `i64::MAX`, so [`VoteConfig::disabled`]'s `usize::MAX` cannot be
+/// written in TOML (serializing it fails); any count larger than a frame's detections, say
+/// `min_values = 1000`, disables the vote as well. JSON has no such limit.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct VoteConfig {
     /// k: a value farther than `k * 1.4826 * MAD` from the weighted median is dropped
     /// (default 3, the three-sigma rule; must be >= 1).
@@ -114,6 +174,14 @@ impl VoteConfig {
         ])
     }
 }
+
+#[cfg(feature = "serde")]
+crate::serde_support::deserialize_validated!(VoteConfig as "VoteConfig" via VoteConfigFields {
+    mad_multiplier: f64,
+    min_values: usize,
+    bearing_tolerance: ToleranceFields,
+    distance_tolerance: ToleranceFields,
+});
 
 /// One value taking part in a vote, with its weight and, after the vote, whether it was kept.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -385,6 +453,69 @@ mod tests {
             let a = vote_weighted_mean(&mut ballots(&pairs), tol, &config);
             let b = vote_weighted_mean(&mut ballots(&mirrored), tol, &config);
             prop_assert_eq!(a.map(|v| -v), b);
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use crate::serde_support::test_util::*;
+
+        #[test]
+        fn default_round_trips() {
+            assert_round_trips(&VoteConfig::default());
+            assert_round_trips(&Tolerance {
+                absolute: 1.5,
+                relative: 0.0,
+            });
+            // usize::MAX has no TOML integer, but JSON carries it.
+            let json = serde_json::to_string(&VoteConfig::disabled()).unwrap();
+            let back: VoteConfig = serde_json::from_str(&json).unwrap();
+            assert_eq!(back, VoteConfig::disabled());
+        }
+
+        #[test]
+        fn missing_keys_take_the_defaults() {
+            let text = "min_values = 4\n[distance_tolerance]\nabsolute = 1.0\nrelative = 0.1\n";
+            let vote: VoteConfig = toml::from_str(text).unwrap();
+            let expected = VoteConfig {
+                min_values: 4,
+                distance_tolerance: Tolerance {
+                    absolute: 1.0,
+                    relative: 0.1,
+                },
+                ..VoteConfig::default()
+            };
+            assert_eq!(vote, expected);
+            // A tolerance is all or nothing.
+            let e = toml_error::<VoteConfig>("[bearing_tolerance]\nabsolute = 1.0");
+            assert!(e.contains("missing field `relative`"), "{e}");
+        }
+
+        #[test]
+        fn unknown_keys_are_named() {
+            let e = toml_error::<VoteConfig>("mad_multiplyer = 2.0");
+            assert!(e.contains("unknown field `mad_multiplyer`"), "{e}");
+            let e = toml_error::<VoteConfig>(
+                "[bearing_tolerance]\nabsolute = 1.0\nrelative = 0.0\nfloor = 1",
+            );
+            assert!(e.contains("unknown field `floor`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<VoteConfig>("mad_multiplier = 0.5");
+            assert!(e.contains("`vote.mad_multiplier` = 0.5"), "{e}");
+            let e =
+                toml_error::<VoteConfig>("[distance_tolerance]\nabsolute = -0.5\nrelative = 0.2");
+            assert!(
+                e.contains("`vote.distance_tolerance.absolute` = -0.5"),
+                "{e}"
+            );
+            let e = json_error::<Tolerance>(r#"{"absolute": 1.0, "relative": -0.1}"#);
+            assert!(e.contains("`relative` = -0.1"), "{e}");
+            let e = toml_error::<VoteConfig>("min_values = -1");
+            assert!(e.contains("-1"), "{e}");
         }
     }
 }
