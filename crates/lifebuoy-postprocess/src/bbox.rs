@@ -14,7 +14,10 @@ use core::fmt;
 /// ±[`BBox::MAX_ABS_COORD`] and `xmin <= xmax`, `ymin <= ymax`; zero width or height is valid
 /// (such a box has area 0, IoU 0 with everything, and so never suppresses nor is suppressed).
 /// The overlap measures below are finite for any input, but only meaningful for valid boxes.
+///
+/// With the `serde` feature, `Serialize` only: `{ xmin, ymin, xmax, ymax }`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct BBox {
     /// Left edge, pixels.
     pub xmin: f32,

@@ -8,7 +8,14 @@ use crate::error::NmsError;
 
 /// How a box's coordinates are merged with the boxes it suppresses in
 /// [`NmsMethod::WeightedDiou`].
+///
+/// With the `serde` feature: `"mean"` or `"confidence-weighted"`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "kebab-case")
+)]
 pub enum Weighting {
     /// Plain mean of the cluster's corners, as the paper describes (§IV.A: "the total average of
     /// the four vertex coordinates of the bounding box whose confidence is greater than the
@@ -36,7 +43,28 @@ pub enum Weighting {
 /// diagonal of the enclosing box (darknet `src/box.c`, `box_diou` / `box_diounms`). The DIoU
 /// rules are evaluated in relative image coordinates when [`NmsConfig::reference_size`] is set,
 /// as darknet does.
+///
+/// # Serde
+/// With the `serde` feature, an internally tagged table: `kind` is the CLI name
+/// ([`NmsMethodName`]) of the method, except `"darknet-greedynms"` for `DarknetGreedy` (the
+/// CLI's `darknet` depends on the cfg), and the other keys are the variant's parameters; a
+/// missing parameter takes its default ([`NmsMethod::DEFAULT_BETA`],
+/// [`NmsMethod::DEFAULT_SIGMA`], [`Weighting::Mean`]), an unknown one is an error, and the
+/// result is [validated](NmsMethod::validate). A bare string is the same as a table with only
+/// `kind`. In an [`NmsConfig`]:
+/// ```toml
+/// method = { kind = "weighted-diou", weighting = "confidence-weighted", beta = 0.6 }
+/// # or: method = "weighted-diou"  (beta 0.6, plain mean)
+/// # or: method = { kind = "soft-gaussian", sigma = 0.3 }
+/// ```
+/// It always serializes as a table. `"darknet"` is rejected with
+/// [`NmsError::DarknetKindRequired`]'s message: resolve it with [`NmsMethodName::resolve`].
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(tag = "kind", rename_all = "kebab-case")
+)]
 pub enum NmsMethod {
     /// Classic greedy NMS on IoU (torchvision `batched_nms`, ensemble-boxes `nms`, darknet
     /// `do_nms_sort`, darknet `src/box.c`).
@@ -52,6 +80,7 @@ pub enum NmsMethod {
     /// suppress when `box_diou(a, b) = IoU - (d/c)^0.6 > t` with the exponent hard-coded in
     /// `box_diou` (darknet `src/box.c`); `beta_nms` is ignored, as in darknet. Despite its name
     /// darknet's "greedynms" is DIoU-based, not IoU-based.
+    #[cfg_attr(feature = "serde", serde(rename = "darknet-greedynms"))]
     DarknetGreedy,
     /// Soft-NMS, linear decay (Bodla et al., ICCV 2017): after each pick, every remaining box with
     /// `IoU > t` has its score multiplied by `1 - IoU`; boxes whose score falls to
@@ -185,6 +214,9 @@ impl FromStr for NmsMethod {
 }
 
 /// The names a command line offers: `greedy|diou|darknet|soft-linear|soft-gaussian|weighted-diou`.
+///
+/// With the `serde` feature it (de)serializes as that string ([`as_str`](Self::as_str) and
+/// [`FromStr`], case-sensitive): `nms = "weighted-diou"`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum NmsMethodName {
     /// `greedy`: [`NmsMethod::Greedy`].
@@ -291,7 +323,14 @@ impl FromStr for NmsMethodName {
 /// What [`nms`](crate::nms) does with a candidate whose box fails
 /// [`BBox::validate`](crate::BBox::validate) or whose score is NaN/infinite. Every candidate is
 /// checked, whatever its score.
+///
+/// With the `serde` feature: `"reject"` or `"skip"`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "kebab-case")
+)]
 pub enum InvalidInput {
     /// Fail the call with [`NmsError::InvalidBox`] / [`NmsError::InvalidScore`] naming the first
     /// offending candidate.
@@ -303,7 +342,24 @@ pub enum InvalidInput {
 
 /// Parameters of one NMS run. Plain data with public fields; [`NmsConfig::validate`] (called by
 /// [`nms`](crate::nms) on entry) checks them.
+///
+/// # Serde
+/// With the `serde` feature, a table of its fields (keys = field names); a missing key takes
+/// its [`Default`] value, an unknown key is an error, and the result is
+/// [validated](NmsConfig::validate), so an out-of-range value is an error naming its key.
+/// `method` is as described at [`NmsMethod`]; `max_detections` and `reference_size` are
+/// omitted for `None` (JSON: `null` also works); `reference_size` is `[width, height]`:
+/// ```toml
+/// method = { kind = "weighted-diou", weighting = "mean", beta = 0.6 }
+/// iou_threshold = 0.45
+/// score_threshold = 0.25
+/// class_agnostic = false
+/// max_detections = 100
+/// reference_size = [1280.0, 720.0]
+/// invalid_input = "reject"
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct NmsConfig {
     /// The suppression rule. Default: [`NmsMethod::Greedy`].
     pub method: NmsMethod,
@@ -413,6 +469,204 @@ impl NmsConfig {
             }
         }
         Ok(())
+    }
+}
+
+/// `Deserialize` of [`NmsMethod`], [`NmsMethodName`] and [`NmsConfig`] (the other types derive
+/// theirs), each through its validation.
+#[cfg(feature = "serde")]
+mod serde_impls {
+    use serde::de::{self, Deserialize, Deserializer, IntoDeserializer, MapAccess, Visitor};
+    use serde::{Serialize, Serializer};
+
+    use super::{InvalidInput, NmsConfig, NmsMethod, NmsMethodName, Weighting};
+    use crate::error::NmsError;
+
+    fn default_beta() -> f32 {
+        NmsMethod::DEFAULT_BETA
+    }
+
+    fn default_sigma() -> f32 {
+        NmsMethod::DEFAULT_SIGMA
+    }
+
+    /// The (absent) parameters of a method that has none: an empty struct rather than a unit
+    /// variant, so that a stray key is an error instead of being ignored.
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct NoParameters {}
+
+    /// The mirror of [`NmsMethod`] that its `Deserialize` goes through.
+    #[derive(serde::Deserialize)]
+    #[serde(
+        rename = "NmsMethod",
+        tag = "kind",
+        rename_all = "kebab-case",
+        deny_unknown_fields
+    )]
+    enum MethodFields {
+        Greedy(NoParameters),
+        Diou {
+            #[serde(default = "default_beta")]
+            beta: f32,
+        },
+        #[serde(rename = "darknet-greedynms")]
+        DarknetGreedy(NoParameters),
+        SoftLinear(NoParameters),
+        SoftGaussian {
+            #[serde(default = "default_sigma")]
+            sigma: f32,
+        },
+        WeightedDiou {
+            #[serde(default)]
+            weighting: Weighting,
+            #[serde(default = "default_beta")]
+            beta: f32,
+        },
+    }
+
+    impl From<MethodFields> for NmsMethod {
+        fn from(fields: MethodFields) -> Self {
+            match fields {
+                MethodFields::Greedy(NoParameters {}) => Self::Greedy,
+                MethodFields::Diou { beta } => Self::Diou { beta },
+                MethodFields::DarknetGreedy(NoParameters {}) => Self::DarknetGreedy,
+                MethodFields::SoftLinear(NoParameters {}) => Self::SoftLinear,
+                MethodFields::SoftGaussian { sigma } => Self::SoftGaussian { sigma },
+                MethodFields::WeightedDiou { weighting, beta } => {
+                    Self::WeightedDiou { weighting, beta }
+                }
+            }
+        }
+    }
+
+    fn validated<E: de::Error>(fields: MethodFields) -> Result<NmsMethod, E> {
+        let method = NmsMethod::from(fields);
+        method.validate().map_err(E::custom)?;
+        Ok(method)
+    }
+
+    impl<'de> Deserialize<'de> for NmsMethod {
+        fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+            struct MethodVisitor;
+
+            impl<'de> Visitor<'de> for MethodVisitor {
+                type Value = NmsMethod;
+
+                fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                    f.write_str("an NMS method: its name, or a table with `kind` and parameters")
+                }
+
+                fn visit_str<E: de::Error>(self, kind: &str) -> Result<NmsMethod, E> {
+                    if kind == NmsMethodName::Darknet.as_str() {
+                        return Err(E::custom(NmsError::DarknetKindRequired));
+                    }
+                    // Exactly as `{ kind = "..." }`.
+                    let table = de::value::MapDeserializer::<_, E>::new(core::iter::once((
+                        "kind",
+                        kind.into_deserializer(),
+                    )));
+                    validated(MethodFields::deserialize(table)?)
+                }
+
+                fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<NmsMethod, A::Error> {
+                    validated(MethodFields::deserialize(
+                        de::value::MapAccessDeserializer::new(map),
+                    )?)
+                }
+            }
+
+            deserializer.deserialize_any(MethodVisitor)
+        }
+    }
+
+    impl Serialize for NmsMethodName {
+        fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+            serializer.serialize_str(self.as_str())
+        }
+    }
+
+    impl<'de> Deserialize<'de> for NmsMethodName {
+        fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+            struct NameVisitor;
+
+            impl Visitor<'_> for NameVisitor {
+                type Value = NmsMethodName;
+
+                fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                    f.write_str(
+                        "one of greedy, diou, darknet, soft-linear, soft-gaussian, weighted-diou",
+                    )
+                }
+
+                fn visit_str<E: de::Error>(self, name: &str) -> Result<NmsMethodName, E> {
+                    name.parse().map_err(E::custom)
+                }
+            }
+
+            deserializer.deserialize_str(NameVisitor)
+        }
+    }
+
+    /// The mirror of [`NmsConfig`] that its `Deserialize` goes through.
+    #[derive(serde::Deserialize)]
+    #[serde(rename = "NmsConfig", default, deny_unknown_fields)]
+    struct NmsConfigFields {
+        method: NmsMethod,
+        iou_threshold: f32,
+        score_threshold: f32,
+        class_agnostic: bool,
+        max_detections: Option<usize>,
+        reference_size: Option<(f32, f32)>,
+        invalid_input: InvalidInput,
+    }
+
+    impl Default for NmsConfigFields {
+        fn default() -> Self {
+            let NmsConfig {
+                method,
+                iou_threshold,
+                score_threshold,
+                class_agnostic,
+                max_detections,
+                reference_size,
+                invalid_input,
+            } = NmsConfig::default();
+            Self {
+                method,
+                iou_threshold,
+                score_threshold,
+                class_agnostic,
+                max_detections,
+                reference_size,
+                invalid_input,
+            }
+        }
+    }
+
+    impl<'de> Deserialize<'de> for NmsConfig {
+        fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+            let NmsConfigFields {
+                method,
+                iou_threshold,
+                score_threshold,
+                class_agnostic,
+                max_detections,
+                reference_size,
+                invalid_input,
+            } = NmsConfigFields::deserialize(deserializer)?;
+            let config = Self {
+                method,
+                iou_threshold,
+                score_threshold,
+                class_agnostic,
+                max_detections,
+                reference_size,
+                invalid_input,
+            };
+            config.validate().map_err(de::Error::custom)?;
+            Ok(config)
+        }
     }
 }
 
@@ -530,6 +784,167 @@ mod tests {
                 ..NmsConfig::default()
             };
             assert_eq!(c.validate(), Ok(()));
+        }
+    }
+
+    #[cfg(feature = "serde")]
+    mod with_serde {
+        use super::*;
+        use alloc::string::String;
+
+        fn toml_error<T: serde::de::DeserializeOwned + core::fmt::Debug>(text: &str) -> String {
+            match toml::from_str::<T>(text) {
+                Ok(value) => panic!("{text:?} was accepted as {value:?}"),
+                Err(e) => e.message().to_string(),
+            }
+        }
+
+        fn json_error<T: serde::de::DeserializeOwned + core::fmt::Debug>(text: &str) -> String {
+            match serde_json::from_str::<T>(text) {
+                Ok(value) => panic!("{text:?} was accepted as {value:?}"),
+                Err(e) => e.to_string(),
+            }
+        }
+
+        fn assert_round_trips<T>(value: &T)
+        where
+            T: serde::Serialize + serde::de::DeserializeOwned + PartialEq + core::fmt::Debug,
+        {
+            let text = toml::to_string(value).unwrap();
+            assert_eq!(&toml::from_str::<T>(&text).unwrap(), value, "TOML:\n{text}");
+            let json = serde_json::to_string(value).unwrap();
+            assert_eq!(
+                &serde_json::from_str::<T>(&json).unwrap(),
+                value,
+                "JSON: {json}"
+            );
+        }
+
+        /// Every method, with non-default parameters where it has any.
+        const METHODS: [NmsMethod; 7] = [
+            NmsMethod::Greedy,
+            NmsMethod::Diou { beta: 1.0 },
+            NmsMethod::DarknetGreedy,
+            NmsMethod::SoftLinear,
+            NmsMethod::SoftGaussian { sigma: 0.3 },
+            NmsMethod::weighted_diou(),
+            NmsMethod::WeightedDiou {
+                weighting: Weighting::ConfidenceWeighted,
+                beta: 0.8,
+            },
+        ];
+
+        #[test]
+        fn configs_round_trip() {
+            assert_round_trips(&NmsConfig::default());
+            for method in METHODS {
+                assert_round_trips(&NmsConfig {
+                    method,
+                    class_agnostic: true,
+                    max_detections: Some(100),
+                    reference_size: Some((1280.0, 720.0)),
+                    invalid_input: InvalidInput::Skip,
+                    ..NmsConfig::default()
+                });
+            }
+            assert_eq!(
+                toml::to_string(&NmsConfig::default()).unwrap(),
+                "iou_threshold = 0.45\nscore_threshold = 0.25\nclass_agnostic = false\n\
+                 invalid_input = \"reject\"\n\n[method]\nkind = \"greedy\"\n"
+            );
+        }
+
+        #[test]
+        fn method_names_match_the_cli() {
+            for name in NmsMethodName::ALL {
+                let json = serde_json::to_string(&name).unwrap();
+                assert_eq!(json, alloc::format!("\"{name}\""));
+                assert_eq!(serde_json::from_str::<NmsMethodName>(&json).unwrap(), name);
+            }
+            let e = json_error::<NmsMethodName>("\"Greedy\"");
+            assert!(e.contains("unknown NMS method \"Greedy\""), "{e}");
+            // A bare name is the method with its default parameters, as on the command line.
+            for name in NmsMethodName::ALL {
+                let json = alloc::format!("\"{name}\"");
+                match name.default_method() {
+                    Ok(m) => assert_eq!(serde_json::from_str::<NmsMethod>(&json).unwrap(), m),
+                    Err(e) => {
+                        let message = json_error::<NmsMethod>(&json);
+                        assert!(message.contains(&e.to_string()), "{message}");
+                    }
+                }
+            }
+            let tagged = serde_json::to_string(&NmsMethod::DarknetGreedy).unwrap();
+            assert_eq!(tagged, r#"{"kind":"darknet-greedynms"}"#);
+            let bare = serde_json::from_str::<NmsMethod>("\"darknet-greedynms\"").unwrap();
+            assert_eq!(bare, NmsMethod::DarknetGreedy);
+        }
+
+        #[test]
+        fn partial_documents_fill_defaults() {
+            let c: NmsConfig = toml::from_str("iou_threshold = 0.5\nmethod = \"diou\"").unwrap();
+            let expected = NmsConfig {
+                iou_threshold: 0.5,
+                ..NmsConfig::with_method(NmsMethod::Diou { beta: 0.6 })
+            };
+            assert_eq!(c, expected);
+            let c: NmsConfig =
+                toml::from_str("method = { kind = \"weighted-diou\", beta = 1.0 }").unwrap();
+            let expected = NmsMethod::WeightedDiou {
+                weighting: Weighting::Mean,
+                beta: 1.0,
+            };
+            assert_eq!(c, NmsConfig::with_method(expected));
+            let c: NmsConfig = toml::from_str("[method]\nkind = \"soft-gaussian\"").unwrap();
+            assert_eq!(c.method, NmsMethod::SoftGaussian { sigma: 0.5 });
+            let c: NmsConfig = serde_json::from_str(r#"{"max_detections": null}"#).unwrap();
+            assert_eq!(c, NmsConfig::default());
+            let c: NmsConfig = toml::from_str("reference_size = [768, 576]").unwrap();
+            assert_eq!(c.reference_size, Some((768.0, 576.0)));
+        }
+
+        #[test]
+        fn unknown_keys_and_kinds_are_named() {
+            let e = toml_error::<NmsConfig>("iou_treshold = 0.5");
+            assert!(e.contains("unknown field `iou_treshold`"), "{e}");
+            let e = toml_error::<NmsConfig>("method = { kind = \"diou\", sigma = 0.5 }");
+            assert!(e.contains("unknown field `sigma`"), "{e}");
+            let e = toml_error::<NmsConfig>("method = { kind = \"greedy\", beta = 0.6 }");
+            assert!(e.contains("unknown field `beta`"), "{e}");
+            let e = toml_error::<NmsConfig>("method = { kind = \"nms\" }");
+            assert!(e.contains("unknown variant `nms`"), "{e}");
+            let e = toml_error::<NmsConfig>("method = \"soft\"");
+            assert!(e.contains("unknown variant `soft`"), "{e}");
+            let e = toml_error::<NmsConfig>("method = { beta = 0.6 }");
+            assert!(e.contains("missing field `kind`"), "{e}");
+            let e = toml_error::<NmsConfig>(
+                "method = { kind = \"weighted-diou\", weighting = \"median\" }",
+            );
+            assert!(e.contains("unknown variant `median`"), "{e}");
+            let e = toml_error::<NmsConfig>("invalid_input = \"ignore\"");
+            assert!(e.contains("unknown variant `ignore`"), "{e}");
+        }
+
+        #[test]
+        fn out_of_range_values_are_named() {
+            let e = toml_error::<NmsConfig>("iou_threshold = 1.5");
+            assert_eq!(
+                e,
+                "iou_threshold = 1.5 is out of range: expected a number in [0, 1]"
+            );
+            let e = toml_error::<NmsConfig>("score_threshold = -0.25");
+            assert!(
+                e.starts_with("score_threshold = -0.25 is out of range"),
+                "{e}"
+            );
+            let e = toml_error::<NmsConfig>("method = { kind = \"diou\", beta = -1.0 }");
+            assert!(e.starts_with("beta = -1 is out of range"), "{e}");
+            let e = toml_error::<NmsMethod>("kind = \"soft-gaussian\"\nsigma = 0.0");
+            assert!(e.starts_with("sigma = 0 is out of range"), "{e}");
+            let e = toml_error::<NmsConfig>("reference_size = [1280.0, 0.0]");
+            assert!(e.starts_with("reference_size.1 = 0 is out of range"), "{e}");
+            let e = json_error::<NmsConfig>(r#"{"max_detections": -1}"#);
+            assert!(e.contains("-1"), "{e}");
         }
     }
 }

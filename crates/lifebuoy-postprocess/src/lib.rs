@@ -85,6 +85,12 @@
 //! # Features
 //! `std` (default) only enables `std` integration of the error type; the crate never needs
 //! `std` (`cargo build --no-default-features` proves it).
+//!
+//! `serde` (off by default, still `no_std`: serde with `alloc` only) adds `Serialize` and
+//! `Deserialize` to [`NmsConfig`], [`NmsMethod`], [`NmsMethodName`] (the CLI strings),
+//! [`Weighting`] and [`InvalidInput`], and `Serialize` to [`Detection`] and [`BBox`]. A loaded
+//! configuration has passed its `validate`: an unknown key or an out-of-range value is an
+//! error naming the key. See [`NmsConfig`] for the TOML form.
 #![no_std]
 #![forbid(unsafe_code)]
 // Library code returns typed errors instead of panicking; tests may unwrap.

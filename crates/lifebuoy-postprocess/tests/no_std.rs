@@ -36,6 +36,11 @@ fn dependencies_are_no_std() {
         features.contains(&r#"std = ["thiserror/std"]"#),
         "{features:?}"
     );
+    // serde (default-features = false above) must not switch std on either.
+    assert!(
+        features.contains(&r#"serde = ["dep:serde"]"#),
+        "{features:?}"
+    );
 }
 
 #[test]
