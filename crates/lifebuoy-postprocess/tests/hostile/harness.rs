@@ -3,6 +3,8 @@
 //! (`tests/hostile_inputs.rs`). A panic is a bug.
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+// `!(x > t)` is deliberate, as in the crate root: the exact negation of the rule `IoU > t`.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use lifebuoy_postprocess::{
     BBox, Candidate, InvalidInput, NmsConfig, NmsMethod, NmsScratch, Weighting, nms, nms_into,
