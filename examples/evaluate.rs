@@ -28,7 +28,7 @@ use lifebuoy::{
     Detection, NmsChoice, NmsMethod, NmsMethodName, PipelineConfig, RescuePipeline, cpu_device,
 };
 use lifebuoy_eval::{
-    BinaryCounts, ClassList, CocoParams, EvalImage, EvaluationReport, LabelFormat, LabelOptions,
+    BinaryCounts, ClassNames, CocoParams, EvalImage, EvaluationReport, LabelFormat, LabelOptions,
     Prediction, VocMatching, coco_evaluate, image_is_positive, load_labels, pair_by_stem,
     write_curves,
 };
@@ -129,7 +129,7 @@ fn run(args: &Args) -> Result<EvaluationReport, String> {
         _ => None,
     };
     let names = pipeline.names().clone();
-    let classes = ClassList::new((0..names.len()).map(|i| names.name(i)).collect());
+    let classes = ClassNames::new((0..names.len()).map(|i| names.name(i)).collect());
     let real_sizes = pipeline.config().ranging.real_sizes.clone();
     let is_part = |class_id: usize| real_sizes.get(&names.name(class_id)).is_some();
 

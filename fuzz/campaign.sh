@@ -7,8 +7,18 @@ set -euo pipefail
 cd "$(dirname "$0")"
 targets=${*:-"cfg cfg_forward weights cfg_weights image npy calibration_csv nms voc_labels yolo_labels"}
 mkdir -p logs
+# The crate feature each target needs (see Cargo.toml); cfg and weights need none (no Burn).
+feature() {
+    case $1 in
+        cfg_forward | cfg_weights | image | npy) echo "--features core" ;;
+        calibration_csv) echo "--features ranging" ;;
+        nms) echo "--features postprocess" ;;
+        voc_labels | yolo_labels) echo "--features eval" ;;
+    esac
+}
 for t in $targets; do
-    cargo fuzz run "$t" "corpus/$t" -- -runs=1000000 -max_total_time=1800 \
+    # shellcheck disable=SC2046 # the feature flag is one or two words
+    cargo fuzz run $(feature "$t") "$t" "corpus/$t" -- -runs=1000000 -max_total_time=1800 \
         -rss_limit_mb=2048 -timeout=30 -print_final_stats=1 >"logs/$t.log" 2>&1 \
         || { echo "$t: FAILED (see fuzz/logs/$t.log)"; continue; }
     echo "$t: $(grep -E '^Done [0-9]+ runs' "logs/$t.log" | tail -1)"

@@ -10,7 +10,7 @@ targets="cfg cfg_forward weights cfg_weights image npy calibration_csv nms voc_l
 for t in $targets; do
     mkdir -p "corpus/$t"
     [ -d "seeds/$t" ] && cp -n seeds/$t/* "corpus/$t/" || true
-    for crate in lifebuoy-core lifebuoy-ranging lifebuoy-postprocess lifebuoy-eval; do
+    for crate in lifebuoy-darknet lifebuoy-core lifebuoy-ranging lifebuoy-postprocess lifebuoy-eval; do
         d="$root/crates/$crate/tests/hostile/$t"
         [ -d "$d" ] && cp -n "$d"/* "corpus/$t/" || true
     done

@@ -31,14 +31,9 @@ pub enum Error {
         /// The decoder's message.
         message: String,
     },
-    /// A `.names` file that does not fit the model.
-    #[error("{path}: {message}")]
-    Names {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
+    /// A `.names` file that cannot be read or does not fit the model.
+    #[error(transparent)]
+    Names(#[from] lifebuoy_darknet::NamesError),
     /// An invalid pipeline setting.
     #[error("invalid configuration: {0}")]
     Config(String),

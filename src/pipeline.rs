@@ -155,7 +155,7 @@ pub struct RescuePipeline<N: YoloNetwork = DarknetNetwork> {
 
 impl RescuePipeline<DarknetNetwork> {
     /// Loads a darknet model (`names`: a `.names` file, or the defaults of
-    /// [`ClassNames::default_for`]) onto `device`.
+    /// [`default_class_names`](crate::classes::default_class_names)) onto `device`.
     pub fn from_files(
         cfg: impl AsRef<Path>,
         weights: impl AsRef<Path>,
@@ -166,8 +166,8 @@ impl RescuePipeline<DarknetNetwork> {
         let detector = Detector::from_files(cfg, weights, &ParseOptions::default(), device)?;
         let classes = detector.num_classes();
         let names = match names {
-            Some(path) => ClassNames::from_file(path, classes)?,
-            None => ClassNames::default_for(classes),
+            Some(path) => ClassNames::from_file_for(path, classes)?,
+            None => crate::classes::default_class_names(classes),
         };
         Self::new(detector, names, config)
     }

@@ -19,7 +19,7 @@ use std::path::Path;
 
 use lifebuoy::{PipelineConfig, RescuePipeline, cpu_device};
 use lifebuoy_eval::{
-    BinaryCounts, ClassList, CocoParams, EvalImage, EvaluationReport, LabelFormat, LabelOptions,
+    BinaryCounts, ClassNames, CocoParams, EvalImage, EvaluationReport, LabelFormat, LabelOptions,
     Prediction, VocMatching, coco_evaluate, image_is_positive, load_labels, pair_by_stem,
     write_curves,
 };
@@ -78,7 +78,7 @@ fn yolo_fastest_on_its_own_darknet_detections() {
     )
     .unwrap();
     let names = pipeline.names().clone();
-    let classes = ClassList::new((0..names.len()).map(|i| names.name(i)).collect());
+    let classes = ClassNames::new((0..names.len()).map(|i| names.name(i)).collect());
     let real_sizes = pipeline.config().ranging.real_sizes.clone();
     let is_part = |id: usize| real_sizes.get(&names.name(id)).is_some();
 

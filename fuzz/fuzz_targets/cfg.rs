@@ -1,7 +1,7 @@
-//! Fuzz target `cfg`: see `harness::cfg` in `crates/lifebuoy-core/tests/hostile/harness.rs`.
+//! Fuzz target `cfg`: see `harness::cfg` in `crates/lifebuoy-darknet/tests/hostile/harness.rs`.
 #![no_main]
 
-#[path = "../../crates/lifebuoy-core/tests/hostile/harness.rs"]
+#[path = "../../crates/lifebuoy-darknet/tests/hostile/harness.rs"]
 mod harness;
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::cfg(data));

@@ -294,7 +294,7 @@ impl DarknetNetwork {
 
     /// Checks that `input` is `[batch, channels, height, width]` of the cfg.
     pub fn check_input(&self, dims: [usize; 4]) -> Result<(), InputError> {
-        self.plan.spec.net.check_input(dims)
+        Ok(self.plan.spec.net.check_input(dims)?)
     }
 
     /// Runs the network. `[batch, channels, height, width]` → one raw head per `[yolo]` layer,

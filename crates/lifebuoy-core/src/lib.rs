@@ -15,7 +15,8 @@
 // own block with the reason it is sound.
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
-pub mod darknet;
+/// The Darknet file formats (`lifebuoy-darknet`): cfg, typed layers, weights, names.
+pub use lifebuoy_darknet as darknet;
 pub mod decode;
 pub mod detector;
 pub mod error;

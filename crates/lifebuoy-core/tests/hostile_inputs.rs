@@ -37,18 +37,8 @@ fn show(case: &str, error: &dyn std::fmt::Display) {
 // ---------------------------------------------------------------------------------------------
 
 #[test]
-fn replay_cfg_corpus() {
-    replay!("cfg", harness::cfg);
-}
-
-#[test]
 fn replay_cfg_forward_corpus() {
     replay!("cfg_forward", harness::cfg_forward);
-}
-
-#[test]
-fn replay_weights_corpus() {
-    replay!("weights", harness::weights);
 }
 
 #[test]

@@ -66,7 +66,7 @@ pub use curves::{interpolated_pr, write_curves};
 pub use error::{EvalError, LabelErrorKind, Location, Result};
 pub use identification::{BinaryCounts, image_is_positive};
 pub use labels::{
-    ClassList, DatasetItem, ImageLabels, LabelFormat, LabelOptions, LabelWarning, OutOfImage,
+    ClassNames, DatasetItem, ImageLabels, LabelFormat, LabelOptions, LabelWarning, OutOfImage,
     Pairing, UnknownClass, VocAnnotation, load_labels, pair_by_stem, parse_voc, parse_yolo,
     read_voc, read_yolo,
 };

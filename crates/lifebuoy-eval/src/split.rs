@@ -1,40 +1,14 @@
 //! The paper's 8:1:1 train / validation / test split (§IV.B), seeded and reproducible.
 //!
-//! The shuffle is a Fisher-Yates shuffle driven by SplitMix64 (Steele, Lea & Flood, 2014;
-//! the generator of `java.util.SplittableRandom`), reimplemented here on `u64` arithmetic
-//! only, so the same seed and the same input order give the same split on every platform and
-//! in every version of this crate (the test pins one). Sort the items (e.g. by file name)
+//! The shuffle is a Fisher-Yates shuffle driven by SplitMix64 (the project's one PRNG, from
+//! `lifebuoy-darknet`: Steele, Lea & Flood, 2014), on `u64` arithmetic only, so the same seed
+//! and the same input order give the same split on every platform and in every version of
+//! this crate (the test pins one). Sort the items (e.g. by file name)
 //! before splitting if their order is not itself reproducible (as `read_dir`'s is not).
 
 use crate::error::{EvalError, Result};
 
-/// SplitMix64: a 64-bit state advanced by the golden-ratio increment and a two-multiply
-/// finaliser. Not cryptographic; plenty for a shuffle.
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    /// A generator seeded with `seed`.
-    pub fn new(seed: u64) -> Self {
-        Self { state: seed }
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// A value in `0..n` (`n > 0`) by Lemire's multiply-shift (bias below `n / 2^64`).
-    pub fn below(&mut self, n: usize) -> usize {
-        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
-    }
-}
+pub use lifebuoy_darknet::SplitMix64;
 
 /// Shuffles `items` in place (Fisher-Yates with [`SplitMix64`] seeded by `seed`).
 pub fn shuffle<T>(items: &mut [T], seed: u64) {

@@ -11,7 +11,7 @@ use lifebuoy_test_support::replay;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use lifebuoy_eval::{ClassList, LabelErrorKind, LabelOptions, parse_voc, parse_yolo};
+use lifebuoy_eval::{ClassNames, LabelErrorKind, LabelOptions, parse_voc, parse_yolo};
 
 #[test]
 fn replay_voc_labels_corpus() {
@@ -23,8 +23,8 @@ fn replay_yolo_labels_corpus() {
     replay!("yolo_labels", harness::yolo_labels);
 }
 
-fn classes() -> ClassList {
-    ClassList::new(["face", "hand", "arm", "person"].map(String::from).to_vec())
+fn classes() -> ClassNames {
+    ClassNames::new(["face", "hand", "arm", "person"].map(String::from).to_vec())
 }
 
 fn voc_kind(case: &str, xml: &str, size: Option<(u32, u32)>) -> LabelErrorKind {

@@ -23,7 +23,7 @@ use burn::prelude::*;
 
 use crate::darknet::{CfgWriter, NetworkSpec};
 use crate::detector::YoloNetwork;
-use crate::error::{CfgError, Error, InputError, WeightsError};
+use crate::error::{Error, InputError, WeightsError};
 use crate::nn::{ConvSource, DarknetWeights, RandomInit};
 
 pub use backbone::{CspDarknet53, CspDarknet53Config};
@@ -410,15 +410,6 @@ impl YoloNetwork for YoloV4 {
     fn forward_heads(&self, input: Tensor<4>) -> Result<Vec<Tensor<4>>, InputError> {
         self.spec.net.check_input(input.dims())?;
         Ok(self.forward(input))
-    }
-}
-
-impl From<CfgError> for WeightsError {
-    fn from(e: CfgError) -> Self {
-        WeightsError::Mismatch {
-            layer: 0,
-            message: e.to_string(),
-        }
     }
 }
 

@@ -1,6 +1,7 @@
-//! What each fuzz target does with one input, shared by the fuzz targets (`fuzz/fuzz_targets/`,
-//! which include this file) and the replay tests (`tests/hostile_inputs.rs`), so a committed
-//! input is checked in CI exactly as the fuzzer ran it.
+//! What each fuzz target that needs Burn does with one input, shared by the fuzz targets
+//! (`fuzz/fuzz_targets/`, which include this file) and the replay tests
+//! (`tests/hostile_inputs.rs`), so a committed input is checked in CI exactly as the fuzzer
+//! ran it. The Burn-free targets (`cfg`, `weights`) are lifebuoy-darknet's.
 //!
 //! Every function takes arbitrary bytes and either returns normally (the library answered with
 //! a value or a typed error) or panics: a panic is a bug, in the library or in an invariant
@@ -8,100 +9,21 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use lifebuoy_core::darknet::{LayerKind, Limits, NetworkSpec, ParseOptions};
+// The Burn-free targets (`cfg`, `weights`) and the checks they share live with the formats.
+#[path = "../../../lifebuoy-darknet/tests/hostile/harness.rs"]
+mod darknet;
+#[allow(unused_imports)] // each including test uses some of them
+pub use darknet::{WEIGHTS_CFG, WEIGHTS_LEN, check_spec, fuzz_parse_options};
+
+use lifebuoy_core::darknet::{LayerKind, NetworkSpec, ParseOptions};
 use lifebuoy_core::npy::read_npy;
 use lifebuoy_core::preprocess::{ImageLimits, PlanarImage, decode_image, fit_to_network};
 use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
-
-/// The fixed cfg of the `weights` target: every weight-carrying variant (BN and plain conv, a
-/// depthwise conv) in 266 floats, so that inputs of the exact length (1084 bytes) are common.
-pub const WEIGHTS_CFG: &str = "\
-[net]
-width=16
-height=16
-channels=3
-
-[convolutional]
-batch_normalize=1
-filters=4
-size=3
-stride=1
-pad=1
-activation=leaky
-
-[convolutional]
-batch_normalize=1
-filters=4
-size=3
-groups=4
-pad=1
-activation=linear
-
-[shortcut]
-from=-2
-
-[maxpool]
-size=2
-stride=2
-
-[convolutional]
-filters=18
-size=1
-activation=linear
-
-[yolo]
-mask=0,1,2
-anchors=2,3, 4,5, 6,7
-classes=1
-num=3
-";
-
-/// Bytes of a weights file for [`WEIGHTS_CFG`]: a 20-byte header and 266 floats.
-pub const WEIGHTS_LEN: usize = 20 + 4 * 266;
 
 /// Networks small enough to run a forward pass on in a fuzz iteration.
 const FORWARD_MAX_PARAMETERS: u64 = 20_000;
 const FORWARD_MAX_ACTIVATIONS: u64 = 100_000;
 const FORWARD_MAX_BFLOPS: f64 = 0.002;
-
-/// Limits for the fuzz targets that build networks: as the defaults, but at most 2^20
-/// parameters and activation floats, so a valid cfg never needs more than a few MiB.
-pub fn fuzz_parse_options() -> ParseOptions {
-    ParseOptions {
-        input_size: None,
-        limits: Limits {
-            max_parameters: 1 << 20,
-            max_activation_floats: 1 << 22,
-            ..Limits::default()
-        },
-    }
-}
-
-fn check_spec(spec: &NetworkSpec, limits: &Limits) {
-    assert!(!spec.layers.is_empty());
-    assert!(spec.layers.len() <= limits.max_layers);
-    assert!(spec.parameter_count() <= limits.max_parameters);
-    let activations: u64 = spec.layers.iter().map(|l| l.output.len() as u64).sum();
-    assert!(activations <= limits.max_activation_floats);
-    for (i, layer) in spec.layers.iter().enumerate() {
-        assert_eq!(layer.index, i);
-        assert!(!layer.output.is_empty());
-        assert!(layer.output.c <= limits.max_channels);
-    }
-    assert!(spec.bflops().is_finite());
-    let _ = spec.summary();
-}
-
-/// Target `cfg`: the cfg parser with default options.
-pub fn cfg(data: &[u8]) {
-    let options = ParseOptions::default();
-    match NetworkSpec::from_cfg_with(data, &options) {
-        Ok(spec) => check_spec(&spec, &options.limits),
-        Err(e) => {
-            let _ = e.to_string();
-        }
-    }
-}
 
 /// Runs `net` on a zero input when it is small, and checks the heads against the spec.
 fn forward_if_small(net: &DarknetNetwork) {
@@ -155,21 +77,6 @@ pub fn cfg_forward(data: &[u8]) {
     }
     let net = DarknetNetwork::init_random(spec, &lifebuoy_core::cpu_device());
     forward_if_small(&net);
-}
-
-/// Target `weights`: the weights loader on [`WEIGHTS_CFG`].
-pub fn weights(data: &[u8]) {
-    let spec = NetworkSpec::from_cfg(WEIGHTS_CFG).expect("the fixed cfg parses");
-    let device = lifebuoy_core::cpu_device();
-    match DarknetNetwork::load(spec, data, data.len() as u64, &device) {
-        Ok((net, _header)) => {
-            assert!(data.len() == WEIGHTS_LEN || data.len() == WEIGHTS_LEN - 4);
-            assert_eq!(net.convs.len(), 3);
-        }
-        Err(e) => {
-            let _ = e.to_string();
-        }
-    }
 }
 
 /// Target `cfg_weights`: `[flags: u8][cfg length: u16 LE][cfg][weights]`, the cfg parsed

@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use lifebuoy_eval::{
-    ClassList, ImageLabels, LabelOptions, OutOfImage, UnknownClass, parse_voc, parse_yolo,
+    ClassNames, ImageLabels, LabelOptions, OutOfImage, UnknownClass, parse_voc, parse_yolo,
 };
 
 /// The 4-byte prefix: flags, then the image width and height (`u16` LE, 0 allowed).
@@ -59,7 +59,7 @@ pub fn voc_labels(data: &[u8]) {
         return;
     };
     let text = String::from_utf8_lossy(rest);
-    let classes = ClassList::new(["face", "hand", "arm", "person"].map(String::from).to_vec());
+    let classes = ClassNames::new(["face", "hand", "arm", "person"].map(String::from).to_vec());
     let image_size = (flags & 4 != 0).then_some(size);
     match parse_voc(&text, Path::new("fuzz.xml"), image_size, &classes, &opts) {
         Ok(a) => {
@@ -76,7 +76,7 @@ pub fn voc_labels(data: &[u8]) {
 }
 
 /// Target `yolo_labels`: `[flags][width u16][height u16][classes u8][text]` through
-/// [`parse_yolo`], and the rest also as a `.names` file through [`ClassList::parse`].
+/// [`parse_yolo`], and the rest also as a `.names` file through [`ClassNames::parse`].
 pub fn yolo_labels(data: &[u8]) {
     let Some((_, size, opts, rest)) = prefix(data) else {
         return;
@@ -85,9 +85,9 @@ pub fn yolo_labels(data: &[u8]) {
         return;
     };
     let text = String::from_utf8_lossy(rest);
-    let names = ClassList::parse(&text);
+    let names = ClassNames::parse(&text);
     for (i, name) in names.names().iter().enumerate() {
-        assert_eq!(names.name(i), Some(name.as_str()));
+        assert_eq!(names.get(i), Some(name.as_str()));
     }
     match parse_yolo(
         &text,

@@ -15,8 +15,8 @@
 
 use std::io::Read;
 
-use crate::darknet::layers::{ConvSpec, LayerKind, NetworkSpec};
 use crate::error::WeightsError;
+use crate::layers::{ConvSpec, LayerKind, NetworkSpec};
 
 /// The epsilon darknet adds to the rolling variance when it folds batch norm into the
 /// convolution (AlexeyAB `fuse_conv_batchnorm`: `sqrt(rolling_variance + .00001)`).

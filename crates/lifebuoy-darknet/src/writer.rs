@@ -3,7 +3,7 @@
 
 use std::fmt::Write;
 
-use crate::darknet::{Activation, ConvSpec};
+use crate::{Activation, ConvSpec};
 
 /// A cfg being written.
 #[derive(Debug, Clone)]

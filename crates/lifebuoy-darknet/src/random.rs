@@ -24,16 +24,54 @@
 //! routes; times `scale^2` for upsampling; the product for scale_channels.
 //! All arithmetic is in `f64`, rounded to `f32` once.
 
-use crate::darknet::{
-    Activation, ConvWeights, LayerKind, NetworkSpec, WeightsHeader, write_weights,
-};
+use crate::{Activation, ConvWeights, LayerKind, NetworkSpec, WeightsHeader, write_weights};
 
-/// Counter-based SplitMix64: draw `k` of the stream `seed`.
-pub fn splitmix64(seed: u64, k: u64) -> u64 {
-    let mut z = seed.wrapping_add(k.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+/// SplitMix64's increment: the golden ratio in 64 bits.
+const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// SplitMix64's output function (Stafford's "Mix13" finaliser).
+fn mix(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// Counter-based SplitMix64: draw `k` of the stream `seed`, the `k + 1`-th output of
+/// [`SplitMix64::new`]`(seed)`.
+pub fn splitmix64(seed: u64, k: u64) -> u64 {
+    mix(seed.wrapping_add(k.wrapping_add(1).wrapping_mul(GOLDEN_GAMMA)))
+}
+
+/// SplitMix64 (Steele, Lea & Flood, 2014; the generator of `java.util.SplittableRandom`): a
+/// 64-bit state advanced by the golden-ratio increment and a two-multiply finaliser, on `u64`
+/// arithmetic only, so a seed gives the same stream on every platform. Not cryptographic; the
+/// project's one PRNG (random weights, data set shuffles, benchmark inputs).
+#[derive(Debug, Clone)]
+pub struct SplitMix64 {
+    state: u64,
+}
+
+impl SplitMix64 {
+    /// A generator seeded with `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self { state: seed }
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(GOLDEN_GAMMA);
+        mix(self.state)
+    }
+
+    /// A value in `0..n` (`n > 0`) by Lemire's multiply-shift (bias below `n / 2^64`).
+    pub fn below(&mut self, n: usize) -> usize {
+        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
+    }
+
+    /// A uniform value in `[0, 1)` with 53 random bits.
+    pub fn unit_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
 }
 
 /// Draw `k` of stream `seed` as a uniform `[0, 1)` value with 24 random bits.
@@ -133,15 +171,16 @@ mod tests {
         assert_eq!(splitmix64(0, 0), 0xE220_A839_7B1D_CDAF);
         assert_eq!(splitmix64(0, 1), 0x6E78_9E6A_A1B9_65F4);
         assert!((0..1000).all(|k| (0.0..1.0).contains(&uniform(7, k))));
+        // The stateful generator is the same stream.
+        let mut rng = SplitMix64::new(7);
+        assert!((0..100).all(|k| rng.next_u64() == splitmix64(7, k)));
+        assert!((0..1000).all(|_| rng.below(10) < 10 && (0.0..1.0).contains(&rng.unit_f64())));
     }
 
     #[test]
     fn file_has_the_exact_size() {
         let spec = NetworkSpec::from_cfg("[net]\nwidth=8\nheight=8\nchannels=3\n[convolutional]\nbatch_normalize=1\nfilters=4\nsize=3\npad=1\nactivation=mish\n").unwrap();
         let bytes = random_weights_file(&spec, 1);
-        assert_eq!(
-            bytes.len() as u64,
-            crate::darknet::weights::expected_len(&spec, 20)
-        );
+        assert_eq!(bytes.len() as u64, crate::weights::expected_len(&spec, 20));
     }
 }
