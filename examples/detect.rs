@@ -36,21 +36,25 @@ struct Args {
     /// Class names (.names, one per line); default: the paper's six labels for 6 classes.
     #[arg(long)]
     names: Option<PathBuf>,
-    /// Detection threshold (darknet's -thresh).
-    #[arg(long, default_value_t = 0.25)]
-    thresh: f32,
-    /// NMS: darknet|greedy|diou|soft-linear|soft-gaussian|weighted-diou.
-    #[arg(long, default_value = "darknet")]
-    nms: NmsMethodName,
+    /// Pipeline settings, TOML or JSON (see cfg/pipeline.toml); the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Detection threshold (darknet's -thresh) [default: the config's, else 0.25].
+    #[arg(long)]
+    thresh: Option<f32>,
+    /// NMS: darknet|greedy|diou|soft-linear|soft-gaussian|weighted-diou [default: the
+    /// config's, else darknet].
+    #[arg(long)]
+    nms: Option<NmsMethodName>,
     /// Keep the aspect ratio (darknet's -letter_box).
     #[arg(long)]
     letterbox: bool,
     /// Stretch to the network size (darknet's default).
     #[arg(long)]
     stretch: bool,
-    /// Camera horizontal field of view, degrees (the paper's camera: 120).
-    #[arg(long, default_value_t = 120.0)]
-    fov: f64,
+    /// Camera horizontal field of view, degrees [default: the config's, else the paper's 120].
+    #[arg(long)]
+    fov: Option<f64>,
     /// Write the JSON report here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -63,15 +67,24 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<(), String> {
-    let mut config = PipelineConfig::default();
-    config.detect.thresh = args.thresh;
-    config.detect.resize = match (args.letterbox, args.stretch) {
-        (true, _) => ResizeMode::Letterbox,
-        (_, true) => ResizeMode::Stretch,
-        _ => ResizeMode::FromCfg,
+    let mut config = match &args.config {
+        Some(path) => PipelineConfig::from_file(path).map_err(|e| e.to_string())?,
+        None => PipelineConfig::default(),
     };
-    config.nms = NmsChoice::Named(args.nms);
-    config.ranging.camera.fov_deg = args.fov;
+    if let Some(thresh) = args.thresh {
+        config.detect.thresh = thresh;
+    }
+    match (args.letterbox, args.stretch) {
+        (true, _) => config.detect.resize = ResizeMode::Letterbox,
+        (_, true) => config.detect.resize = ResizeMode::Stretch,
+        _ => {}
+    }
+    if let Some(nms) = args.nms {
+        config.nms = NmsChoice::Named(nms);
+    }
+    if let Some(fov) = args.fov {
+        config.ranging.camera.fov_deg = fov;
+    }
     let mut pipeline = RescuePipeline::from_files(
         &args.cfg,
         &args.weights,

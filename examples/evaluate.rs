@@ -63,10 +63,14 @@ struct Args {
     /// IoU threshold of a true positive for AP, P, R and F1.
     #[arg(long, default_value_t = 0.5)]
     iou: f64,
+    /// Pipeline settings, TOML or JSON (see cfg/pipeline.toml): NMS, real sizes and
+    /// identification threshold; --thresh and --nms override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// NMS: darknet (the cfg's nms_kind), greedy, diou, soft-linear, soft-gaussian,
-    /// weighted-diou.
-    #[arg(long, default_value = "darknet", value_parser = parse_nms)]
-    nms: NmsMethodName,
+    /// weighted-diou [default: the config's, else darknet].
+    #[arg(long, value_parser = parse_nms)]
+    nms: Option<NmsMethodName>,
     /// Directory for pr_curves.csv/png, pr_<class>.png, f1_curve.csv/png.
     #[arg(long)]
     plots: Option<PathBuf>,
@@ -109,10 +113,16 @@ fn run(args: &Args) -> Result<EvaluationReport, String> {
         return Err(format!("--iou {} must be in (0, 1]", args.iou));
     }
 
+    let base = match &args.config {
+        Some(path) => PipelineConfig::from_file(path).map_err(|e| e.to_string())?,
+        None => PipelineConfig::default(),
+    };
     let load = |thresh: f64| {
-        let mut config = PipelineConfig::default();
+        let mut config = base.clone();
         config.detect.thresh = thresh as f32;
-        config.nms = NmsChoice::Named(args.nms);
+        if let Some(nms) = args.nms {
+            config.nms = NmsChoice::Named(nms);
+        }
         RescuePipeline::from_files(
             &args.cfg,
             &args.weights,

@@ -44,12 +44,16 @@ struct Args {
     /// Class names (.names).
     #[arg(long)]
     names: Option<PathBuf>,
-    /// Detection threshold.
-    #[arg(long, default_value_t = 0.25)]
-    thresh: f32,
-    /// NMS: darknet|greedy|diou|soft-linear|soft-gaussian|weighted-diou.
-    #[arg(long, default_value = "weighted-diou")]
-    nms: NmsMethodName,
+    /// Pipeline settings, TOML or JSON (see cfg/pipeline.toml); the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Detection threshold [default: the config's, else 0.25].
+    #[arg(long)]
+    thresh: Option<f32>,
+    /// NMS: darknet|greedy|diou|soft-linear|soft-gaussian|weighted-diou [default: the
+    /// config's, else weighted-diou, the paper's].
+    #[arg(long)]
+    nms: Option<NmsMethodName>,
     /// Frames per second of the sequence.
     #[arg(long, default_value_t = 10.0)]
     fps: f64,
@@ -59,12 +63,12 @@ struct Args {
     /// Per-frame own speed: CSV `frame,own_speed_mps`.
     #[arg(long)]
     speed_log: Option<PathBuf>,
-    /// Temporal filter.
-    #[arg(long, value_enum, default_value = "blend")]
-    filter: Filter,
-    /// Camera horizontal field of view, degrees.
-    #[arg(long, default_value_t = 120.0)]
-    fov: f64,
+    /// Temporal filter [default: the config's, else blend].
+    #[arg(long, value_enum)]
+    filter: Option<Filter>,
+    /// Camera horizontal field of view, degrees [default: the config's, else 120].
+    #[arg(long)]
+    fov: Option<f64>,
     /// The folder of frames (png, jpg, jpeg).
     frames: PathBuf,
 }
@@ -123,15 +127,29 @@ fn run(args: Args) -> Result<(), String> {
         Some(p) => read_speed_log(p)?,
         None => HashMap::new(),
     };
-    let mut config = PipelineConfig::default();
-    config.detect.thresh = args.thresh;
-    config.nms = NmsChoice::Named(args.nms);
-    config.ranging.camera.fov_deg = args.fov;
-    config.temporal = match args.filter {
-        Filter::Blend => TemporalConfig::default(),
-        Filter::Kalman => TemporalConfig::Kalman(KalmanConfig::default()),
-        Filter::None => TemporalConfig::None,
+    let mut config = match &args.config {
+        Some(path) => PipelineConfig::from_file(path).map_err(|e| e.to_string())?,
+        None => PipelineConfig {
+            nms: NmsChoice::Named(NmsMethodName::WeightedDiou),
+            ..PipelineConfig::default()
+        },
     };
+    if let Some(thresh) = args.thresh {
+        config.detect.thresh = thresh;
+    }
+    if let Some(nms) = args.nms {
+        config.nms = NmsChoice::Named(nms);
+    }
+    if let Some(fov) = args.fov {
+        config.ranging.camera.fov_deg = fov;
+    }
+    if let Some(filter) = args.filter {
+        config.temporal = match filter {
+            Filter::Blend => TemporalConfig::default(),
+            Filter::Kalman => TemporalConfig::Kalman(KalmanConfig::default()),
+            Filter::None => TemporalConfig::None,
+        };
+    }
     let mut pipeline = RescuePipeline::from_files(
         &args.cfg,
         &args.weights,

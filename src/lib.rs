@@ -34,6 +34,7 @@
 #![allow(clippy::result_large_err)]
 
 pub mod classes;
+pub mod config;
 pub mod draw;
 pub mod error;
 pub mod pipeline;

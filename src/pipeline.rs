@@ -20,7 +20,7 @@ use lifebuoy_ranging::{
 };
 
 use crate::classes::ClassNames;
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// Which NMS the pipeline runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,7 +45,12 @@ impl From<NmsMethodName> for NmsChoice {
 
 /// Settings of a [`RescuePipeline`]. `Default` reproduces `darknet detector test -thresh 0.25`
 /// for detection and uses the paper's ranging constants.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// It is data: [`PipelineConfig::from_file`] reads TOML or JSON with these keys (a missing
+/// key takes its default; an unknown key or an out-of-range value is an error naming it), and
+/// `cfg/pipeline.toml` is a complete, commented example (see [`crate::config`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
     /// Detection threshold and resize mode.
     pub detect: DetectOptions,
@@ -193,12 +198,7 @@ impl<N: YoloNetwork> RescuePipeline<N> {
             NmsChoice::Named(name) => name.resolve(kind.darknet_name(), beta)?,
             NmsChoice::Custom(method) => method,
         };
-        let t = config.detect.thresh;
-        if !(t.is_finite() && (0.0..1.0).contains(&t)) {
-            return Err(Error::Config(format!(
-                "detection threshold {t} must be in [0, 1)"
-            )));
-        }
+        config.validate()?;
         NmsConfig {
             method: nms_method,
             iou_threshold: config.nms_threshold,

@@ -312,3 +312,49 @@ fn dump_heads_writes_one_npy_per_yolo_layer() {
         .unwrap();
     fails(out, "expects [batch, 3, 320, 320]");
 }
+
+#[test]
+fn detect_takes_a_config_file_and_names_a_bad_key() {
+    let (cfg, weights, names) = model();
+    let dir = temp_dir("config");
+    let run = |config: &std::path::Path, extra: &[&str]| {
+        example("detect")
+            .arg("--cfg")
+            .arg(&cfg)
+            .arg("--weights")
+            .arg(&weights)
+            .arg("--names")
+            .arg(&names)
+            .arg("--config")
+            .arg(config)
+            .args(extra)
+            .arg(support::shared("images/dog.png"))
+            .output()
+            .unwrap()
+    };
+    let count = |stdout: &str| {
+        stdout
+            .lines()
+            .next()
+            .and_then(|l| l.split(": ").nth(1))
+            .and_then(|l| l.split(' ').next())
+            .and_then(|n| n.parse::<usize>().ok())
+            .unwrap_or_else(|| panic!("no detection count in {stdout}"))
+    };
+    // The shipped example file is the default: the same detections as without it.
+    let shipped = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("cfg/pipeline.toml");
+    let all = count(&ok(run(&shipped, &[])));
+    assert!(all >= 2, "dog.png holds several objects");
+    // A stricter threshold from the file keeps fewer; the flag overrides the file.
+    let strict = dir.join("strict.toml");
+    std::fs::write(&strict, "[detect]\nthresh = 0.9\n").unwrap();
+    assert!(count(&ok(run(&strict, &[]))) < all);
+    assert_eq!(count(&ok(run(&strict, &["--thresh", "0.25"]))), all);
+    // A misspelled key and an impossible value are errors naming the key.
+    let typo = dir.join("typo.toml");
+    std::fs::write(&typo, "[ranging.camera]\nfov_dg = 90.0\n").unwrap();
+    fails(run(&typo, &[]), "fov_dg");
+    let range = dir.join("range.json");
+    std::fs::write(&range, "{\"ranging\": {\"camera\": {\"fov_deg\": 200}}}").unwrap();
+    fails(run(&range, &[]), "fov_deg");
+}

@@ -32,8 +32,10 @@ impl YoloNetwork for DarknetNetwork {
     }
 }
 
-/// Options for [`Detector::detect`].
-#[derive(Debug, Clone, PartialEq)]
+/// Options for [`Detector::detect`]. In a config file, a table of these keys (a missing key
+/// takes darknet's default, an unknown one is an error).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DetectOptions {
     /// Keep candidates with `objectness > thresh`, and classes with `objectness * p > thresh`
     /// (darknet's `-thresh`, default 0.25).

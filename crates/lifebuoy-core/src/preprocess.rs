@@ -154,8 +154,10 @@ fn decode_error(error: ImageError, limits: &ImageLimits) -> InputError {
     }
 }
 
-/// How an image is fitted to the network input.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// How an image is fitted to the network input. In a config file: `"from-cfg"`, `"stretch"` or
+/// `"letterbox"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ResizeMode {
     /// What the cfg says: letterbox if `[net] letter_box=1`, else stretch.
     #[default]
