@@ -4,6 +4,9 @@
 //! yolov4 / yolov4-tiny / the improved 4-head YOLOv4 with deterministic random weights (timing
 //! does not depend on the values). `LIFEBUOY_BENCH_LARGE=0` skips the 416/608 YOLOv4 variants.
 //! On CPUs with AMX the 4-head YOLOv4 is also timed with the opt-in bf16 convolutions.
+//! yolo-fastest-1.1 and yolov4-tiny are also timed without the between-layer spinning of the
+//! rayon workers (`ExecutionPolicy::spin_between_layers = false`), the measurement behind its
+//! default.
 //!
 //! `LIFEBUOY_BENCH_DEVICE=wgpu cargo bench --bench forward --features wgpu` runs the same on
 //! the default wgpu device (a GPU, or Mesa's lavapipe on a machine without one).
@@ -13,9 +16,9 @@ use lifebuoy_test_support as support;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
-use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy::core::darknet::{NetworkSpec, ParseConfig};
 use lifebuoy::core::yolov4::YoloV4Config;
-use lifebuoy::core::{DarknetNetwork, Device, Precision, Tensor, TensorData};
+use lifebuoy::core::{DarknetNetwork, Device, ExecutionPolicy, Precision, Tensor, TensorData};
 
 /// The device under test: the CPU backend, or wgpu with `LIFEBUOY_BENCH_DEVICE=wgpu`.
 fn bench_device() -> Device {
@@ -30,7 +33,7 @@ fn bench_device() -> Device {
 }
 
 fn random_network(cfg_text: &str, size: usize) -> DarknetNetwork {
-    let options = ParseOptions {
+    let options = ParseConfig {
         input_size: Some((size, size)),
         ..Default::default()
     };
@@ -65,13 +68,26 @@ fn bench_network(c: &mut Criterion, name: &str, net: &DarknetNetwork) {
 
 fn forward(c: &mut Criterion) {
     let device = bench_device();
+    let without_spinning = |net: &mut DarknetNetwork| {
+        net.set_execution(ExecutionPolicy {
+            spin_between_layers: false,
+            ..ExecutionPolicy::default()
+        })
+    };
     for (name, cfg, weights, _) in support::shared_models() {
-        let net = DarknetNetwork::from_files(&cfg, &weights, &ParseOptions::default(), &device)
+        let mut net = DarknetNetwork::from_files(&cfg, &weights, &ParseConfig::default(), &device)
             .expect("model");
         bench_network(c, name, &net);
+        if name == "yolo-fastest-1.1" {
+            without_spinning(&mut net);
+            bench_network(c, &format!("{name} without spinning"), &net);
+        }
     }
     let tiny = std::fs::read_to_string(support::shared("cfg/yolov4-tiny.cfg")).expect("cfg");
-    bench_network(c, "yolov4-tiny", &random_network(&tiny, 416));
+    let mut tiny = random_network(&tiny, 416);
+    bench_network(c, "yolov4-tiny", &tiny);
+    without_spinning(&mut tiny);
+    bench_network(c, "yolov4-tiny without spinning", &tiny);
     if std::env::var("LIFEBUOY_BENCH_LARGE").as_deref() != Ok("0") {
         let v4 = std::fs::read_to_string(support::shared("cfg/yolov4.cfg")).expect("cfg");
         let lifebuoy = YoloV4Config::lifebuoy().to_cfg().expect("cfg");

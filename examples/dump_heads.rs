@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use lifebuoy::core::darknet::ParseOptions;
+use lifebuoy::core::darknet::ParseConfig;
 use lifebuoy::core::npy::{read_npy, write_npy};
 use lifebuoy::core::{DarknetNetwork, Tensor, TensorData, cpu_device};
 
@@ -38,7 +38,7 @@ struct Args {
 fn run(args: &Args) -> Result<Vec<PathBuf>, String> {
     let device = cpu_device();
     let net =
-        DarknetNetwork::from_files(&args.cfg, &args.weights, &ParseOptions::default(), &device)
+        DarknetNetwork::from_files(&args.cfg, &args.weights, &ParseConfig::default(), &device)
             .map_err(|e| e.to_string())?;
     let input = args.input.display();
     let bytes = std::fs::read(&args.input).map_err(|e| format!("{input}: {e}"))?;

@@ -28,13 +28,13 @@ use lifebuoy::{
     Detection, NmsChoice, NmsMethod, NmsMethodName, PipelineConfig, RescuePipeline, cpu_device,
 };
 use lifebuoy_eval::{
-    BinaryCounts, ClassNames, CocoParams, EvalImage, EvaluationReport, LabelFormat, LabelOptions,
+    BinaryCounts, ClassNames, CocoConfig, EvalImage, EvaluationReport, LabelConfig, LabelFormat,
     Prediction, VocMatching, coco_evaluate, image_is_positive, load_labels, pair_by_stem,
     write_curves,
 };
 
 /// The detection threshold for AP and mAP (darknet `detector map`).
-const MAP_THRESH: f64 = 0.005;
+const MAP_THRESH: f64 = lifebuoy::postprocess::darknet_defaults::MAP_THRESHOLD as f64;
 
 #[derive(Parser)]
 #[command(about = "Evaluate a darknet model on a YOLO or Pascal VOC labelled image set")]
@@ -154,7 +154,7 @@ fn run(args: &Args) -> Result<EvaluationReport, String> {
             orphan.display()
         );
     }
-    let opts = LabelOptions::default();
+    let opts = LabelConfig::default();
     let n = pairing.items.len();
     let mut images = Vec::with_capacity(n);
     let mut operating_images = Vec::with_capacity(n);
@@ -211,7 +211,7 @@ fn run(args: &Args) -> Result<EvaluationReport, String> {
     let counts = VocMatching::new(&operating_images, args.iou)
         .and_then(|m| m.counts(args.thresh))
         .map_err(|e| e.to_string())?;
-    let coco = coco_evaluate(&images, CocoParams::default()).map_err(|e| e.to_string())?;
+    let coco = coco_evaluate(&images, CocoConfig::default()).map_err(|e| e.to_string())?;
     let name = |id: usize| names.name(id);
     let report = EvaluationReport::new(n, &matching, &counts, &coco, identification, &name);
     if let Some(dir) = &args.plots {

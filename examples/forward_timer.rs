@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use lifebuoy::core::darknet::random::{random_weights_file, uniform_f32};
-use lifebuoy::core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy::core::darknet::{NetworkSpec, ParseConfig};
 use lifebuoy::core::{DarknetNetwork, Precision, Tensor, TensorData, cpu_device};
 
 #[derive(Parser)]
@@ -42,7 +42,7 @@ struct Args {
 
 fn run(args: Args) -> Result<(), String> {
     let device = cpu_device();
-    let options = ParseOptions {
+    let options = ParseConfig {
         input_size: Some((args.size, args.size)),
         ..Default::default()
     };

@@ -1,8 +1,7 @@
 //! Annotated images for the examples: boxes, labels with confidences, and the frame's bearing
-//! and distance in a banner (like the paper's Fig. 9). Text uses the public-domain 8x8 bitmap
-//! font of the `font8x8` crate, scaled to the image size.
+//! and distance in a banner (like the paper's Fig. 9). Text is lifebuoy-eval's bitmap renderer
+//! ([`lifebuoy_eval::text`], the public-domain 8x8 font), scaled to the image size.
 
-use font8x8::{BASIC_FONTS, LATIN_FONTS, UnicodeFonts};
 use image::{Rgb, RgbImage};
 
 use crate::pipeline::FrameReport;
@@ -66,35 +65,14 @@ pub fn draw_text(
     fg: Rgb<u8>,
     bg: Rgb<u8>,
 ) -> i64 {
-    let s = scale.max(1) as i64;
-    let glyph_w = 8 * s;
-    let width = glyph_w * text.chars().count() as i64;
-    let (iw, ih) = (image.width() as i64, image.height() as i64);
-    let mut put = |px: i64, py: i64, c: Rgb<u8>| {
+    let width = lifebuoy_eval::text::text_width(text, i64::from(scale));
+    let (iw, ih) = (i64::from(image.width()), i64::from(image.height()));
+    lifebuoy_eval::text::rasterize(text, i64::from(scale), |dx, dy, on| {
+        let (px, py) = (x + dx, y + dy);
         if (0..iw).contains(&px) && (0..ih).contains(&py) {
-            image.put_pixel(px as u32, py as u32, c);
+            image.put_pixel(px as u32, py as u32, if on { fg } else { bg });
         }
-    };
-    for (i, ch) in text.chars().enumerate() {
-        let glyph = BASIC_FONTS
-            .get(ch)
-            .or_else(|| LATIN_FONTS.get(ch))
-            .unwrap_or([0; 8]);
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                let on = bits >> col & 1 == 1;
-                for dy in 0..s {
-                    for dx in 0..s {
-                        put(
-                            x + i as i64 * glyph_w + col * s + dx,
-                            y + row as i64 * s + dy,
-                            if on { fg } else { bg },
-                        );
-                    }
-                }
-            }
-        }
-    }
+    });
     width
 }
 

@@ -51,8 +51,8 @@ pub use error::{Error, Result};
 /// `image` dependency of its own (and gets the same version).
 pub use image;
 pub use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ExecutionPolicy, IMAGE_EXTENSIONS,
-    ImageLimits, Precision, ResizeMode, YoloNetwork, cpu_device, decode_image, decode_image_file,
+    DarknetNetwork, DetectConfig, Detector, Device, ExecutionPolicy, IMAGE_EXTENSIONS, ImageLimits,
+    Precision, ResizeMode, YoloNetwork, cpu_device, decode_image, decode_image_file,
 };
 pub use lifebuoy_postprocess::{NmsMethod, NmsMethodName};
 pub use lifebuoy_ranging::{

@@ -5,9 +5,9 @@
 use std::path::Path;
 
 use image::DynamicImage;
-use lifebuoy_core::darknet::ParseOptions;
+use lifebuoy_core::darknet::ParseConfig;
 use lifebuoy_core::{
-    DarknetNetwork, DetectOptions, Detector, Device, ExecutionPolicy, ImageCandidates, Precision,
+    DarknetNetwork, DetectConfig, Detector, Device, ExecutionPolicy, ImageCandidates, Precision,
     YoloNetwork,
 };
 use lifebuoy_postprocess::{
@@ -53,7 +53,7 @@ impl From<NmsMethodName> for NmsChoice {
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
     /// Detection threshold and resize mode.
-    pub detect: DetectOptions,
+    pub detect: DetectConfig,
     /// NMS method (default: darknet's, from the cfg).
     pub nms: NmsChoice,
     /// NMS overlap threshold (darknet: 0.45).
@@ -74,9 +74,9 @@ pub struct PipelineConfig {
 impl Default for PipelineConfig {
     fn default() -> Self {
         Self {
-            detect: DetectOptions::default(),
+            detect: DetectConfig::default(),
             nms: NmsChoice::default(),
-            nms_threshold: 0.45,
+            nms_threshold: lifebuoy_postprocess::darknet_defaults::NMS_THRESHOLD,
             class_agnostic_nms: false,
             ranging: RangingConfig {
                 real_sizes: RealSizeTable::with_person(),
@@ -168,7 +168,7 @@ impl RescuePipeline<DarknetNetwork> {
         config: PipelineConfig,
         device: &Device,
     ) -> Result<Self> {
-        let detector = Detector::from_files(cfg, weights, &ParseOptions::default(), device)?;
+        let detector = Detector::from_files(cfg, weights, &ParseConfig::default(), device)?;
         let classes = detector.num_classes();
         let names = match names {
             Some(path) => ClassNames::from_file_for(path, classes)?,
@@ -241,13 +241,13 @@ impl<N: YoloNetwork> RescuePipeline<N> {
 
     /// Detection and NMS on a batch of images (one forward pass); no state changes.
     pub fn detect_batch(&self, images: &[&DynamicImage]) -> Result<Vec<Vec<Detection>>> {
-        let found = self.detector.detect(images, &self.config.detect)?;
+        let found = self.detector.detect_batch(images, &self.config.detect)?;
         found.iter().map(|c| self.suppress(c)).collect()
     }
 
     /// Detection and NMS on one image.
     pub fn detect(&self, image: &DynamicImage) -> Result<Vec<Detection>> {
-        let found = self.detector.detect_one(image, &self.config.detect)?;
+        let found = self.detector.detect(image, &self.config.detect)?;
         self.suppress(&found)
     }
 

@@ -69,12 +69,9 @@ fn references(model: &str) -> Vec<(String, Vec<Reference>)> {
         .collect()
 }
 
+/// IoU of two pixel boxes (the evaluation crate's, in f64).
 fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
-    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = iw * ih;
-    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-    if union > 0.0 { inter / union } else { 0.0 }
+    lifebuoy::eval::iou_xyxy(&a.map(f64::from), &b.map(f64::from)) as f32
 }
 
 struct Stats {

@@ -19,7 +19,7 @@ use std::path::Path;
 
 use lifebuoy::{PipelineConfig, RescuePipeline, cpu_device};
 use lifebuoy_eval::{
-    BinaryCounts, ClassNames, CocoParams, EvalImage, EvaluationReport, LabelFormat, LabelOptions,
+    BinaryCounts, ClassNames, CocoConfig, EvalImage, EvaluationReport, LabelConfig, LabelFormat,
     Prediction, VocMatching, coco_evaluate, image_is_positive, load_labels, pair_by_stem,
     write_curves,
 };
@@ -97,7 +97,7 @@ fn yolo_fastest_on_its_own_darknet_detections() {
             LabelFormat::Yolo,
             (w, h),
             &classes,
-            &LabelOptions::default(),
+            &LabelConfig::default(),
         )
         .unwrap();
         let dets = pipeline.detect(&image).unwrap();
@@ -136,7 +136,7 @@ fn yolo_fastest_on_its_own_darknet_detections() {
         ap.per_class
     );
     assert_eq!(ap.map, 1.0);
-    let coco = coco_evaluate(&images, CocoParams::default()).unwrap();
+    let coco = coco_evaluate(&images, CocoConfig::default()).unwrap();
     assert!(coco.map > 1.0 - 1e-12, "{}", coco.map);
     assert_eq!(
         identification,

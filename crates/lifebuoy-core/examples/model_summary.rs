@@ -5,7 +5,7 @@
 use std::process::ExitCode;
 
 use lifebuoy_core::darknet::weights::expected_len;
-use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy_core::darknet::{NetworkSpec, ParseConfig};
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -33,7 +33,7 @@ fn main() -> ExitCode {
     };
     match NetworkSpec::from_cfg_with(
         &text,
-        &ParseOptions {
+        &ParseConfig {
             input_size,
             ..Default::default()
         },

@@ -32,7 +32,7 @@ impl RelativeBox {
 
 /// One decoded anchor prediction whose objectness passed the threshold.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Candidate {
+pub struct AnchorPrediction {
     /// The box (relative to the network input from [`decode_head`], to the image after mapping).
     pub bbox: RelativeBox,
     /// Objectness (after the sigmoid).
@@ -48,7 +48,7 @@ pub struct Candidate {
     pub cell: (usize, usize),
 }
 
-impl Candidate {
+impl AnchorPrediction {
     /// The best class and its probability, if any class is above the threshold.
     pub fn best_class(&self) -> Option<(usize, f32)> {
         self.class_probs
@@ -83,7 +83,7 @@ pub fn decode_head(
     grid: (usize, usize),
     net_size: (usize, usize),
     thresh: f32,
-) -> Vec<Candidate> {
+) -> Vec<AnchorPrediction> {
     let (gh, gw) = grid;
     let plane = gh * gw;
     let stride = 5 + spec.classes;
@@ -134,7 +134,7 @@ pub fn decode_head(
                     if p > thresh { p } else { 0.0 }
                 })
                 .collect();
-            out.push(Candidate {
+            out.push(AnchorPrediction {
                 bbox,
                 objectness,
                 class_probs,

@@ -6,8 +6,8 @@ use std::path::Path;
 use burn::prelude::*;
 use image::DynamicImage;
 
-use crate::darknet::{DarknetNmsKind, LayerKind, NetSpec, NetworkSpec, ParseOptions, YoloSpec};
-use crate::decode::{Candidate, decode_head};
+use crate::darknet::{DarknetNmsKind, LayerKind, NetSpec, NetworkSpec, ParseConfig, YoloSpec};
+use crate::decode::{AnchorPrediction, decode_head};
 use crate::error::{Error, InputError};
 use crate::graph::DarknetNetwork;
 use crate::preprocess::{ImageMapping, PlanarImage, ResizeMode, fit_to_network};
@@ -32,11 +32,11 @@ impl YoloNetwork for DarknetNetwork {
     }
 }
 
-/// Options for [`Detector::detect`]. In a config file, a table of these keys (a missing key
+/// Options for [`Detector::detect`] and [`Detector::detect_batch`]. In a config file, a table of these keys (a missing key
 /// takes darknet's default, an unknown one is an error).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct DetectOptions {
+pub struct DetectConfig {
     /// Keep candidates with `objectness > thresh`, and classes with `objectness * p > thresh`
     /// (darknet's `-thresh`, default 0.25).
     pub thresh: f32,
@@ -44,10 +44,10 @@ pub struct DetectOptions {
     pub resize: ResizeMode,
 }
 
-impl Default for DetectOptions {
+impl Default for DetectConfig {
     fn default() -> Self {
         Self {
-            thresh: 0.25,
+            thresh: lifebuoy_postprocess::darknet_defaults::DETECTION_THRESHOLD,
             resize: ResizeMode::FromCfg,
         }
     }
@@ -60,7 +60,7 @@ pub struct ImageCandidates {
     /// How the image was fitted to the network.
     pub mapping: ImageMapping,
     /// Candidates in darknet's order (head, cell, anchor).
-    pub candidates: Vec<Candidate>,
+    pub candidates: Vec<AnchorPrediction>,
 }
 
 /// A YOLO detector: a network plus the device it runs on.
@@ -76,7 +76,7 @@ impl Detector<DarknetNetwork> {
     pub fn from_files(
         cfg: impl AsRef<Path>,
         weights: impl AsRef<Path>,
-        options: &ParseOptions,
+        options: &ParseConfig,
         device: &Device,
     ) -> Result<Self, Error> {
         Ok(Self::new(
@@ -166,11 +166,12 @@ impl<N: YoloNetwork> Detector<N> {
         ))
     }
 
-    /// Detects on a batch of images (one forward pass).
-    pub fn detect(
+    /// Detects on a batch of images (one forward pass). The project's naming rule: `x` takes
+    /// one item, `x_batch` a slice of them.
+    pub fn detect_batch(
         &self,
         images: &[&DynamicImage],
-        options: &DetectOptions,
+        options: &DetectConfig,
     ) -> Result<Vec<ImageCandidates>, InputError> {
         if images.is_empty() {
             return Ok(Vec::new());
@@ -192,12 +193,12 @@ impl<N: YoloNetwork> Detector<N> {
     }
 
     /// Detects on one image.
-    pub fn detect_one(
+    pub fn detect(
         &self,
         image: &DynamicImage,
-        options: &DetectOptions,
+        options: &DetectConfig,
     ) -> Result<ImageCandidates, InputError> {
-        let mut all = self.detect(&[image], options)?;
+        let mut all = self.detect_batch(&[image], options)?;
         all.pop().ok_or(InputError::Decode("no output".into()))
     }
 

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::prelude::*;
 
-use crate::darknet::{ConvSpec, LayerKind, NetworkSpec, ParseOptions, WeightsHeader};
+use crate::darknet::{ConvSpec, LayerKind, NetworkSpec, ParseConfig, WeightsHeader};
 use crate::error::{Error, InputError, WeightsError};
 use crate::nn::buffers::{BufferPool, recycle};
 use crate::nn::ops::{
@@ -201,7 +201,7 @@ impl DarknetNetwork {
     pub fn from_files(
         cfg: impl AsRef<Path>,
         weights: impl AsRef<Path>,
-        options: &ParseOptions,
+        options: &ParseConfig,
         device: &Device,
     ) -> Result<Self, Error> {
         let (cfg, weights) = (cfg.as_ref(), weights.as_ref());

@@ -26,7 +26,7 @@ pub mod npy;
 pub mod preprocess;
 pub mod yolov4;
 
-pub use detector::{DetectOptions, Detector, ImageCandidates, YoloNetwork};
+pub use detector::{DetectConfig, Detector, ImageCandidates, YoloNetwork};
 pub use error::{CfgError, Error, InputError, Result, WeightsError};
 pub use graph::{DarknetNetwork, ExecutionPolicy};
 pub use nn::Precision;
@@ -53,3 +53,8 @@ pub fn cpu_device() -> Device {
 pub fn cpu_device() -> Device {
     Device::ndarray()
 }
+
+/// The crate README's Rust snippets, compiled (and run where they can) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -19,7 +19,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use lifebuoy_core::darknet::weights::expected_len;
-use lifebuoy_core::darknet::{LayerKind, Limits, NetworkSpec, ParseOptions};
+use lifebuoy_core::darknet::{LayerKind, Limits, NetworkSpec, ParseConfig};
 use lifebuoy_core::npy::{NpyError, read_npy, write_npy};
 use lifebuoy_core::preprocess::{
     ImageLimits, PlanarImage, decode_image, decode_image_file, fit_to_network,
@@ -338,7 +338,7 @@ fn cfg_binary_and_empty() {
 }
 
 fn cfg_err_bytes(case: &str, bytes: &[u8]) -> CfgError {
-    let err = NetworkSpec::from_cfg_with(bytes, &ParseOptions::default()).unwrap_err();
+    let err = NetworkSpec::from_cfg_with(bytes, &ParseConfig::default()).unwrap_err();
     show(case, &err);
     err
 }
@@ -435,7 +435,7 @@ struct Model {
 
 fn yolo_fastest() -> Model {
     let cfg = std::fs::read(shared("models/yolo-fastest-1.1/yolo-fastest-1.1.cfg")).unwrap();
-    let spec = NetworkSpec::from_cfg_with(&cfg, &ParseOptions::default()).unwrap();
+    let spec = NetworkSpec::from_cfg_with(&cfg, &ParseConfig::default()).unwrap();
     let bytes = std::fs::read(shared("models/yolo-fastest-1.1/yolo-fastest-1.1.weights")).unwrap();
     assert_eq!(bytes.len() as u64, expected_len(&spec, 20));
     Model { spec, bytes }
@@ -1036,32 +1036,32 @@ fn npy_hostile_headers() {
 fn caps_are_configurable() {
     let text =
         "[net]\nwidth=416\nheight=416\nchannels=3\n[convolutional]\nfilters=16\nsize=3\npad=1\n";
-    let options = ParseOptions {
+    let options = ParseConfig {
         limits: Limits {
             max_input_side: 320,
             ..Limits::default()
         },
-        ..ParseOptions::default()
+        ..ParseConfig::default()
     };
     assert_eq!(
         NetworkSpec::from_cfg_with(text.as_bytes(), &options).unwrap_err(),
         limit("network input side", 416, 320)
     );
     // The input-size override is capped too.
-    let options = ParseOptions {
+    let options = ParseConfig {
         input_size: Some((8192, 8192)),
-        ..ParseOptions::default()
+        ..ParseConfig::default()
     };
     assert_eq!(
         NetworkSpec::from_cfg_with(text.as_bytes(), &options).unwrap_err(),
         limit("network input side", 8192, 4096)
     );
-    let options = ParseOptions {
+    let options = ParseConfig {
         limits: Limits {
             max_activation_floats: 1000,
             ..Limits::default()
         },
-        ..ParseOptions::default()
+        ..ParseConfig::default()
     };
     assert_eq!(
         NetworkSpec::from_cfg_with(text.as_bytes(), &options).unwrap_err(),

@@ -16,7 +16,7 @@ use lifebuoy_test_support as support;
 use std::path::PathBuf;
 
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
-use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy_core::darknet::{NetworkSpec, ParseConfig};
 use lifebuoy_core::npy::read_npy;
 use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
 use sha2::{Digest, Sha256};
@@ -42,7 +42,7 @@ fn check(name: &str) {
         meta["width"].as_u64().unwrap() as usize,
         meta["height"].as_u64().unwrap() as usize,
     );
-    let options = ParseOptions {
+    let options = ParseConfig {
         input_size: Some((w, h)),
         ..Default::default()
     };

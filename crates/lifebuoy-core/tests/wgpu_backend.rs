@@ -9,11 +9,11 @@
 use lifebuoy_test_support as support;
 
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
-use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy_core::darknet::{NetworkSpec, ParseConfig};
 use lifebuoy_core::{DarknetNetwork, Device, Tensor, TensorData};
 
 fn compare(cfg: &str, size: (usize, usize), seed: u64) {
-    let options = ParseOptions {
+    let options = ParseConfig {
         input_size: Some(size),
         ..Default::default()
     };

@@ -6,14 +6,14 @@
 use lifebuoy_test_support as support;
 
 use lifebuoy_core::darknet::random::{random_weights_file, uniform_f32};
-use lifebuoy_core::darknet::{NetworkSpec, ParseOptions};
+use lifebuoy_core::darknet::{NetworkSpec, ParseConfig};
 use lifebuoy_core::yolov4::YoloV4Config;
 use lifebuoy_core::{DarknetNetwork, Tensor, TensorData, YoloNetwork};
 
 fn heads_equal(config: YoloV4Config, cfg_text: &str, seed: u64) {
     let device = lifebuoy_core::cpu_device();
     let (w, h) = (config.width, config.height);
-    let options = ParseOptions {
+    let options = ParseConfig {
         input_size: Some((w, h)),
         ..Default::default()
     };

@@ -419,7 +419,7 @@ pub struct NetworkSpec {
 
 /// Options for [`NetworkSpec::from_cfg_with`].
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct ParseOptions {
+pub struct ParseConfig {
     /// Replace `[net] width, height` (darknet's `-width/-height`, or `resize_network`).
     pub input_size: Option<(usize, usize)>,
     /// Resource limits.
@@ -429,20 +429,17 @@ pub struct ParseOptions {
 impl NetworkSpec {
     /// Parses cfg text with default options.
     pub fn from_cfg(text: &str) -> Result<Self, CfgError> {
-        Self::from_cfg_with(text.as_bytes(), &ParseOptions::default())
+        Self::from_cfg_with(text.as_bytes(), &ParseConfig::default())
     }
 
     /// Parses cfg bytes (rejecting binary garbage) with the given options.
-    pub fn from_cfg_with(bytes: &[u8], options: &ParseOptions) -> Result<Self, CfgError> {
+    pub fn from_cfg_with(bytes: &[u8], options: &ParseConfig) -> Result<Self, CfgError> {
         let sections = parse_cfg_bytes(bytes)?;
         Self::from_sections(&sections, options)
     }
 
     /// Builds the spec from parsed sections.
-    pub fn from_sections(
-        sections: &[CfgSection],
-        options: &ParseOptions,
-    ) -> Result<Self, CfgError> {
+    pub fn from_sections(sections: &[CfgSection], options: &ParseConfig) -> Result<Self, CfgError> {
         crate::parse::network(sections, options)
     }
 
@@ -728,7 +725,7 @@ mod tests {
         assert!(matches!(err, CfgError::Limit { .. }), "{err}");
         let err = parse("[convolutional]\nfilters=1000000000\n").unwrap_err();
         assert!(matches!(err, CfgError::BadValue { .. }), "{err}");
-        let options = ParseOptions {
+        let options = ParseConfig {
             limits: Limits {
                 max_parameters: 100,
                 ..Limits::default()
@@ -743,7 +740,7 @@ mod tests {
 
     #[test]
     fn input_size_override_and_unused_options() {
-        let options = ParseOptions {
+        let options = ParseConfig {
             input_size: Some((64, 48)),
             ..Default::default()
         };

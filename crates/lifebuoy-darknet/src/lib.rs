@@ -48,7 +48,7 @@ pub use cfg::{CfgOption, CfgSection, parse_cfg, parse_cfg_bytes};
 pub use error::{CfgError, InputShapeError, NamesError, WeightsError};
 pub use layers::{
     Activation, ConvSpec, DarknetNmsKind, Layer, LayerKind, Limits, MaxPoolSpec, NetSpec,
-    NetworkSpec, ParseOptions, RouteSpec, ScaleChannelsSpec, Shape, ShortcutSpec, UnusedOption,
+    NetworkSpec, ParseConfig, RouteSpec, ScaleChannelsSpec, Shape, ShortcutSpec, UnusedOption,
     UpsampleSpec, YoloSpec,
 };
 pub use names::ClassNames;
@@ -57,3 +57,8 @@ pub use weights::{
     ConvWeights, ConvWeightsReader, FoldedConv, WeightsHeader, read_conv_weights, write_weights,
 };
 pub use writer::CfgWriter;
+
+/// The crate README's Rust snippets, compiled (and run where they can) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -13,7 +13,7 @@ use crate::cfg::{CfgOption, CfgSection};
 use crate::error::CfgError;
 use crate::layers::{
     Activation, ConvSpec, DarknetNmsKind, Layer, LayerKind, Limits, MaxPoolSpec, NetSpec,
-    NetworkSpec, ParseOptions, RouteSpec, ScaleChannelsSpec, Shape, ShortcutSpec, UnusedOption,
+    NetworkSpec, ParseConfig, RouteSpec, ScaleChannelsSpec, Shape, ShortcutSpec, UnusedOption,
     UpsampleSpec, YoloSpec,
 };
 
@@ -21,7 +21,7 @@ use crate::layers::{
 /// checked as the layers accumulate (before anything large is allocated).
 pub(crate) fn network(
     sections: &[CfgSection],
-    options: &ParseOptions,
+    options: &ParseConfig,
 ) -> Result<NetworkSpec, CfgError> {
     let limits = &options.limits;
     let (first, rest) = sections.split_first().ok_or(CfgError::Empty)?;
@@ -346,7 +346,7 @@ const NET_TRAINING_KEYS: &[&str] = &[
 
 fn parse_net(
     section: &CfgSection,
-    options: &ParseOptions,
+    options: &ParseConfig,
     unused: &mut Vec<UnusedOption>,
 ) -> Result<NetSpec, CfgError> {
     let limits = &options.limits;

@@ -63,12 +63,12 @@ fn linspace<const N: usize>(start: f64, stop: f64) -> [f64; N] {
 
 /// Settings of [`coco_evaluate`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CocoParams {
+pub struct CocoConfig {
     /// Predictions kept per image and class, by score (pycocotools: 100).
     pub max_dets: usize,
 }
 
-impl Default for CocoParams {
+impl Default for CocoConfig {
     fn default() -> Self {
         Self { max_dets: 100 }
     }
@@ -260,7 +260,7 @@ fn sampled_precision(
 }
 
 /// COCO-style evaluation of `images` (see the module docs for the exact semantics).
-pub fn coco_evaluate(images: &[EvalImage], params: CocoParams) -> Result<CocoSummary> {
+pub fn coco_evaluate(images: &[EvalImage], params: CocoConfig) -> Result<CocoSummary> {
     validate(images)?;
     if params.max_dets == 0 {
         return Err(EvalError::InvalidInput("max_dets must be positive".into()));
@@ -358,14 +358,14 @@ mod tests {
             ground_truths: vec![GroundTruth::new(2, [1.0, 1.0, 11.0, 21.0])],
             predictions: vec![Prediction::new(2, 0.3, [1.0, 1.0, 11.0, 21.0])],
         }];
-        let s = coco_evaluate(&images, CocoParams::default()).unwrap();
+        let s = coco_evaluate(&images, CocoConfig::default()).unwrap();
         // precision = tp / (tp + fp + eps), as pycocotools: 1 - 2^-52 rather than 1.
         assert!(s.map < 1.0 && s.map > 1.0 - 1e-15, "{}", s.map);
         assert!(s.per_class[&2].ap50 < 1.0 && s.per_class[&2].ap50 > 1.0 - 1e-15);
-        let s = coco_evaluate(&[], CocoParams::default()).unwrap();
+        let s = coco_evaluate(&[], CocoConfig::default()).unwrap();
         assert_eq!(s.map, 0.0);
         assert!(s.per_class.is_empty());
-        assert!(coco_evaluate(&[], CocoParams { max_dets: 0 }).is_err());
+        assert!(coco_evaluate(&[], CocoConfig { max_dets: 0 }).is_err());
     }
 
     #[test]
@@ -385,7 +385,7 @@ mod tests {
                 Prediction::new(0, 0.8, [20.0, 0.0, 27.0, 10.0]),
             ],
         }];
-        let s = coco_evaluate(&images, CocoParams::default()).unwrap();
+        let s = coco_evaluate(&images, CocoConfig::default()).unwrap();
         let thr = coco_iou_thresholds();
         let passing = thr.iter().filter(|&&t| 0.7 >= t).count();
         let want = (passing as f64 * 1.0 + (10 - passing) as f64 * 51.0 / 101.0) / 10.0;

@@ -17,7 +17,7 @@
 //! - [`EvaluationReport`]: the JSON and terminal table of the `evaluate` example.
 //!
 //! ```
-//! use lifebuoy_eval::{EvalImage, GroundTruth, Prediction, VocMatching, coco_evaluate, CocoParams};
+//! use lifebuoy_eval::{EvalImage, GroundTruth, Prediction, VocMatching, coco_evaluate, CocoConfig};
 //!
 //! # fn main() -> lifebuoy_eval::Result<()> {
 //! let images = vec![EvalImage {
@@ -32,7 +32,7 @@
 //! assert_eq!((at.tp, at.fp, at.fn_), (1, 1, 0));
 //! assert_eq!(at.precision(), 0.5);
 //! assert_eq!(matching.average_precision().map, 1.0); // VOC all-point mAP@0.5
-//! let coco = coco_evaluate(&images, CocoParams::default())?;
+//! let coco = coco_evaluate(&images, CocoConfig::default())?;
 //! assert!(coco.map < 1.0); // IoU 0.9 fails the 0.95 threshold
 //! # Ok(())
 //! # }
@@ -56,17 +56,18 @@ pub mod matching;
 pub mod plot;
 pub mod report;
 pub mod split;
+pub mod text;
 pub mod types;
 
 pub use coco::{
-    CocoClassAp, CocoParams, CocoSummary, coco_evaluate, coco_iou_thresholds,
+    CocoClassAp, CocoConfig, CocoSummary, coco_evaluate, coco_iou_thresholds,
     coco_recall_thresholds,
 };
 pub use curves::{interpolated_pr, write_curves};
 pub use error::{EvalError, LabelErrorKind, Location, Result};
 pub use identification::{BinaryCounts, image_is_positive};
 pub use labels::{
-    ClassNames, DatasetItem, ImageLabels, LabelFormat, LabelOptions, LabelWarning, OutOfImage,
+    ClassNames, DatasetItem, ImageLabels, LabelConfig, LabelFormat, LabelWarning, OutOfImage,
     Pairing, UnknownClass, VocAnnotation, load_labels, pair_by_stem, parse_voc, parse_yolo,
     read_voc, read_yolo,
 };

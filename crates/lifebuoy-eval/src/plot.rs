@@ -9,10 +9,10 @@
 
 use std::path::Path;
 
-use font8x8::{BASIC_FONTS, UnicodeFonts};
 use plotters::prelude::*;
 
 use crate::error::{EvalError, Result};
+use crate::text::text_width;
 
 /// One line of a chart.
 #[derive(Debug, Clone, PartialEq)]
@@ -93,34 +93,12 @@ impl Canvas<'_> {
     /// Text with its top-left corner at (x, y), `scale` px per font pixel; `vertical` turns
     /// it 90° counter-clockwise (reading upwards from (x, y) as its bottom-left).
     fn text(&mut self, x: i64, y: i64, text: &str, scale: i64, vertical: bool, c: (u8, u8, u8)) {
-        for (k, ch) in text.chars().enumerate() {
-            let glyph = BASIC_FONTS
-                .get(ch)
-                .or_else(|| BASIC_FONTS.get('?'))
-                .unwrap_or([0; 8]);
-            for (gy, row) in glyph.iter().enumerate() {
-                for gx in 0..8 {
-                    if row >> gx & 1 == 0 {
-                        continue;
-                    }
-                    let (u, v) = ((k as i64 * 8 + gx) * scale, gy as i64 * scale);
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            if vertical {
-                                self.put(x + v + dy, y - u - dx, c);
-                            } else {
-                                self.put(x + u + dx, y + v + dy, c);
-                            }
-                        }
-                    }
-                }
-            }
-        }
+        crate::text::rasterize(text, scale, |u, v, on| match (on, vertical) {
+            (false, _) => {}
+            (true, true) => self.put(x + v, y - u, c),
+            (true, false) => self.put(x + u, y + v, c),
+        });
     }
-}
-
-fn text_width(text: &str, scale: i64) -> i64 {
-    text.chars().count() as i64 * 8 * scale
 }
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> EvalError {

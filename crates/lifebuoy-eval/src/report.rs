@@ -218,7 +218,7 @@ impl EvaluationReport {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::coco::{CocoParams, coco_evaluate};
+    use crate::coco::{CocoConfig, coco_evaluate};
     use crate::types::{EvalImage, GroundTruth, Prediction};
 
     #[test]
@@ -232,7 +232,7 @@ mod tests {
         }];
         let m = VocMatching::new(&images, 0.5).unwrap();
         let counts = m.counts(0.25).unwrap();
-        let coco = coco_evaluate(&images, CocoParams::default()).unwrap();
+        let coco = coco_evaluate(&images, CocoConfig::default()).unwrap();
         let ident = BinaryCounts::from_pairs([(true, true)]);
         let name = |id: usize| format!("c{id}");
         let r = EvaluationReport::new(1, &m, &counts, &coco, ident, &name);

@@ -11,7 +11,7 @@ use lifebuoy_test_support::replay;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use lifebuoy_eval::{ClassNames, LabelErrorKind, LabelOptions, parse_voc, parse_yolo};
+use lifebuoy_eval::{ClassNames, LabelConfig, LabelErrorKind, parse_voc, parse_yolo};
 
 #[test]
 fn replay_voc_labels_corpus() {
@@ -33,7 +33,7 @@ fn voc_kind(case: &str, xml: &str, size: Option<(u32, u32)>) -> LabelErrorKind {
         Path::new("x.xml"),
         size,
         &classes(),
-        &LabelOptions::default(),
+        &LabelConfig::default(),
     )
     .unwrap_err();
     println!("CASE {case}: {err}");
@@ -41,7 +41,7 @@ fn voc_kind(case: &str, xml: &str, size: Option<(u32, u32)>) -> LabelErrorKind {
 }
 
 fn yolo_kind(case: &str, text: &str, size: (u32, u32)) -> LabelErrorKind {
-    let err = parse_yolo(text, Path::new("x.txt"), size, 4, &LabelOptions::default()).unwrap_err();
+    let err = parse_yolo(text, Path::new("x.txt"), size, 4, &LabelConfig::default()).unwrap_err();
     println!("CASE {case}: {err}");
     err.label_kind().unwrap().clone()
 }
@@ -159,7 +159,7 @@ fn hostile_voc_files() {
         Path::new("x.xml"),
         None,
         &classes(),
-        &LabelOptions::default(),
+        &LabelConfig::default(),
     )
     .unwrap();
     assert_eq!(a.labels.objects.len(), 100_000);
@@ -223,7 +223,7 @@ fn hostile_yolo_files() {
     );
     let started = Instant::now();
     let text = "1 0.5 0.5 0.1 0.1\n".repeat(200_000);
-    let labels = parse_yolo(&text, Path::new("x.txt"), size, 4, &LabelOptions::default()).unwrap();
+    let labels = parse_yolo(&text, Path::new("x.txt"), size, 4, &LabelConfig::default()).unwrap();
     assert_eq!(labels.objects.len(), 200_000);
     assert!(started.elapsed() < Duration::from_secs(60));
 }

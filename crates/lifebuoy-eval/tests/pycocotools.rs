@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use lifebuoy_eval::{
-    CocoParams, EvalImage, GroundTruth, Prediction, VocMatching, class_ids, coco_evaluate,
+    CocoConfig, EvalImage, GroundTruth, Prediction, VocMatching, class_ids, coco_evaluate,
 };
 use serde::Deserialize;
 
@@ -81,7 +81,7 @@ const TOL: f64 = 1e-4;
 
 fn check_coco(name: &str) -> f64 {
     let (images, fixture) = load(name);
-    let got = coco_evaluate(&images, CocoParams::default()).unwrap();
+    let got = coco_evaluate(&images, CocoConfig::default()).unwrap();
     let want = &fixture.coco;
     let mut max_diff: f64 = 0.0;
     let mut check = |what: String, g: f64, w: f64| {
@@ -196,6 +196,6 @@ fn the_fixture_exercises_what_it_claims() {
 fn truncation_and_tie_rules_matter_here() {
     // Without maxDets truncation the result would differ from pycocotools' on this set.
     let (images, fixture) = load("coco_main.json");
-    let all = coco_evaluate(&images, CocoParams { max_dets: 1000 }).unwrap();
+    let all = coco_evaluate(&images, CocoConfig { max_dets: 1000 }).unwrap();
     assert!((all.map - fixture.coco.map).abs() > 1e-6);
 }

@@ -394,8 +394,8 @@ impl Default for NmsConfig {
     fn default() -> Self {
         Self {
             method: NmsMethod::Greedy,
-            iou_threshold: 0.45,
-            score_threshold: 0.25,
+            iou_threshold: crate::darknet_defaults::NMS_THRESHOLD,
+            score_threshold: crate::darknet_defaults::DETECTION_THRESHOLD,
             class_agnostic: false,
             max_detections: None,
             reference_size: None,

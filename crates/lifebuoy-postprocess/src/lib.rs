@@ -105,6 +105,7 @@ extern crate std;
 mod bbox;
 mod candidate;
 mod config;
+pub mod darknet_defaults;
 mod error;
 mod nms;
 #[cfg(test)]

@@ -15,7 +15,7 @@ mod darknet;
 #[allow(unused_imports)] // each including test uses some of them
 pub use darknet::{WEIGHTS_CFG, WEIGHTS_LEN, check_spec, fuzz_parse_options};
 
-use lifebuoy_core::darknet::{LayerKind, NetworkSpec, ParseOptions};
+use lifebuoy_core::darknet::{LayerKind, NetworkSpec, ParseConfig};
 use lifebuoy_core::npy::read_npy;
 use lifebuoy_core::preprocess::{ImageLimits, PlanarImage, decode_image, fit_to_network};
 use lifebuoy_core::{DarknetNetwork, Tensor, TensorData};
@@ -95,7 +95,7 @@ pub fn cfg_weights(data: &[u8]) {
     let (cfg, weights) = rest.split_at(cfg_len);
     // Default limits: a cfg may imply gigabytes of weights; the loader must still allocate
     // no more than the bytes it is given.
-    let Ok(spec) = NetworkSpec::from_cfg_with(cfg, &ParseOptions::default()) else {
+    let Ok(spec) = NetworkSpec::from_cfg_with(cfg, &ParseConfig::default()) else {
         return;
     };
     let claimed = if flags & 1 == 1 {

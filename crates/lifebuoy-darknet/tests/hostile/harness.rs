@@ -9,7 +9,7 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use lifebuoy_darknet::{Limits, NetworkSpec, ParseOptions, read_conv_weights};
+use lifebuoy_darknet::{Limits, NetworkSpec, ParseConfig, read_conv_weights};
 
 /// The fixed cfg of the `weights` target: every weight-carrying variant (BN and plain conv, a
 /// depthwise conv) in 266 floats, so that inputs of the exact length (1084 bytes) are common.
@@ -59,8 +59,8 @@ pub const WEIGHTS_LEN: usize = 20 + 4 * 266;
 
 /// Limits for the fuzz targets that build networks: as the defaults, but at most 2^20
 /// parameters and activation floats, so a valid cfg never needs more than a few MiB.
-pub fn fuzz_parse_options() -> ParseOptions {
-    ParseOptions {
+pub fn fuzz_parse_options() -> ParseConfig {
+    ParseConfig {
         input_size: None,
         limits: Limits {
             max_parameters: 1 << 20,
@@ -87,7 +87,7 @@ pub fn check_spec(spec: &NetworkSpec, limits: &Limits) {
 
 /// Target `cfg`: the cfg parser with default options.
 pub fn cfg(data: &[u8]) {
-    let options = ParseOptions::default();
+    let options = ParseConfig::default();
     match NetworkSpec::from_cfg_with(data, &options) {
         Ok(spec) => check_spec(&spec, &options.limits),
         Err(e) => {

@@ -102,7 +102,7 @@ mod tests {
     use super::*;
     use crate::error::LabelErrorKind;
     use crate::labels::fixtures::classes;
-    use crate::labels::{LabelOptions, load_labels};
+    use crate::labels::{LabelConfig, load_labels};
 
     #[test]
     fn pairing_and_missing_labels() {
@@ -134,7 +134,7 @@ mod tests {
         assert_eq!(pairing.orphan_labels, [labels.join("z.txt")]);
         assert_eq!(pairing.unlabeled().count(), 1);
         let c = classes();
-        let opts = LabelOptions::default();
+        let opts = LabelConfig::default();
         let l = load_labels(&pairing.items[0], LabelFormat::Yolo, (10, 10), &c, &opts).unwrap();
         assert_eq!(l.objects.len(), 1);
         let l = load_labels(&pairing.items[1], LabelFormat::Yolo, (10, 10), &c, &opts).unwrap();

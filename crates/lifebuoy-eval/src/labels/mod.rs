@@ -59,7 +59,7 @@ pub enum UnknownClass {
 
 /// Reader settings.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LabelOptions {
+pub struct LabelConfig {
     /// Boxes outside the image.
     pub out_of_image: OutOfImage,
     /// Unknown class names or indices.
@@ -127,7 +127,7 @@ pub(crate) fn label_error(path: &Path, location: Location, kind: LabelErrorKind)
 pub(crate) fn fit_box(
     bbox: [f64; 4],
     (width, height): (u32, u32),
-    opts: &LabelOptions,
+    opts: &LabelConfig,
     path: &Path,
     location: Location,
     warnings: &mut Vec<LabelWarning>,
@@ -214,7 +214,7 @@ pub fn load_labels(
     format: LabelFormat,
     image_size: (u32, u32),
     classes: &ClassNames,
-    opts: &LabelOptions,
+    opts: &LabelConfig,
 ) -> Result<ImageLabels> {
     let Some(label) = &item.label else {
         return Ok(ImageLabels {

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::error::{LabelErrorKind, Location, Result};
 use crate::labels::{
-    ClassNames, ImageLabels, LabelOptions, LabelWarning, UnknownClass, check_size, fit_box,
+    ClassNames, ImageLabels, LabelConfig, LabelWarning, UnknownClass, check_size, fit_box,
     label_error, read_text,
 };
 use crate::types::GroundTruth;
@@ -87,7 +87,7 @@ pub fn parse_voc(
     path: &Path,
     image_size: Option<(u32, u32)>,
     classes: &ClassNames,
-    opts: &LabelOptions,
+    opts: &LabelConfig,
 ) -> Result<VocAnnotation> {
     let doc = roxmltree::Document::parse(text).map_err(|e| {
         label_error(
@@ -252,7 +252,7 @@ pub fn read_voc(
     path: impl AsRef<Path>,
     image_size: Option<(u32, u32)>,
     classes: &ClassNames,
-    opts: &LabelOptions,
+    opts: &LabelConfig,
 ) -> Result<VocAnnotation> {
     let path = path.as_ref();
     parse_voc(&read_text(path)?, path, image_size, classes, opts)
@@ -325,7 +325,7 @@ mod tests {
             Path::new("a.xml"),
             None,
             &classes(),
-            &LabelOptions::default(),
+            &LabelConfig::default(),
         )
         .unwrap();
         assert_eq!(a.filename.as_deref(), Some("a.jpg"));
@@ -348,7 +348,7 @@ mod tests {
             Path::new("a.xml"),
             Some((600, 480)),
             &classes(),
-            &LabelOptions::default(),
+            &LabelConfig::default(),
         )
         .unwrap();
         assert_eq!(a.width, 600);
@@ -362,7 +362,7 @@ mod tests {
             Path::new("b.xml"),
             None,
             &classes(),
-            &LabelOptions::default(),
+            &LabelConfig::default(),
         )
         .unwrap_err()
     }
@@ -373,10 +373,10 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("a.xml");
         std::fs::write(&path, format!("\u{feff}{VOC}")).unwrap();
-        let a = read_voc(&path, None, &classes(), &LabelOptions::default()).unwrap();
+        let a = read_voc(&path, None, &classes(), &LabelConfig::default()).unwrap();
         assert_eq!(a.labels.objects.len(), 2);
         std::fs::write(&path, b"\xff\xfe<").unwrap();
-        let e = read_voc(&path, None, &classes(), &LabelOptions::default()).unwrap_err();
+        let e = read_voc(&path, None, &classes(), &LabelConfig::default()).unwrap_err();
         assert!(matches!(e.label_kind(), Some(LabelErrorKind::Malformed(_))));
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -464,9 +464,9 @@ mod tests {
             Some(&LabelErrorKind::UnknownClass("leg".into()))
         );
         assert!(e.to_string().contains("<name>"), "{e}");
-        let skip = LabelOptions {
+        let skip = LabelConfig {
             unknown_class: UnknownClass::Skip,
-            ..LabelOptions::default()
+            ..LabelConfig::default()
         };
         let a = parse_voc(&text, Path::new("b.xml"), None, &classes(), &skip).unwrap();
         assert_eq!(a.labels.objects.len(), 1);
@@ -480,14 +480,14 @@ mod tests {
             Path::new("b.xml"),
             None,
             &classes(),
-            &LabelOptions::default(),
+            &LabelConfig::default(),
         )
         .unwrap();
         assert_eq!(a.labels.objects[0].bbox, [90.0, 1.0, 100.0, 5.0]);
         assert_eq!(a.labels.warnings.len(), 1);
-        let strict = LabelOptions {
+        let strict = LabelConfig {
             out_of_image: OutOfImage::Error,
-            ..LabelOptions::default()
+            ..LabelConfig::default()
         };
         let e = parse_voc(&text, Path::new("b.xml"), None, &classes(), &strict).unwrap_err();
         assert!(matches!(

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::error::{LabelErrorKind, Location, Result};
 use crate::labels::{
-    ImageLabels, LabelOptions, LabelWarning, UnknownClass, check_size, fit_box, label_error,
+    ImageLabels, LabelConfig, LabelWarning, UnknownClass, check_size, fit_box, label_error,
     read_text,
 };
 use crate::types::GroundTruth;
@@ -19,7 +19,7 @@ pub fn parse_yolo(
     path: &Path,
     image_size: (u32, u32),
     num_classes: usize,
-    opts: &LabelOptions,
+    opts: &LabelConfig,
 ) -> Result<ImageLabels> {
     check_size(path, image_size)?;
     let (w, h) = (f64::from(image_size.0), f64::from(image_size.1));
@@ -91,7 +91,7 @@ pub fn read_yolo(
     path: impl AsRef<Path>,
     image_size: (u32, u32),
     num_classes: usize,
-    opts: &LabelOptions,
+    opts: &LabelConfig,
 ) -> Result<ImageLabels> {
     let path = path.as_ref();
     parse_yolo(&read_text(path)?, path, image_size, num_classes, opts)
@@ -107,7 +107,7 @@ mod tests {
     #[test]
     fn yolo_good_file() {
         let text = "0 0.5 0.5 0.2 0.4\n\n  3 0.1 0.2 0.1 0.2  \n";
-        let l = parse_yolo(text, p(), (200, 100), 6, &LabelOptions::default()).unwrap();
+        let l = parse_yolo(text, p(), (200, 100), 6, &LabelConfig::default()).unwrap();
         assert!(l.warnings.is_empty());
         assert_eq!(l.objects.len(), 2);
         let b = l.objects[0].bbox;
@@ -122,7 +122,7 @@ mod tests {
 
     #[test]
     fn yolo_malformed_lines_name_the_line() {
-        let opts = LabelOptions::default();
+        let opts = LabelConfig::default();
         let cases: [(&str, LabelErrorKind); 4] = [
             ("0 0.5 0.5 0.2\n", LabelErrorKind::FieldCount(4)),
             (
@@ -179,14 +179,14 @@ mod tests {
     #[test]
     fn yolo_out_of_image_clip_error_and_wholly_outside() {
         let text = "2 0.95 0.5 0.2 0.2\n";
-        let l = parse_yolo(text, p(), (100, 100), 6, &LabelOptions::default()).unwrap();
+        let l = parse_yolo(text, p(), (100, 100), 6, &LabelConfig::default()).unwrap();
         let b = l.objects[0].bbox;
         assert!((b[0] - 85.0).abs() < 1e-9 && b[2] == 100.0);
         assert_eq!(l.warnings.len(), 1);
         assert_eq!(l.warnings[0].location, Location::Line(1));
-        let strict = LabelOptions {
+        let strict = LabelConfig {
             out_of_image: OutOfImage::Error,
-            ..LabelOptions::default()
+            ..LabelConfig::default()
         };
         let e = parse_yolo(text, p(), (100, 100), 6, &strict).unwrap_err();
         assert!(matches!(
@@ -194,7 +194,7 @@ mod tests {
             Some(LabelErrorKind::OutsideImage { .. })
         ));
         let outside = "2 1.5 0.5 0.2 0.2\n";
-        let e = parse_yolo(outside, p(), (100, 100), 6, &LabelOptions::default()).unwrap_err();
+        let e = parse_yolo(outside, p(), (100, 100), 6, &LabelConfig::default()).unwrap_err();
         assert!(matches!(
             e.label_kind(),
             Some(LabelErrorKind::OutsideImage { .. })
@@ -203,9 +203,9 @@ mod tests {
 
     #[test]
     fn yolo_skip_unknown_class() {
-        let opts = LabelOptions {
+        let opts = LabelConfig {
             unknown_class: UnknownClass::Skip,
-            ..LabelOptions::default()
+            ..LabelConfig::default()
         };
         let l = parse_yolo(
             "7 0.5 0.5 0.1 0.1\n0 0.5 0.5 0.1 0.1\n",

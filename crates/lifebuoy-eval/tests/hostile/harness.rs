@@ -7,20 +7,20 @@
 use std::path::Path;
 
 use lifebuoy_eval::{
-    ClassNames, ImageLabels, LabelOptions, OutOfImage, UnknownClass, parse_voc, parse_yolo,
+    ClassNames, ImageLabels, LabelConfig, OutOfImage, UnknownClass, parse_voc, parse_yolo,
 };
 
 /// The 4-byte prefix: flags, then the image width and height (`u16` LE, 0 allowed).
 /// Flag bit 0: the boxes outside the image are errors (else clipped); bit 1: unknown
 /// classes are skipped (else errors); bit 2 (VOC): the image size is known.
-fn prefix(data: &[u8]) -> Option<(u8, (u32, u32), LabelOptions, &[u8])> {
+fn prefix(data: &[u8]) -> Option<(u8, (u32, u32), LabelConfig, &[u8])> {
     let (head, rest) = data.split_first_chunk::<5>()?;
     let flags = head[0];
     let size = (
         u32::from(u16::from_le_bytes([head[1], head[2]])),
         u32::from(u16::from_le_bytes([head[3], head[4]])),
     );
-    let opts = LabelOptions {
+    let opts = LabelConfig {
         out_of_image: if flags & 1 != 0 {
             OutOfImage::Error
         } else {
