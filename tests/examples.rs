@@ -20,7 +20,17 @@ fn example(name: &str) -> Command {
         "{} not built (cargo test builds the examples)",
         exe.display()
     );
-    Command::new(exe)
+    // Cross-built tests (e.g. aarch64 under qemu-user) run the examples through the same
+    // runner as themselves: `LIFEBUOY_EXAMPLE_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu"`.
+    match std::env::var("LIFEBUOY_EXAMPLE_RUNNER") {
+        Ok(runner) if !runner.trim().is_empty() => {
+            let mut words = runner.split_whitespace();
+            let mut command = Command::new(words.next().unwrap_or_default());
+            command.args(words).arg(exe);
+            command
+        }
+        _ => Command::new(exe),
+    }
 }
 
 fn ok(out: Output) -> String {
