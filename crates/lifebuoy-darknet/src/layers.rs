@@ -1,5 +1,5 @@
 //! Typed Darknet layers: [`NetworkSpec`] with shapes, parameter counts, FLOPs and darknet's
-//! layer table. The cfg sections are turned into layers by the parsers of [`crate::parse`].
+//! layer table. The cfg sections are turned into layers by one parser per section kind (`src/parse.rs`).
 // Works on input-derived data: no indexing that could panic (see HOSTILE_INPUTS.md).
 #![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 

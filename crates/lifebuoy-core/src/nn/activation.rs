@@ -17,7 +17,7 @@ const MISH_CLAMP: f32 = 20.0;
 /// and is several times faster than composing `softplus` and `tanh`.
 ///
 /// On the flex CPU backend, Mish, logistic and swish run as one fused in-place pass
-/// ([`crate::nn::cpu`]); elsewhere they are composed from tensor operations.
+/// (the crate-private fused kernels); elsewhere they are composed from tensor operations.
 pub fn activate<const D: usize>(x: Tensor<D>, activation: Activation) -> Tensor<D> {
     let fused = match activation {
         Activation::Mish => Some(cpu::mish_slice as fn(&mut [f32])),

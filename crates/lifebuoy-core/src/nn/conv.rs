@@ -192,7 +192,7 @@ impl ConvBlock {
     ///
     /// On the flex CPU backend, undilated ungrouped blocks run as one fused tiled
     /// im2col + GEMM + bias + activation pass, and depthwise blocks as a fused direct
-    /// convolution ([`crate::nn::cpu_conv`]); otherwise Burn's convolution followed by
+    /// convolution (the crate-private fused kernels); otherwise Burn's convolution followed by
     /// [`activate`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         #[cfg(feature = "flex")]

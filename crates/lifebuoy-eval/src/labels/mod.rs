@@ -23,9 +23,9 @@
 //!   clipped to (a disagreeing `<size>` is a warning); otherwise `<size>` must be present and
 //!   positive.
 
-mod dataset;
-mod voc;
-mod yolo;
+pub mod dataset;
+pub mod voc;
+pub mod yolo;
 
 pub use dataset::{DatasetItem, IMAGE_EXTENSIONS, Pairing, pair_by_stem};
 pub use lifebuoy_darknet::ClassNames;
