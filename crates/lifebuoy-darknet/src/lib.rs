@@ -1,6 +1,6 @@
 //! lifebuoy-darknet: the Darknet file formats, free of any tensor library.
 //!
-//! - [`cfg`]: the `.cfg` text → sections with line numbers ([`parse_cfg`]);
+//! - [`cfg`](mod@cfg): the `.cfg` text → sections with line numbers ([`parse_cfg`]);
 //! - [`layers`] and the per-section parsers behind them: typed layer specs with shapes,
 //!   parameter counts, BFLOPs and darknet's layer table ([`NetworkSpec`]), within resource
 //!   [`Limits`] checked before anything large is allocated;
