@@ -8,7 +8,7 @@ use lifebuoy_test_support as support;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy::core::preprocess::{PlanarImage, fit_to_network};
-use lifebuoy::ranging::{BoxXyxy, FrameRanger, PartObservation, RangingConfig};
+use lifebuoy::ranging::{BBox, FrameRanger, PartObservation, RangingConfig};
 use lifebuoy::{PipelineConfig, RealSizeTable, RescuePipeline, cpu_device};
 
 fn pipeline_benches(c: &mut Criterion) {
@@ -61,7 +61,7 @@ fn pipeline_benches(c: &mut Criterion) {
             let x = 800.0 + 10.0 * i as f64;
             PartObservation {
                 class_name: parts[i % parts.len()],
-                bbox: BoxXyxy::new(x, 500.0, x + 60.0, 580.0),
+                bbox: BBox::new(x, 500.0, x + 60.0, 580.0),
                 confidence: 0.5 + 0.02 * i as f64,
             }
         })

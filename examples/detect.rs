@@ -19,8 +19,8 @@ use std::process::ExitCode;
 use clap::{ArgGroup, Parser};
 use lifebuoy::draw::annotate;
 use lifebuoy::{
-    ImageLimits, ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline, ResizeMode,
-    cpu_device, decode_image_file,
+    BBox, ImageLimits, ImageReport, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline,
+    ResizeMode, cpu_device, decode_image_file,
 };
 
 #[derive(Parser)]
@@ -113,7 +113,12 @@ fn run(args: Args) -> Result<(), String> {
             started.elapsed().as_secs_f64() * 1e3
         );
         for d in &report.detections {
-            let [x0, y0, x1, y1] = d.bbox;
+            let BBox {
+                xmin: x0,
+                ymin: y0,
+                xmax: x1,
+                ymax: y1,
+            } = d.bbox;
             println!(
                 "  {:<12} {:5.1}%  [{x0:.0}, {y0:.0}, {x1:.0}, {y1:.0}]",
                 d.class_name,

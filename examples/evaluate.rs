@@ -231,7 +231,7 @@ fn run(args: &Args) -> Result<EvaluationReport, String> {
 
 fn to_predictions(dets: &[Detection]) -> Vec<Prediction> {
     dets.iter()
-        .map(|d| Prediction::new(d.class_id, f64::from(d.confidence), d.bbox.map(f64::from)))
+        .map(|d| Prediction::new(d.class_id, f64::from(d.confidence), d.bbox))
         .collect()
 }
 

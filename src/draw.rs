@@ -3,6 +3,7 @@
 //! ([`lifebuoy_eval::text`], the public-domain 8x8 font), scaled to the image size.
 
 use image::{Rgb, RgbImage};
+use lifebuoy_postprocess::BBox;
 
 use crate::pipeline::FrameReport;
 
@@ -24,17 +25,17 @@ pub fn class_color(class_id: usize) -> Rgb<u8> {
 }
 
 /// Draws an axis-aligned rectangle outline, clipped to the image.
-pub fn draw_rect(image: &mut RgbImage, bbox: [f32; 4], color: Rgb<u8>, thickness: u32) {
+pub fn draw_rect(image: &mut RgbImage, bbox: BBox, color: Rgb<u8>, thickness: u32) {
     let (w, h) = (image.width() as i64, image.height() as i64);
-    if w == 0 || h == 0 || !bbox.iter().all(|v| v.is_finite()) {
+    if w == 0 || h == 0 || bbox.validate().is_err() {
         return;
     }
     let clamp = |v: f32, max: i64| (v.round() as i64).clamp(0, max - 1);
     let (x0, y0, x1, y1) = (
-        clamp(bbox[0], w),
-        clamp(bbox[1], h),
-        clamp(bbox[2], w),
-        clamp(bbox[3], h),
+        clamp(bbox.xmin, w),
+        clamp(bbox.ymin, h),
+        clamp(bbox.xmax, w),
+        clamp(bbox.ymax, h),
     );
     for t in 0..thickness as i64 {
         for x in x0..=x1 {
@@ -86,10 +87,10 @@ pub fn annotate(frame: &RgbImage, report: &FrameReport) -> RgbImage {
         let color = class_color(d.class_id);
         draw_rect(&mut out, d.bbox, color, scale + 1);
         let label = format!("{} {:.2}", d.class_name, d.confidence);
-        let y = (d.bbox[1] as i64 - 8 * scale as i64).max(0);
+        let y = (d.bbox.ymin as i64 - 8 * scale as i64).max(0);
         draw_text(
             &mut out,
-            d.bbox[0].max(0.0) as i64,
+            d.bbox.xmin.max(0.0) as i64,
             y,
             &label,
             scale,
@@ -119,13 +120,28 @@ mod tests {
     #[test]
     fn rectangle_and_text_are_drawn_and_clipped() {
         let mut img = RgbImage::new(40, 30);
-        draw_rect(&mut img, [5.0, 5.0, 20.0, 15.0], Rgb([255, 0, 0]), 1);
+        draw_rect(
+            &mut img,
+            BBox::new(5.0, 5.0, 20.0, 15.0),
+            Rgb([255, 0, 0]),
+            1,
+        );
         assert_eq!(img.get_pixel(5, 10), &Rgb([255, 0, 0]));
         assert_eq!(img.get_pixel(20, 5), &Rgb([255, 0, 0]));
         assert_eq!(img.get_pixel(10, 10), &Rgb([0, 0, 0]));
         // Boxes partly or wholly outside, or with NaN, do not panic.
-        draw_rect(&mut img, [-50.0, -50.0, 500.0, 500.0], Rgb([0, 255, 0]), 2);
-        draw_rect(&mut img, [f32::NAN, 0.0, 1.0, 1.0], Rgb([0, 255, 0]), 2);
+        draw_rect(
+            &mut img,
+            BBox::new(-50.0, -50.0, 500.0, 500.0),
+            Rgb([0, 255, 0]),
+            2,
+        );
+        draw_rect(
+            &mut img,
+            BBox::new(f32::NAN, 0.0, 1.0, 1.0),
+            Rgb([0, 255, 0]),
+            2,
+        );
         let w = draw_text(
             &mut img,
             35,

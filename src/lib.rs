@@ -54,13 +54,13 @@ pub use lifebuoy_core::{
     DarknetNetwork, DetectConfig, Detector, Device, ExecutionPolicy, IMAGE_EXTENSIONS, ImageLimits,
     Precision, ResizeMode, YoloNetwork, cpu_device, decode_image, decode_image_file,
 };
-pub use lifebuoy_postprocess::{NmsMethod, NmsMethodName};
+pub use lifebuoy_postprocess::{BBox, NmsMethod, NmsMethodName};
 pub use lifebuoy_ranging::{
     Camera, KalmanConfig, RangingConfig, RealSizeTable, SpeedCommand, SpeedConfig, SpeedLevel,
     TemporalConfig,
 };
 pub use pipeline::{Detection, FrameReport, NmsChoice, PipelineConfig, RescuePipeline};
-pub use report::{DetectionRecord, ImageReport};
+pub use report::ImageReport;
 
 /// The README's Rust snippets, compiled and run as doctests against this crate alone.
 #[cfg(doctest)]

@@ -14,10 +14,11 @@ use lifebuoy_postprocess::{
     BBox, Candidate, NmsConfig, NmsMethod, NmsMethodName, expand_multilabel, nms,
 };
 use lifebuoy_ranging::{
-    BoxXyxy, Camera, FrameMeasurement, FrameRanger, PartObservation, RangeFilter, RangingConfig,
+    Camera, FrameMeasurement, FrameRanger, PartObservation, RangeFilter, RangingConfig,
     RealSizeTable, SpeedCommand, SpeedConfig, SpeedController, SpeedLevel, TemporalConfig,
     TemporalFilter,
 };
+use serde::{Deserialize, Serialize};
 
 use crate::classes::ClassNames;
 use crate::error::Result;
@@ -88,8 +89,9 @@ impl Default for PipelineConfig {
     }
 }
 
-/// One detection after NMS.
-#[derive(Debug, Clone, PartialEq)]
+/// One detection after NMS. It serializes as the `detect` example's JSON records:
+/// `{"class_id", "class_name", "confidence", "bbox": [xmin, ymin, xmax, ymax]}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
     /// Class index of the detector.
     pub class_id: usize,
@@ -97,9 +99,8 @@ pub struct Detection {
     pub class_name: String,
     /// Confidence (`objectness * class probability`, or the decayed score of soft-NMS).
     pub confidence: f32,
-    /// `[xmin, ymin, xmax, ymax]` in pixels of the original image (not clamped to it, as
-    /// darknet reports boxes).
-    pub bbox: [f32; 4],
+    /// The box in pixels of the original image (not clamped to it, as darknet reports boxes).
+    pub bbox: BBox,
 }
 
 /// What one frame gave.
@@ -254,20 +255,12 @@ impl<N: YoloNetwork> RescuePipeline<N> {
     /// NMS over one image's decoded candidates, in darknet's way: one candidate per class above
     /// the threshold, per-class suppression, DIoU criteria in relative image coordinates.
     fn suppress(&self, found: &ImageCandidates) -> Result<Vec<Detection>> {
-        let (w, h) = (
-            found.mapping.image_width as f32,
-            found.mapping.image_height as f32,
-        );
+        let (width, height) = (found.mapping.image_width, found.mapping.image_height);
+        let (w, h) = (width as f32, height as f32);
         let thresh = self.config.detect.thresh;
         let mut candidates: Vec<Candidate> = Vec::with_capacity(found.candidates.len());
         for c in &found.candidates {
-            let b = c.bbox;
-            let bbox = BBox::new(
-                (b.x - b.w / 2.0) * w,
-                (b.y - b.h / 2.0) * h,
-                (b.x + b.w / 2.0) * w,
-                (b.y + b.h / 2.0) * h,
-            );
+            let bbox = c.bbox.to_pixels(width, height);
             candidates.extend(expand_multilabel(bbox, &c.class_probs, thresh));
         }
         let config = NmsConfig {
@@ -285,7 +278,7 @@ impl<N: YoloNetwork> RescuePipeline<N> {
                 class_id: d.class_id,
                 class_name: self.names.name(d.class_id),
                 confidence: d.score,
-                bbox: [d.bbox.xmin, d.bbox.ymin, d.bbox.xmax, d.bbox.ymax],
+                bbox: d.bbox,
             })
             .collect())
     }
@@ -320,12 +313,7 @@ impl<N: YoloNetwork> RescuePipeline<N> {
             .iter()
             .map(|d| PartObservation {
                 class_name: &d.class_name,
-                bbox: BoxXyxy::new(
-                    f64::from(d.bbox[0]),
-                    f64::from(d.bbox[1]),
-                    f64::from(d.bbox[2]),
-                    f64::from(d.bbox[3]),
-                ),
+                bbox: d.bbox.into(),
                 confidence: f64::from(d.confidence).clamp(0.0, 1.0),
             })
             .collect();

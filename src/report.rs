@@ -12,20 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::pipeline::FrameReport;
-
-/// One detection in the report.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DetectionRecord {
-    /// Class index.
-    pub class_id: usize,
-    /// Class name.
-    pub class_name: String,
-    /// Confidence.
-    pub confidence: f32,
-    /// `[xmin, ymin, xmax, ymax]`, original-image pixels.
-    pub bbox: [f32; 4],
-}
+use crate::pipeline::{Detection, FrameReport};
 
 /// One image in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,7 +24,7 @@ pub struct ImageReport {
     /// Height, px.
     pub height: u32,
     /// Detections after NMS.
-    pub detections: Vec<DetectionRecord>,
+    pub detections: Vec<Detection>,
     /// Eq. 4.
     pub identified: bool,
     /// Eq. 4's sum.
@@ -55,16 +42,7 @@ impl ImageReport {
             image: image.into(),
             width: frame.width,
             height: frame.height,
-            detections: frame
-                .detections
-                .iter()
-                .map(|d| DetectionRecord {
-                    class_id: d.class_id,
-                    class_name: d.class_name.clone(),
-                    confidence: d.confidence,
-                    bbox: d.bbox,
-                })
-                .collect(),
+            detections: frame.detections.clone(),
             identified: frame.identified,
             confidence_sum: frame.confidence_sum,
             bearing_deg: frame.bearing_deg,

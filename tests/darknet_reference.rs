@@ -26,7 +26,7 @@ use lifebuoy_test_support as support;
 
 use std::path::Path;
 
-use lifebuoy::{Detection, PipelineConfig, Precision, RescuePipeline, cpu_device};
+use lifebuoy::{BBox, Detection, PipelineConfig, Precision, RescuePipeline, cpu_device};
 use serde_json::Value;
 
 struct Reference {
@@ -69,9 +69,9 @@ fn references(model: &str) -> Vec<(String, Vec<Reference>)> {
         .collect()
 }
 
-/// IoU of two pixel boxes (the evaluation crate's, in f64).
-fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
-    lifebuoy::eval::iou_xyxy(&a.map(f64::from), &b.map(f64::from)) as f32
+/// IoU of two pixel boxes, evaluated in f64 (as the evaluation crate does).
+fn iou(a: BBox, b: BBox) -> f32 {
+    BBox::<f64>::from(a).iou(&b.into()) as f32
 }
 
 struct Stats {
@@ -92,12 +92,12 @@ fn check_image(
     let (w, h) = (size.0 as f32, size.1 as f32);
     let ref_box = |r: &Reference| {
         let [x, y, bw, bh] = r.bbox;
-        [
+        BBox::new(
             (x - bw / 2.0) * w,
             (y - bh / 2.0) * h,
             (x + bw / 2.0) * w,
             (y + bh / 2.0) * h,
-        ]
+        )
     };
     for r in refs.iter().filter(|r| r.confidence > min_ref_conf) {
         let rb = ref_box(r);

@@ -113,9 +113,7 @@ fn yolo_fastest_on_its_own_darknet_detections() {
             ground_truths: labels.objects,
             predictions: dets
                 .iter()
-                .map(|d| {
-                    Prediction::new(d.class_id, f64::from(d.confidence), d.bbox.map(f64::from))
-                })
+                .map(|d| Prediction::new(d.class_id, f64::from(d.confidence), d.bbox))
                 .collect(),
         });
     }

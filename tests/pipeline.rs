@@ -30,7 +30,7 @@ fn person_jpg_is_identified_with_a_sane_bearing_and_distance() {
     assert!(person.confidence > 0.9);
     // The person stands left of the image centre (x ~ 226 of 640): negative bearing, within
     // the camera's half field of view.
-    let centre = (person.bbox[0] + person.bbox[2]) / 2.0;
+    let centre = person.bbox.center().0;
     assert!(centre < 320.0);
     let bearing = r.bearing_deg.unwrap();
     assert!((-60.0..0.0).contains(&bearing), "{bearing}");
@@ -101,7 +101,8 @@ fn batch_detection_equals_single_images() {
         for (d, e) in x.iter().zip(y) {
             assert_eq!((d.class_id, &d.class_name), (e.class_id, &e.class_name));
             assert!((d.confidence - e.confidence).abs() < 1e-5);
-            assert!(d.bbox.iter().zip(e.bbox).all(|(p, q)| (p - q).abs() < 1e-3));
+            let (p, q): ([f32; 4], [f32; 4]) = (d.bbox.into(), e.bbox.into());
+            assert!(p.iter().zip(q).all(|(p, q)| (p - q).abs() < 1e-3));
         }
     }
 }

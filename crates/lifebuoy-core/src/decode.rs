@@ -2,9 +2,11 @@
 //! `get_yolo_box`, `get_yolo_detections`).
 
 use crate::darknet::YoloSpec;
+use lifebuoy_postprocess::BBox;
 
 /// A box as darknet keeps it: centre and size as fractions of an image (or of the network
-/// input before [`crate::preprocess::ImageMapping::to_image`]).
+/// input before [`crate::preprocess::ImageMapping::to_image`]). The one relative-coordinate box;
+/// [`RelativeBox::to_pixels`] gives the pixel [`BBox`] everything after decoding uses.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RelativeBox {
     /// Centre x.
@@ -18,15 +20,17 @@ pub struct RelativeBox {
 }
 
 impl RelativeBox {
-    /// `[xmin, ymin, xmax, ymax]` in pixels of an image of `width x height`.
-    pub fn to_pixels_xyxy(&self, width: usize, height: usize) -> [f32; 4] {
+    /// The corners in pixels of an image of `width x height`, darknet's arithmetic
+    /// (`(x - w/2) * width`, darknet `src/image.c` `draw_detections_v3`): the box of the
+    /// detections from here on.
+    pub fn to_pixels(&self, width: usize, height: usize) -> BBox {
         let (w, h) = (width as f32, height as f32);
-        [
+        BBox::new(
             (self.x - self.w / 2.0) * w,
             (self.y - self.h / 2.0) * h,
             (self.x + self.w / 2.0) * w,
             (self.y + self.h / 2.0) * h,
-        ]
+        )
     }
 }
 

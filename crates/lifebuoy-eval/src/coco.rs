@@ -28,6 +28,7 @@
 
 use std::collections::BTreeMap;
 
+use lifebuoy_postprocess::BBox;
 use serde::Serialize;
 
 use crate::error::{EvalError, Result};
@@ -103,8 +104,8 @@ pub struct CocoSummary {
 struct Xywh([f64; 4]);
 
 impl Xywh {
-    fn from_xyxy(b: &[f64; 4]) -> Self {
-        Self([b[0], b[1], b[2] - b[0], b[3] - b[1]])
+    fn from_xyxy(b: &BBox<f64>) -> Self {
+        Self([b.xmin, b.ymin, b.width(), b.height()])
     }
 
     fn area(&self) -> f64 {

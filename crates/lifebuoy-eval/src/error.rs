@@ -3,6 +3,8 @@
 use std::fmt;
 use std::path::PathBuf;
 
+use lifebuoy_postprocess::BBox;
+
 /// Result with [`EvalError`].
 pub type Result<T, E = EvalError> = std::result::Result<T, E>;
 
@@ -68,13 +70,13 @@ pub enum LabelErrorKind {
         classes: usize,
     },
     /// A box without area: `xmax <= xmin` or `ymax <= ymin` (a YOLO width or height <= 0).
-    #[error("box {0:?} has no area (xmax <= xmin or ymax <= ymin)")]
-    EmptyBox([f64; 4]),
+    #[error("box {0} has no area (xmax <= xmin or ymax <= ymin)")]
+    EmptyBox(BBox<f64>),
     /// A box that lies (partly, with [`crate::OutOfImage::Error`]; or wholly) outside the image.
-    #[error("box {bbox:?} outside the {width}x{height} image")]
+    #[error("box {bbox} outside the {width}x{height} image")]
     OutsideImage {
-        /// The box as read, `[xmin, ymin, xmax, ymax]` px.
-        bbox: [f64; 4],
+        /// The box as read, px.
+        bbox: BBox<f64>,
         /// Image width, px.
         width: u32,
         /// Image height, px.

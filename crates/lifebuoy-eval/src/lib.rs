@@ -71,10 +71,11 @@ pub use labels::{
     Pairing, UnknownClass, VocAnnotation, load_labels, pair_by_stem, parse_voc, parse_yolo,
     read_voc, read_yolo,
 };
+pub use lifebuoy_postprocess::BBox;
 pub use matching::{
     ApSummary, ClassMatching, Counts, F1Point, Outcome, PrPoint, RankedPrediction, ThresholdCounts,
     VocMatching, default_thresholds, voc_ap,
 };
 pub use report::{ClassReport, EvaluationReport, IdentificationReport, PrfReport};
 pub use split::{SplitMix64, shuffle, split_dataset};
-pub use types::{EvalImage, GroundTruth, Prediction, class_ids, iou_xyxy, validate};
+pub use types::{EvalImage, GroundTruth, Prediction, class_ids, validate};

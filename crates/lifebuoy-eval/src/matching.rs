@@ -20,7 +20,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use crate::error::{EvalError, Result};
-use crate::types::{EvalImage, check_iou_threshold, class_ids, iou_xyxy, validate};
+use crate::types::{EvalImage, check_iou_threshold, class_ids, validate};
 
 /// What a prediction turned out to be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -398,7 +398,7 @@ fn match_class(images: &[EvalImage], class_id: usize, iou_threshold: f64) -> Cla
             if g.class_id != class_id {
                 continue;
             }
-            let iou = iou_xyxy(&pred.bbox, &g.bbox);
+            let iou = pred.bbox.iou(&g.bbox);
             if best.is_none_or(|(_, b)| iou > b) {
                 best = Some((k, iou));
             }
@@ -443,6 +443,7 @@ fn match_class(images: &[EvalImage], class_id: usize, iou_threshold: f64) -> Cla
 mod tests {
     use super::*;
     use crate::types::{GroundTruth, Prediction};
+    use lifebuoy_postprocess::BBox;
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() < 1e-12
@@ -466,7 +467,7 @@ mod tests {
                 GroundTruth::new(0, [0.0, 0.0, 10.0, 10.0]),
                 GroundTruth {
                     class_id: 0,
-                    bbox: [20.0, 20.0, 30.0, 30.0],
+                    bbox: BBox::new(20.0, 20.0, 30.0, 30.0),
                     difficult: true,
                 },
                 GroundTruth::new(0, [40.0, 40.0, 50.0, 50.0]),

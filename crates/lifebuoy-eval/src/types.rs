@@ -1,25 +1,26 @@
 //! The evaluation's inputs: per image, ground truths and scored predictions in pixels.
 
 use crate::error::{EvalError, Result};
+use lifebuoy_postprocess::BBox;
 
 /// A labelled object: class, box and the Pascal VOC `difficult` flag.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruth {
     /// Class index (line of the `.names` file, 0-based).
     pub class_id: usize,
-    /// `[xmin, ymin, xmax, ymax]` in pixels, continuous coordinates (see [`crate::labels`]).
-    pub bbox: [f64; 4],
+    /// The box in pixels, continuous coordinates (see [`crate::labels`]).
+    pub bbox: BBox<f64>,
     /// VOC `difficult`: neither needed (no false negative when missed) nor penalised (a
     /// detection matching it is neither TP nor FP), as in the VOC devkit.
     pub difficult: bool,
 }
 
 impl GroundTruth {
-    /// A non-difficult ground truth.
-    pub fn new(class_id: usize, bbox: [f64; 4]) -> Self {
+    /// A non-difficult ground truth; `bbox` is a [`BBox`] or `[xmin, ymin, xmax, ymax]`.
+    pub fn new(class_id: usize, bbox: impl Into<BBox<f64>>) -> Self {
         Self {
             class_id,
-            bbox,
+            bbox: bbox.into(),
             difficult: false,
         }
     }
@@ -32,17 +33,18 @@ pub struct Prediction {
     pub class_id: usize,
     /// Confidence, higher is surer (any finite scale).
     pub confidence: f64,
-    /// `[xmin, ymin, xmax, ymax]` in pixels.
-    pub bbox: [f64; 4],
+    /// The box in pixels (a detector's `BBox<f32>` converts with `.into()`).
+    pub bbox: BBox<f64>,
 }
 
 impl Prediction {
-    /// A prediction.
-    pub fn new(class_id: usize, confidence: f64, bbox: [f64; 4]) -> Self {
+    /// A prediction; `bbox` is a [`BBox`] (`f32` from a detector, or `f64`) or
+    /// `[xmin, ymin, xmax, ymax]`.
+    pub fn new(class_id: usize, confidence: f64, bbox: impl Into<BBox<f64>>) -> Self {
         Self {
             class_id,
             confidence,
-            bbox,
+            bbox: bbox.into(),
         }
     }
 }
@@ -58,31 +60,12 @@ pub struct EvalImage {
     pub predictions: Vec<Prediction>,
 }
 
-/// Intersection over union of two `[xmin, ymin, xmax, ymax]` boxes in continuous coordinates
-/// (no VOC `+1`); 0 when the union is empty.
-pub fn iou_xyxy(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let iw = a[2].min(b[2]) - a[0].max(b[0]);
-    let ih = a[3].min(b[3]) - a[1].max(b[1]);
-    if iw <= 0.0 || ih <= 0.0 {
-        return 0.0;
-    }
-    let inter = iw * ih;
-    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-    if union > 0.0 { inter / union } else { 0.0 }
-}
-
-fn check_box(bbox: &[f64; 4], what: &str, image: usize, index: usize) -> Result<()> {
-    if bbox.iter().any(|v| !v.is_finite()) {
-        return Err(EvalError::InvalidInput(format!(
-            "image {image} {what} {index}: non-finite box {bbox:?}"
-        )));
-    }
-    if bbox[2] < bbox[0] || bbox[3] < bbox[1] {
-        return Err(EvalError::InvalidInput(format!(
-            "image {image} {what} {index}: inverted box {bbox:?}"
-        )));
-    }
-    Ok(())
+fn check_box(bbox: &BBox<f64>, what: &str, image: usize, index: usize) -> Result<()> {
+    bbox.validate().map_err(|defect| {
+        EvalError::InvalidInput(format!(
+            "image {image} {what} {index}: box {bbox}: {defect}"
+        ))
+    })
 }
 
 /// Checks that every box is finite and not inverted and every confidence finite.
@@ -137,23 +120,25 @@ mod tests {
 
     #[test]
     fn iou_of_known_boxes() {
-        let a = [0.0, 0.0, 10.0, 10.0];
-        assert_eq!(iou_xyxy(&a, &a), 1.0);
+        // The one IoU (lifebuoy-postprocess) in the continuous coordinates evaluation uses.
+        let a = BBox::<f64>::new(0.0, 0.0, 10.0, 10.0);
+        assert_eq!(a.iou(&a), 1.0);
         // Half overlap: 50 / (100 + 100 - 50).
-        assert!((iou_xyxy(&a, &[5.0, 0.0, 15.0, 10.0]) - 50.0 / 150.0).abs() < 1e-15);
-        assert_eq!(iou_xyxy(&a, &[10.0, 0.0, 20.0, 10.0]), 0.0);
-        assert_eq!(iou_xyxy(&[1.0, 1.0, 1.0, 1.0], &[1.0, 1.0, 1.0, 1.0]), 0.0);
+        assert!((a.iou(&BBox::new(5.0, 0.0, 15.0, 10.0)) - 50.0 / 150.0).abs() < 1e-15);
+        assert_eq!(a.iou(&BBox::new(10.0, 0.0, 20.0, 10.0)), 0.0);
+        let point = BBox::new(1.0, 1.0, 1.0, 1.0);
+        assert_eq!(point.iou(&point), 0.0);
     }
 
     #[test]
     fn validate_rejects_nan_and_inverted() {
         let mut im = EvalImage::default();
         im.predictions
-            .push(Prediction::new(0, f64::NAN, [0.0, 0.0, 1.0, 1.0]));
+            .push(Prediction::new(0, f64::NAN, BBox::new(0.0, 0.0, 1.0, 1.0)));
         assert!(matches!(validate(&[im]), Err(EvalError::InvalidInput(_))));
         let mut im = EvalImage::default();
         im.ground_truths
-            .push(GroundTruth::new(0, [2.0, 0.0, 1.0, 1.0]));
+            .push(GroundTruth::new(0, BBox::new(2.0, 0.0, 1.0, 1.0)));
         assert!(validate(&[im]).is_err());
         assert!(check_iou_threshold(0.0).is_err());
         assert!(check_iou_threshold(0.5).is_ok());

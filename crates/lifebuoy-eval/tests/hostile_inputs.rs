@@ -11,7 +11,7 @@ use lifebuoy_test_support::replay;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use lifebuoy_eval::{ClassNames, LabelConfig, LabelErrorKind, parse_voc, parse_yolo};
+use lifebuoy_eval::{BBox, ClassNames, LabelConfig, LabelErrorKind, parse_voc, parse_yolo};
 
 #[test]
 fn replay_voc_labels_corpus() {
@@ -138,7 +138,7 @@ fn hostile_voc_files() {
             None
         ),
         LabelErrorKind::OutsideImage {
-            bbox: [1e308, 1.0, 1.7e308, 3.0],
+            bbox: BBox::new(1e308, 1.0, 1.7e308, 3.0),
             width: 640,
             height: 480
         }
@@ -208,7 +208,7 @@ fn hostile_yolo_files() {
     // (cx - w/2) * 640 overflows to inf on both sides: a box without area.
     assert_eq!(
         yolo_kind("yolo centre 1e308", "0 1e308 0.5 0.1 0.1\n", size),
-        LabelErrorKind::EmptyBox([f64::INFINITY, 216.0, f64::INFINITY, 264.0])
+        LabelErrorKind::EmptyBox(BBox::new(f64::INFINITY, 216.0, f64::INFINITY, 264.0))
     );
     assert!(matches!(
         yolo_kind("yolo negative width", "0 0.5 0.5 -0.1 0.1\n", size),

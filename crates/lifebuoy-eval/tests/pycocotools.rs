@@ -63,7 +63,7 @@ fn load(name: &str) -> (Vec<EvalImage>, Fixture) {
                 .iter()
                 .map(|&(c, x1, y1, x2, y2, d)| GroundTruth {
                     class_id: c,
-                    bbox: [x1, y1, x2, y2],
+                    bbox: [x1, y1, x2, y2].into(),
                     difficult: d != 0,
                 })
                 .collect(),

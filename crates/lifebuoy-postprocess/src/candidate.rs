@@ -32,7 +32,7 @@ impl Candidate {
 /// One NMS survivor. (With the `serde` feature, `Serialize` only.)
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct Detection {
+pub struct KeptCandidate {
     /// The box: the candidate's own box, except for
     /// [`NmsMethod::WeightedDiou`](crate::NmsMethod::WeightedDiou), which replaces it by the mean
     /// of its cluster.

@@ -2,7 +2,7 @@
 //!
 //! One entry point, [`nms`] (or [`nms_into`] to reuse memory), runs any of the methods of
 //! [`NmsMethod`] on [`Candidate`]s (pixel `xyxy` box, score, class) and returns
-//! [`Detection`]s, highest score first, ties by input index:
+//! [`KeptCandidate`]s, highest score first, ties by input index:
 //!
 //! - [`NmsMethod::Greedy`]: classic IoU NMS (torchvision `batched_nms`, ensemble-boxes `nms`,
 //!   darknet `do_nms_sort`).
@@ -88,7 +88,8 @@
 //!
 //! `serde` (off by default, still `no_std`: serde with `alloc` only) adds `Serialize` and
 //! `Deserialize` to [`NmsConfig`], [`NmsMethod`], [`NmsMethodName`] (the CLI strings),
-//! [`Weighting`] and [`InvalidInput`], and `Serialize` to [`Detection`] and [`BBox`]. A loaded
+//! [`Weighting`] and [`InvalidInput`], `Serialize` to [`KeptCandidate`], and both to [`BBox`] (as the
+//! array `[xmin, ymin, xmax, ymax]`). A loaded
 //! configuration has passed its `validate`: an unknown key or an out-of-range value is an
 //! error naming the key. See [`NmsConfig`] for the TOML form.
 #![no_std]
@@ -111,8 +112,8 @@ mod nms;
 #[cfg(test)]
 mod test_util;
 
-pub use bbox::{BBox, BoxDefect};
-pub use candidate::{Candidate, Detection, expand_multilabel};
+pub use bbox::{BBox, BoxDefect, Coord};
+pub use candidate::{Candidate, KeptCandidate, expand_multilabel};
 pub use config::{InvalidInput, NmsConfig, NmsMethod, NmsMethodName, Weighting};
 pub use error::NmsError;
 pub use nms::{NmsScratch, nms, nms_into};

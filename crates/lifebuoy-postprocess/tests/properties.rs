@@ -5,7 +5,7 @@ mod common;
 
 use common::{criterion, naive, naive_clusters};
 use lifebuoy_postprocess::{
-    BBox, Candidate, Detection, InvalidInput, NmsConfig, NmsError, NmsMethod, NmsScratch,
+    BBox, Candidate, InvalidInput, KeptCandidate, NmsConfig, NmsError, NmsMethod, NmsScratch,
     Weighting, nms, nms_into,
 };
 use proptest::prelude::*;
@@ -204,7 +204,7 @@ proptest! {
         }),
         config in config(),
     ) {
-        let key = |cs: &[Candidate], ds: Vec<Detection>| {
+        let key = |cs: &[Candidate], ds: Vec<KeptCandidate>| {
             let mut k: Vec<_> = ds
                 .iter()
                 .map(|d| {
@@ -236,7 +236,7 @@ proptest! {
         let config = NmsConfig { max_detections: None, ..config };
         let got = nms(&cands, &config).unwrap();
         let plain = nms(&cands, &NmsConfig { method: NmsMethod::Diou { beta }, ..config }).unwrap();
-        let idx = |v: &[Detection]| v.iter().map(|d| d.index).collect::<Vec<_>>();
+        let idx = |v: &[KeptCandidate]| v.iter().map(|d| d.index).collect::<Vec<_>>();
         prop_assert_eq!(idx(&got), idx(&plain));
         let clusters = naive_clusters(&cands, &config);
         for d in &got {

@@ -8,7 +8,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy_ranging::kalman::KalmanConfig;
 use lifebuoy_ranging::speed::{SpeedConfig, SpeedController};
 use lifebuoy_ranging::temporal::{BlendConfig, RangeFilter, TemporalConfig, TemporalFilter};
-use lifebuoy_ranging::{BoxXyxy, FrameRanger, PartObservation, RangingConfig};
+use lifebuoy_ranging::{BBox, FrameRanger, PartObservation, RangingConfig};
 
 /// 20 detections: 17 parts of one person around 8 m and 20° left with scatter, two false
 /// parts elsewhere and one class that is not a body part.
@@ -22,23 +22,23 @@ fn frame() -> Vec<PartObservation<'static>> {
                 640.0 + 30.0 * jitter,
                 60.0 + 15.0 * jitter + 10.0 * (i % 3) as f64,
             );
-            let bbox = BoxXyxy::new(cx - 0.3 * d, 500.0, cx + 0.3 * d, 500.0 + 0.8 * d);
+            let bbox = BBox::new(cx - 0.3 * d, 500.0, cx + 0.3 * d, 500.0 + 0.8 * d);
             PartObservation::new(class, bbox, 0.3 + 0.04 * i as f64)
         })
         .collect();
     obs.push(PartObservation::new(
         "arm",
-        BoxXyxy::new(1500.0, 600.0, 1900.0, 800.0),
+        BBox::new(1500.0, 600.0, 1900.0, 800.0),
         0.6,
     ));
     obs.push(PartObservation::new(
         "hand",
-        BoxXyxy::new(100.0, 100.0, 110.0, 112.0),
+        BBox::new(100.0, 100.0, 110.0, 112.0),
         0.4,
     ));
     obs.push(PartObservation::new(
         "boat",
-        BoxXyxy::new(0.0, 0.0, 800.0, 300.0),
+        BBox::new(0.0, 0.0, 800.0, 300.0),
         0.9,
     ));
     obs

@@ -15,8 +15,8 @@ use alloc::vec::Vec;
 
 use crate::distance::Calibration;
 use crate::error::{CsvIssue, RangingError, Result};
-use crate::observation::BoxXyxy;
 use crate::real_size::RealSizeTable;
+use lifebuoy_postprocess::BBox;
 
 /// One calibration sample: a part of known real size seen at a known distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,13 +35,13 @@ impl CalibrationSample {
     pub fn from_box(
         real_sizes: &RealSizeTable,
         class_name: &str,
-        bbox: BoxXyxy,
+        bbox: BBox<f64>,
         distance_m: f64,
     ) -> Option<Self> {
         let real_size_cm = real_sizes.get(class_name)?;
         Some(Self {
             real_size_cm,
-            box_diagonal_px: bbox.diagonal_px(),
+            box_diagonal_px: bbox.diagonal(),
             distance_m,
         })
     }
@@ -268,8 +268,8 @@ fn parse_row(
             .ok_or(CsvIssue::BadNumber { column })?;
     }
     let [xmin, ymin, xmax, ymax, distance_m] = values;
-    let bbox = BoxXyxy::new(xmin, ymin, xmax, ymax);
-    if bbox.check().is_err() {
+    let bbox = BBox::new(xmin, ymin, xmax, ymax);
+    if crate::observation::check_box(&bbox).is_err() {
         return Err(CsvIssue::NonPositiveSize);
     }
     if distance_m <= 0.0 {

@@ -38,7 +38,7 @@
 //! ```
 //! use lifebuoy_ranging::speed::{SpeedConfig, SpeedController, SpeedLevel};
 //! use lifebuoy_ranging::temporal::{RangeFilter, TemporalConfig, TemporalFilter};
-//! use lifebuoy_ranging::{BoxXyxy, FrameRanger, PartObservation, RangingConfig};
+//! use lifebuoy_ranging::{BBox, FrameRanger, PartObservation, RangingConfig};
 //!
 //! # fn main() -> Result<(), lifebuoy_ranging::RangingError> {
 //! let ranger = FrameRanger::try_new(RangingConfig::default())?; // the paper's setup
@@ -46,7 +46,7 @@
 //! let mut speed = SpeedController::try_new(SpeedConfig::default())?;
 //!
 //! // One 1920 x 1080 frame: a face whose box diagonal is 200 px, left of centre.
-//! let face = BoxXyxy::new(420.0, 300.0, 540.0, 460.0); // 120 x 160 px
+//! let face = BBox::new(420.0, 300.0, 540.0, 460.0); // 120 x 160 px
 //! let frame = ranger.locate(&[PartObservation::new("face", face, 0.9)])?;
 //! assert!(frame.identified); // 0.9 > 0.8 (Eq. 4)
 //! assert_eq!(frame.bearing_deg, Some(-30.0)); // centre x = 480 (Eq. 5)
@@ -110,7 +110,8 @@ pub use distance::{Calibration, DistanceModel};
 pub use error::{CsvIssue, ObservationIssue, RangingError};
 pub use identify::{Identification, PAPER_IDENTIFICATION_THRESHOLD, identify};
 pub use kalman::{KalmanConfig, KalmanFilter};
-pub use observation::{BoxXyxy, PartObservation};
+pub use lifebuoy_postprocess::BBox;
+pub use observation::PartObservation;
 pub use ranger::{FrameMeasurement, FrameRanger, ObservationRange, RangingConfig};
 pub use real_size::{PERSON_REAL_SIZE_CM, RealSize, RealSizeTable, TABLE_I_CM};
 pub use speed::{SpeedCommand, SpeedConfig, SpeedController, SpeedLevel};

@@ -1,62 +1,18 @@
 //! The per-frame input: one detected box (after NMS) with its class and confidence.
 
 use crate::error::ObservationIssue;
+use lifebuoy_postprocess::BBox;
 
-/// An axis-aligned box `[xmin, ymin, xmax, ymax]` in pixels of the frame it was detected in
-/// (x to the right, y down, origin at the top-left corner of the frame).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BoxXyxy {
-    /// Left edge, px.
-    pub xmin: f64,
-    /// Top edge, px.
-    pub ymin: f64,
-    /// Right edge, px.
-    pub xmax: f64,
-    /// Bottom edge, px.
-    pub ymax: f64,
-}
-
-impl BoxXyxy {
-    /// A box from its four edges in pixels.
-    pub const fn new(xmin: f64, ymin: f64, xmax: f64, ymax: f64) -> Self {
-        Self {
-            xmin,
-            ymin,
-            xmax,
-            ymax,
-        }
-    }
-
-    /// Horizontal centre `(xmin + xmax) / 2` in px (§V.B, the input of Eq. 5).
-    pub fn centre_x_px(&self) -> f64 {
-        (self.xmin + self.xmax) / 2.0
-    }
-
-    /// Width `xmax - xmin` in px.
-    pub fn width_px(&self) -> f64 {
-        self.xmax - self.xmin
-    }
-
-    /// Height `ymax - ymin` in px.
-    pub fn height_px(&self) -> f64 {
-        self.ymax - self.ymin
-    }
-
-    /// Diagonal `w = sqrt((xmax - xmin)^2 + (ymax - ymin)^2)` in px (Eq. 8).
-    pub fn diagonal_px(&self) -> f64 {
-        libm::hypot(self.width_px(), self.height_px())
-    }
-
-    /// Checks that all edges are finite and that width and height are positive.
-    pub fn check(&self) -> Result<(), ObservationIssue> {
-        let edges = [self.xmin, self.ymin, self.xmax, self.ymax];
-        if !edges.iter().all(|v| v.is_finite()) {
-            Err(ObservationIssue::NonFiniteBox)
-        } else if self.width_px() > 0.0 && self.height_px() > 0.0 {
-            Ok(())
-        } else {
-            Err(ObservationIssue::NonPositiveSize)
-        }
+/// Checks a box for ranging: all edges finite and a positive width and height (a zero-size box
+/// has no Eq. 8 diagonal to range from).
+pub(crate) fn check_box(bbox: &BBox<f64>) -> Result<(), ObservationIssue> {
+    let edges = [bbox.xmin, bbox.ymin, bbox.xmax, bbox.ymax];
+    if !edges.iter().all(|v| v.is_finite()) {
+        Err(ObservationIssue::NonFiniteBox)
+    } else if bbox.width() > 0.0 && bbox.height() > 0.0 {
+        Ok(())
+    } else {
+        Err(ObservationIssue::NonPositiveSize)
     }
 }
 
@@ -69,15 +25,17 @@ impl BoxXyxy {
 pub struct PartObservation<'a> {
     /// The detector's class name, e.g. `"face"`, `"hand"`, `"person"`.
     pub class_name: &'a str,
-    /// The box in pixels of the frame, at the [`Camera`](crate::Camera)'s resolution.
-    pub bbox: BoxXyxy,
+    /// The box in pixels of the frame (`x` right, `y` down, origin top-left), at the
+    /// [`Camera`](crate::Camera)'s resolution. Its centre `x` is Eq. 5's input and its
+    /// [`diagonal`](BBox::diagonal) Eq. 8's `w`.
+    pub bbox: BBox<f64>,
     /// The detection confidence P in [0, 1] (Eq. 4, and the weight of Eq. 6 and 10).
     pub confidence: f64,
 }
 
 impl<'a> PartObservation<'a> {
     /// An observation from a class name, a box and a confidence.
-    pub const fn new(class_name: &'a str, bbox: BoxXyxy, confidence: f64) -> Self {
+    pub const fn new(class_name: &'a str, bbox: BBox<f64>, confidence: f64) -> Self {
         Self {
             class_name,
             bbox,
@@ -87,7 +45,7 @@ impl<'a> PartObservation<'a> {
 
     /// Checks the box and that the confidence is a number in [0, 1].
     pub fn check(&self) -> Result<(), ObservationIssue> {
-        self.bbox.check()?;
+        check_box(&self.bbox)?;
         if (0.0..=1.0).contains(&self.confidence) {
             Ok(())
         } else {
@@ -103,27 +61,30 @@ mod tests {
     #[test]
     fn diagonal_is_eq_8() {
         // A 3-4-5 triangle scaled by 40: 120 x 160 px has a 200 px diagonal.
-        let b = BoxXyxy::new(100.0, 50.0, 220.0, 210.0);
-        assert_eq!(b.diagonal_px(), 200.0);
-        assert_eq!(b.centre_x_px(), 160.0);
+        let b = BBox::new(100.0, 50.0, 220.0, 210.0);
+        assert_eq!(b.diagonal(), 200.0_f64);
+        assert_eq!(b.center().0, 160.0);
     }
 
     #[test]
     fn bad_boxes_are_named() {
-        let nan = BoxXyxy::new(f64::NAN, 0.0, 1.0, 1.0);
-        assert_eq!(nan.check(), Err(ObservationIssue::NonFiniteBox));
-        let zero_width = BoxXyxy::new(5.0, 0.0, 5.0, 10.0);
-        assert_eq!(zero_width.check(), Err(ObservationIssue::NonPositiveSize));
-        let negative_height = BoxXyxy::new(0.0, 10.0, 5.0, 0.0);
+        let nan = BBox::new(f64::NAN, 0.0, 1.0, 1.0);
+        assert_eq!(check_box(&nan), Err(ObservationIssue::NonFiniteBox));
+        let zero_width = BBox::new(5.0, 0.0, 5.0, 10.0);
         assert_eq!(
-            negative_height.check(),
+            check_box(&zero_width),
+            Err(ObservationIssue::NonPositiveSize)
+        );
+        let negative_height = BBox::new(0.0, 10.0, 5.0, 0.0);
+        assert_eq!(
+            check_box(&negative_height),
             Err(ObservationIssue::NonPositiveSize)
         );
     }
 
     #[test]
     fn confidence_must_be_a_probability() {
-        let b = BoxXyxy::new(0.0, 0.0, 1.0, 1.0);
+        let b = BBox::new(0.0, 0.0, 1.0, 1.0);
         for confidence in [f64::NAN, -0.1, 1.5] {
             let o = PartObservation::new("face", b, confidence);
             assert_eq!(

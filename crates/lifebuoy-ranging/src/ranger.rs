@@ -237,10 +237,10 @@ impl FrameRanger {
             None => ObservationRange::NOT_A_PART,
             Some(real_size_cm) => ObservationRange {
                 real_size_cm: Some(real_size_cm),
-                bearing_deg: Some(self.bearing.bearing_deg(observation.bbox.centre_x_px())),
+                bearing_deg: Some(self.bearing.bearing_deg(observation.bbox.center().0)),
                 distance_m: Some(
                     self.distance
-                        .distance_m(real_size_cm, observation.bbox.diagonal_px()),
+                        .distance_m(real_size_cm, observation.bbox.diagonal()),
                 ),
                 bearing_kept: false,
                 distance_kept: false,
@@ -253,7 +253,7 @@ impl FrameRanger {
 mod tests {
     use super::*;
     use crate::error::ObservationIssue;
-    use crate::observation::BoxXyxy;
+    use lifebuoy_postprocess::BBox;
 
     fn ranger() -> FrameRanger {
         match FrameRanger::try_new(RangingConfig::default()) {
@@ -263,9 +263,9 @@ mod tests {
     }
 
     /// A box centred at `centre_x_px` whose diagonal is `diagonal_px` (3-4-5 shape).
-    fn box_at(centre_x_px: f64, diagonal_px: f64) -> BoxXyxy {
+    fn box_at(centre_x_px: f64, diagonal_px: f64) -> BBox<f64> {
         let (w, h) = (0.6 * diagonal_px, 0.8 * diagonal_px);
-        BoxXyxy::new(
+        BBox::new(
             centre_x_px - w / 2.0,
             300.0,
             centre_x_px + w / 2.0,
@@ -330,17 +330,17 @@ mod tests {
         let good = PartObservation::new("face", box_at(960.0, 200.0), 0.9);
         let cases = [
             (
-                BoxXyxy::new(10.0, 10.0, 10.0, 50.0),
+                BBox::new(10.0, 10.0, 10.0, 50.0),
                 0.9,
                 ObservationIssue::NonPositiveSize,
             ),
             (
-                BoxXyxy::new(10.0, 10.0, 5.0, 50.0),
+                BBox::new(10.0, 10.0, 5.0, 50.0),
                 0.9,
                 ObservationIssue::NonPositiveSize,
             ),
             (
-                BoxXyxy::new(10.0, f64::NAN, 50.0, 50.0),
+                BBox::new(10.0, f64::NAN, 50.0, 50.0),
                 0.9,
                 ObservationIssue::NonFiniteBox,
             ),
@@ -451,7 +451,7 @@ mod tests {
         #[test]
         fn measurements_serialize() {
             let ranger = FrameRanger::try_new(RangingConfig::default()).unwrap();
-            let face = crate::BoxXyxy::new(420.0, 300.0, 540.0, 460.0);
+            let face = crate::BBox::new(420.0, 300.0, 540.0, 460.0);
             let m = ranger
                 .locate(&[PartObservation::new("face", face, 0.9)])
                 .unwrap();

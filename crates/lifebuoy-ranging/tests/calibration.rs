@@ -5,9 +5,7 @@
 use lifebuoy_ranging::calibrate::{
     CalibrationSample, fit_calibration, fit_calibration_csv, parse_calibration_csv,
 };
-use lifebuoy_ranging::{
-    BoxXyxy, Camera, FrameRanger, PartObservation, RangingConfig, RealSizeTable,
-};
+use lifebuoy_ranging::{BBox, Camera, FrameRanger, PartObservation, RangingConfig, RealSizeTable};
 
 const FIXTURE_CSV: &str = include_str!("data/calibration_pinhole.csv");
 const FIXTURE_EXPECTED: &str = include_str!("data/calibration_pinhole.expected");
@@ -109,7 +107,7 @@ fn fitted_calibration_ranges_frames_of_another_resolution() {
     for sample in samples.iter().take(10) {
         // The same part, its box 1.5 times larger in the bigger frame.
         let d_px = sample.box_diagonal_px * 1.5;
-        let bbox = BoxXyxy::new(900.0, 500.0, 900.0 + 0.6 * d_px, 500.0 + 0.8 * d_px);
+        let bbox = BBox::new(900.0, 500.0, 900.0 + 0.6 * d_px, 500.0 + 0.8 * d_px);
         let class = RealSizeTable::default()
             .iter()
             .find(|e| e.real_size_cm == sample.real_size_cm)

@@ -6,7 +6,7 @@ use lifebuoy_ranging::kalman::KalmanConfig;
 use lifebuoy_ranging::speed::{SpeedConfig, SpeedController, SpeedLevel};
 use lifebuoy_ranging::temporal::{RangeFilter, TemporalConfig, TemporalFilter};
 use lifebuoy_ranging::{
-    BearingModel, BoxXyxy, Calibration, Camera, FrameRanger, PartObservation, RangingConfig,
+    BBox, BearingModel, Calibration, Camera, FrameRanger, PartObservation, RangingConfig,
     RangingError, RealSizeTable,
 };
 
@@ -20,9 +20,9 @@ fn diagonal_for(w_cm: f64, distance_m: f64) -> f64 {
 }
 
 /// A box centred at column `centre_x_px` whose diagonal is `diagonal_px`, with aspect `w:h`.
-fn box_at(centre_x_px: f64, diagonal_px: f64, w: f64, h: f64) -> BoxXyxy {
+fn box_at(centre_x_px: f64, diagonal_px: f64, w: f64, h: f64) -> BBox<f64> {
     let k = diagonal_px / w.hypot(h);
-    BoxXyxy::new(
+    BBox::new(
         centre_x_px - k * w / 2.0,
         400.0,
         centre_x_px + k * w / 2.0,
@@ -139,7 +139,7 @@ fn same_scene_at_three_resolutions_ranges_the_same() {
     let reference = box_at(500.0, 200.0, 3.0, 4.0);
     let at = |width_px: u32, height_px: u32| {
         let s = f64::from(width_px) / 1920.0;
-        let b = BoxXyxy::new(
+        let b = BBox::new(
             reference.xmin * s,
             reference.ymin * s,
             reference.xmax * s,

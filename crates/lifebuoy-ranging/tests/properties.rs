@@ -1,9 +1,7 @@
 //! Frame-level properties of FrameRanger::locate over random detections.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use lifebuoy_ranging::{
-    BearingModel, BoxXyxy, Camera, FrameRanger, PartObservation, RangingConfig,
-};
+use lifebuoy_ranging::{BBox, BearingModel, Camera, FrameRanger, PartObservation, RangingConfig};
 use proptest::prelude::*;
 
 const CLASSES: [&str; 8] = [
@@ -37,7 +35,7 @@ fn detection() -> impl Strategy<Value = (usize, f64, f64, f64, f64, f64)> {
 fn observations(raw: &[(usize, f64, f64, f64, f64, f64)]) -> Vec<PartObservation<'static>> {
     raw.iter()
         .map(|&(c, x, y, w, h, p)| {
-            PartObservation::new(CLASSES[c], BoxXyxy::new(x, y, x + w, y + h), p)
+            PartObservation::new(CLASSES[c], BBox::new(x, y, x + w, y + h), p)
         })
         .collect()
 }
@@ -102,8 +100,8 @@ proptest! {
         class in 0usize..6,
     ) {
         let r = ranger(false);
-        let small = BoxXyxy::new(x, 100.0, x + w, 100.0 + h);
-        let big = BoxXyxy::new(x, 100.0, x + w + grow, 100.0 + h + grow);
+        let small = BBox::new(x, 100.0, x + w, 100.0 + h);
+        let big = BBox::new(x, 100.0, x + w + grow, 100.0 + h + grow);
         let d = |b| r.locate(&[PartObservation::new(CLASSES[class], b, 0.9)]).unwrap().distance_m.unwrap();
         prop_assert!(d(big) <= d(small));
     }

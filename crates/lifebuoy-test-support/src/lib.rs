@@ -18,17 +18,21 @@ pub fn shared_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("LIFEBUOY_SHARED") {
         return PathBuf::from(dir);
     }
-    // This crate lives at crates/lifebuoy-test-support; find the workspace root above it.
-    let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    // Find the workspace root above the package under test. `cargo test` sets
+    // CARGO_MANIFEST_DIR for the test process (and runs it in that directory); it is read at run
+    // time, not baked in with `env!`, so an artifact built in another checkout that shares the
+    // target directory still looks beside *this* checkout.
+    let start = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .or_else(|| std::env::current_dir().ok())
+        .unwrap_or_else(|| PathBuf::from("."));
+    let mut dir = start.clone();
     loop {
         if dir.join(".git").exists() || dir.join(".ci").exists() {
             break;
         }
         if !dir.pop() {
-            panic!(
-                "cannot find the workspace root above {}",
-                env!("CARGO_MANIFEST_DIR")
-            );
+            panic!("cannot find the workspace root above {}", start.display());
         }
     }
     let shared = dir.join("../shared");

@@ -34,6 +34,8 @@ pub use yolo::{parse_yolo, read_yolo};
 
 use std::path::{Path, PathBuf};
 
+use lifebuoy_postprocess::BBox;
+
 use crate::error::{EvalError, LabelErrorKind, Location, Result};
 use crate::types::GroundTruth;
 
@@ -125,24 +127,24 @@ pub(crate) fn label_error(path: &Path, location: Location, kind: LabelErrorKind)
 
 /// Checks a box against the image; clips it or fails per `opts`.
 pub(crate) fn fit_box(
-    bbox: [f64; 4],
+    bbox: BBox<f64>,
     (width, height): (u32, u32),
     opts: &LabelConfig,
     path: &Path,
     location: Location,
     warnings: &mut Vec<LabelWarning>,
-) -> Result<[f64; 4]> {
+) -> Result<BBox<f64>> {
     let err = |kind| label_error(path, location, kind);
-    if !(bbox[2] > bbox[0] && bbox[3] > bbox[1]) {
+    if !(bbox.width() > 0.0 && bbox.height() > 0.0) {
         return Err(err(LabelErrorKind::EmptyBox(bbox)));
     }
     let (w, h) = (f64::from(width), f64::from(height));
-    let clipped = [
-        bbox[0].clamp(0.0, w),
-        bbox[1].clamp(0.0, h),
-        bbox[2].clamp(0.0, w),
-        bbox[3].clamp(0.0, h),
-    ];
+    let clipped = BBox::new(
+        bbox.xmin.clamp(0.0, w),
+        bbox.ymin.clamp(0.0, h),
+        bbox.xmax.clamp(0.0, w),
+        bbox.ymax.clamp(0.0, h),
+    );
     if clipped == bbox {
         return Ok(bbox);
     }
@@ -151,15 +153,14 @@ pub(crate) fn fit_box(
         width,
         height,
     };
-    if opts.out_of_image == OutOfImage::Error
-        || !(clipped[2] > clipped[0] && clipped[3] > clipped[1])
+    if opts.out_of_image == OutOfImage::Error || !(clipped.width() > 0.0 && clipped.height() > 0.0)
     {
         return Err(err(outside));
     }
     warnings.push(LabelWarning {
         path: path.into(),
         location,
-        message: format!("box {bbox:?} clipped to the {width}x{height} image: {clipped:?}"),
+        message: format!("box {bbox} clipped to the {width}x{height} image: {clipped}"),
     });
     Ok(clipped)
 }

@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use lifebuoy_postprocess::BBox;
+
 use crate::error::{LabelErrorKind, Location, Result};
 use crate::labels::{
     ClassNames, ImageLabels, LabelConfig, LabelWarning, UnknownClass, check_size, fit_box,
@@ -211,12 +213,12 @@ pub fn parse_voc(
         };
         let bndbox = child(object, "bndbox")
             .ok_or_else(|| label_error(path, object_loc, LabelErrorKind::Missing("bndbox")))?;
-        let bbox = [
+        let bbox = BBox::new(
             number(bndbox, "xmin", "bndbox")?,
             number(bndbox, "ymin", "bndbox")?,
             number(bndbox, "xmax", "bndbox")?,
             number(bndbox, "ymax", "bndbox")?,
-        ];
+        );
         let Some(class_id) = classes.id_of(&name) else {
             let kind = LabelErrorKind::UnknownClass(name);
             match opts.unknown_class {
@@ -337,7 +339,7 @@ mod tests {
                 GroundTruth::new(0, [10.0, 20.0, 110.0, 220.0]),
                 GroundTruth {
                     class_id: 5,
-                    bbox: [300.5, 100.0, 640.0, 480.0],
+                    bbox: BBox::new(300.5, 100.0, 640.0, 480.0),
                     difficult: true
                 }
             ]
@@ -352,7 +354,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!(a.width, 600);
-        assert_eq!(a.labels.objects[1].bbox[2], 600.0);
+        assert_eq!(a.labels.objects[1].bbox.xmax, 600.0);
         assert_eq!(a.labels.warnings.len(), 2);
     }
 
@@ -483,7 +485,7 @@ mod tests {
             &LabelConfig::default(),
         )
         .unwrap();
-        assert_eq!(a.labels.objects[0].bbox, [90.0, 1.0, 100.0, 5.0]);
+        assert_eq!(a.labels.objects[0].bbox, BBox::new(90.0, 1.0, 100.0, 5.0));
         assert_eq!(a.labels.warnings.len(), 1);
         let strict = LabelConfig {
             out_of_image: OutOfImage::Error,

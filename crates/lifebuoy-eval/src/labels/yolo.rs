@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use lifebuoy_postprocess::BBox;
+
 use crate::error::{LabelErrorKind, Location, Result};
 use crate::labels::{
     ImageLabels, LabelConfig, LabelWarning, UnknownClass, check_size, fit_box, label_error,
@@ -74,12 +76,12 @@ pub fn parse_yolo(
             }
         }
         let [cx, cy, bw, bh] = v;
-        let bbox = [
+        let bbox = BBox::new(
             (cx - bw / 2.0) * w,
             (cy - bh / 2.0) * h,
             (cx + bw / 2.0) * w,
             (cy + bh / 2.0) * h,
-        ];
+        );
         let bbox = fit_box(bbox, image_size, opts, path, location, &mut labels.warnings)?;
         labels.objects.push(GroundTruth::new(class_id, bbox));
     }
@@ -111,10 +113,17 @@ mod tests {
         assert!(l.warnings.is_empty());
         assert_eq!(l.objects.len(), 2);
         let b = l.objects[0].bbox;
-        let want = [80.0, 30.0, 120.0, 70.0];
+        let want = BBox::new(80.0, 30.0, 120.0, 70.0);
         assert!(
-            b.iter().zip(want).all(|(a, w)| (a - w).abs() < 1e-9),
-            "{b:?}"
+            [
+                b.xmin - want.xmin,
+                b.ymin - want.ymin,
+                b.xmax - want.xmax,
+                b.ymax - want.ymax
+            ]
+            .iter()
+            .all(|d| d.abs() < 1e-9),
+            "{b}"
         );
         assert_eq!(l.objects[1].class_id, 3);
         assert!(!l.objects[1].difficult);
@@ -181,7 +190,7 @@ mod tests {
         let text = "2 0.95 0.5 0.2 0.2\n";
         let l = parse_yolo(text, p(), (100, 100), 6, &LabelConfig::default()).unwrap();
         let b = l.objects[0].bbox;
-        assert!((b[0] - 85.0).abs() < 1e-9 && b[2] == 100.0);
+        assert!((b.xmin - 85.0).abs() < 1e-9 && b.xmax == 100.0);
         assert_eq!(l.warnings.len(), 1);
         assert_eq!(l.warnings[0].location, Location::Line(1));
         let strict = LabelConfig {

@@ -38,8 +38,8 @@ fn prefix(data: &[u8]) -> Option<(u8, (u32, u32), LabelConfig, &[u8])> {
 /// Boxes that come back are finite, non-empty, inside the image and of a known class.
 fn check(labels: &ImageLabels, (w, h): (u32, u32), classes: usize) {
     for gt in &labels.objects {
-        let [x0, y0, x1, y1] = gt.bbox;
-        assert!(gt.bbox.iter().all(|v| v.is_finite()), "{gt:?}");
+        let (x0, y0, x1, y1) = (gt.bbox.xmin, gt.bbox.ymin, gt.bbox.xmax, gt.bbox.ymax);
+        assert!(gt.bbox.validate().is_ok(), "{gt:?}");
         assert!(x0 < x1 && y0 < y1, "{gt:?}");
         assert!(
             x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) && y1 <= f64::from(h),

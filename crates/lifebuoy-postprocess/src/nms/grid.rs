@@ -536,7 +536,7 @@ mod tests {
             .map(|i| Geom::new(&BBox::new(i as f32 * 3.0, 0.0, i as f32 * 3.0 + 5.0, 1.0)))
             .collect();
         check(&line);
-        let m = BBox::MAX_ABS_COORD;
+        let m = BBox::<f32>::MAX_ABS_COORD;
         let extreme: Vec<Geom> = (0..60)
             .map(|i| {
                 let x = -m + (i as f32) * (m / 30.0);

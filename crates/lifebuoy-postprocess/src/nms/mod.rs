@@ -27,7 +27,7 @@ use self::order::{Order, index_of};
 use self::soft::{Decay, SoftState};
 use self::weighted::WeightedSink;
 use crate::bbox::{DARKNET_GREEDY_EXPONENT, Geom};
-use crate::candidate::{Candidate, Detection};
+use crate::candidate::{Candidate, KeptCandidate};
 use crate::config::{NmsConfig, NmsMethod};
 use crate::error::NmsError;
 
@@ -42,7 +42,7 @@ pub struct NmsScratch {
     grid: Grid,
     current: Vec<f32>,
     heap: BinaryHeap<soft::Entry>,
-    merged: Vec<Detection>,
+    merged: Vec<KeptCandidate>,
 }
 
 /// Runs non-maximum suppression and returns the survivors, highest score first (ties: lower
@@ -56,7 +56,7 @@ pub struct NmsScratch {
 /// [`NmsError::InvalidParameter`] for a config outside its documented ranges;
 /// [`NmsError::InvalidBox`] / [`NmsError::InvalidScore`] for an unusable candidate (unless
 /// [`InvalidInput::Skip`](crate::InvalidInput::Skip)); [`NmsError::TooManyCandidates`] beyond `u32::MAX` candidates.
-pub fn nms(candidates: &[Candidate], config: &NmsConfig) -> Result<Vec<Detection>, NmsError> {
+pub fn nms(candidates: &[Candidate], config: &NmsConfig) -> Result<Vec<KeptCandidate>, NmsError> {
     let mut out = Vec::new();
     nms_into(candidates, config, &mut NmsScratch::default(), &mut out)?;
     Ok(out)
@@ -70,7 +70,7 @@ pub fn nms_into(
     candidates: &[Candidate],
     config: &NmsConfig,
     scratch: &mut NmsScratch,
-    out: &mut Vec<Detection>,
+    out: &mut Vec<KeptCandidate>,
 ) -> Result<(), NmsError> {
     out.clear();
     config.validate()?;
@@ -167,7 +167,7 @@ pub fn nms_into(
                     limit,
                     |pos, score| {
                         if let Some((index, c)) = at.candidate(pos) {
-                            out.push(Detection {
+                            out.push(KeptCandidate {
                                 bbox: c.bbox,
                                 score,
                                 class_id: c.class_id,
@@ -206,13 +206,13 @@ impl<'a> Positions<'a> {
 /// Emits each kept box unchanged.
 struct KeepSink<'a> {
     at: Positions<'a>,
-    out: &'a mut Vec<Detection>,
+    out: &'a mut Vec<KeptCandidate>,
 }
 
 impl Sink for KeepSink<'_> {
     fn begin(&mut self, pos: usize) {
         if let Some((index, c)) = self.at.candidate(pos) {
-            self.out.push(Detection {
+            self.out.push(KeptCandidate {
                 bbox: c.bbox,
                 score: c.score,
                 class_id: c.class_id,
@@ -233,7 +233,7 @@ fn hard<C: Criterion>(
     criterion: &C,
     limit: usize,
     at: Positions<'_>,
-    out: &mut Vec<Detection>,
+    out: &mut Vec<KeptCandidate>,
 ) {
     greedy::suppress(
         geoms,
@@ -269,14 +269,14 @@ mod tests {
         matches!(m, NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. })
     }
 
-    fn run(cands: &[Candidate], config: &NmsConfig) -> Vec<Detection> {
+    fn run(cands: &[Candidate], config: &NmsConfig) -> Vec<KeptCandidate> {
         match nms(cands, config) {
             Ok(d) => d,
             Err(e) => panic!("{e}"),
         }
     }
 
-    fn indices(d: &[Detection]) -> Vec<usize> {
+    fn indices(d: &[KeptCandidate]) -> Vec<usize> {
         d.iter().map(|d| d.index).collect()
     }
 

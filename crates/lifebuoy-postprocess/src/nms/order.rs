@@ -12,7 +12,7 @@
 
 use alloc::vec::Vec;
 
-use crate::candidate::{Candidate, Detection};
+use crate::candidate::{Candidate, KeptCandidate};
 use crate::config::{InvalidInput, NmsConfig};
 use crate::error::NmsError;
 
@@ -175,8 +175,8 @@ impl Order {
     /// then runs of equal scores by index. `merged` is scratch.
     pub(crate) fn sort_detections(
         &mut self,
-        out: &mut Vec<Detection>,
-        merged: &mut Vec<Detection>,
+        out: &mut Vec<KeptCandidate>,
+        merged: &mut Vec<KeptCandidate>,
     ) {
         self.keys.clear();
         self.keys.extend(

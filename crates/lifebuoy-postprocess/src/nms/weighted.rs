@@ -14,7 +14,7 @@ use alloc::vec::Vec;
 use super::Positions;
 use super::greedy::Sink;
 use crate::bbox::BBox;
-use crate::candidate::Detection;
+use crate::candidate::KeptCandidate;
 use crate::config::Weighting;
 
 /// Running sums of one cluster.
@@ -59,7 +59,7 @@ impl Cluster {
 pub(crate) struct WeightedSink<'a> {
     pub(crate) at: Positions<'a>,
     pub(crate) weighting: Weighting,
-    pub(crate) out: &'a mut Vec<Detection>,
+    pub(crate) out: &'a mut Vec<KeptCandidate>,
     cluster: Option<Cluster>,
 }
 
@@ -67,7 +67,7 @@ impl<'a> WeightedSink<'a> {
     pub(crate) fn new(
         at: Positions<'a>,
         weighting: Weighting,
-        out: &'a mut Vec<Detection>,
+        out: &'a mut Vec<KeptCandidate>,
     ) -> Self {
         Self {
             at,
@@ -102,7 +102,7 @@ impl Sink for WeightedSink<'_> {
 
     fn end(&mut self, pos: usize) {
         if let (Some(cl), Some((index, c))) = (self.cluster.take(), self.at.candidate(pos)) {
-            self.out.push(Detection {
+            self.out.push(KeptCandidate {
                 bbox: cl.mean(),
                 score: c.score,
                 class_id: c.class_id,

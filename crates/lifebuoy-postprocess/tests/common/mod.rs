@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use lifebuoy_postprocess::{
-    BBox, Candidate, Detection, NmsConfig, NmsMethod, Weighting, expand_multilabel,
+    BBox, Candidate, KeptCandidate, NmsConfig, NmsMethod, Weighting, expand_multilabel,
 };
 
 /// One `case ... end` record of a fixture file written by `tools/gen_nms_fixtures.py`.
@@ -215,14 +215,14 @@ fn weighted_mean(cands: &[Candidate], cluster: &[usize], weighting: Weighting) -
 }
 
 /// The naive all-pairs reference of every method (invalid candidates are skipped).
-pub fn naive(cands: &[Candidate], config: &NmsConfig) -> Vec<Detection> {
-    let det = |i: usize, bbox: BBox, score: f32| Detection {
+pub fn naive(cands: &[Candidate], config: &NmsConfig) -> Vec<KeptCandidate> {
+    let det = |i: usize, bbox: BBox, score: f32| KeptCandidate {
         bbox,
         score,
         class_id: cands[i].class_id,
         index: i,
     };
-    let mut out: Vec<Detection> = match config.method {
+    let mut out: Vec<KeptCandidate> = match config.method {
         NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. } => {
             let mut score: Vec<f32> = cands.iter().map(|c| c.score).collect();
             let mut live = ranked(cands, config);
