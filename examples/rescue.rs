@@ -1,25 +1,38 @@
-//! Runs the rescue loop over a folder of camera frames, in file-name order, as the lifebuoy
-//! would on its video: one line per frame (identified, bearing, distance raw and filtered,
-//! command) and a summary.
+//! Runs the lifebuoy's detection-ranging-command loop on a folder of frames, a video file, a
+//! camera, a stream URL or raw frames on standard input, writing one record per frame.
 //!
 //! ```sh
-//! cargo run --release --example rescue -- --cfg C --weights W --names N --fps 10 --speed 2.0 FRAMES_DIR
+//! # a folder (file-name order, timestamps from --fps), a video (its own timestamps):
+//! cargo run --release --example rescue -- --cfg C --weights W --names N FRAMES_DIR
+//! cargo run --release --example rescue -- --cfg C --weights W --jsonl run.jsonl mission.mkv
+//! # a camera or stream, in real time (newest frame first, older ones dropped):
+//! cargo run --release --example rescue -- --cfg C --weights W --jsonl - /dev/video0
+//! # raw frames, e.g. from a Raspberry Pi camera:
+//! libcamera-vid -t 0 --codec yuv420 --width 640 --height 480 -o - |
+//!     rescue --cfg C --weights W --raw yuv420p --size 640x480 --jsonl run.jsonl -
 //! ```
 //!
-//! The lifebuoy's own speed is `--speed` m/s throughout, or per frame from `--speed-log`, a CSV
-//! `frame,own_speed_mps` (frame = file name; frames not listed keep the last speed). The time
-//! between frames is `1 / --fps`. `--filter kalman` uses the Kalman filter instead of the
-//! paper's Eq. 11-12 blend.
+//! A frame that cannot be read is a record with `error` set, and the loop goes on; the exit
+//! status is 0 at the end of the source (or on Ctrl-C, after the summary) and 1 when the
+//! source fails (ffmpeg exits with an error). Videos, cameras and URLs need the `ffmpeg`
+//! program. The lifebuoy's own speed is `--speed` m/s throughout, or per frame from
+//! `--speed-log`, a CSV `frame,own_speed_mps` (frame = file name or stream label; frames not
+//! listed keep the last speed). `--filter kalman` uses the Kalman filter instead of the paper's
+//! Eq. 11-12 blend. `--jsonl` writes the records as JSON Lines (schema in the README).
 
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, ValueEnum};
+use lifebuoy::live::{RunError, run};
 use lifebuoy::{
-    ImageLimits, KalmanConfig, NmsChoice, NmsMethodName, PipelineConfig, RescuePipeline,
-    TemporalConfig, cpu_device, decode_image_file,
+    FfmpegSource, FolderSource, FrameRecord, FrameSource, ImageLimits, KalmanConfig, NmsChoice,
+    NmsMethodName, PipelineConfig, RawFormat, RawSource, RescueLoop, RescuePipeline,
+    TemporalConfig, cpu_device,
 };
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -33,7 +46,10 @@ enum Filter {
 }
 
 #[derive(Parser)]
-#[command(about = "Run the lifebuoy's detection-ranging-command loop over a folder of frames")]
+#[command(
+    about = "Run the lifebuoy's detection-ranging-command loop on frames, a video, \
+                   a camera, a stream or raw frames on stdin"
+)]
 struct Args {
     /// Darknet .cfg file.
     #[arg(long)]
@@ -54,7 +70,7 @@ struct Args {
     /// config's, else weighted-diou, the paper's].
     #[arg(long)]
     nms: Option<NmsMethodName>,
-    /// Frames per second of the sequence.
+    /// Frames per second of a folder of frames (videos and streams carry their own times).
     #[arg(long, default_value_t = 10.0)]
     fps: f64,
     /// Constant own speed, m/s.
@@ -69,8 +85,27 @@ struct Args {
     /// Camera horizontal field of view, degrees [default: the config's, else 120].
     #[arg(long)]
     fov: Option<f64>,
-    /// The folder of frames (png, jpg, jpeg).
-    frames: PathBuf,
+    /// Write one JSON object per frame to this file, or `-` for stdout (then the text table
+    /// is not printed).
+    #[arg(long)]
+    jsonl: Option<String>,
+    /// SOURCE `-` is raw frames on stdin in this format: rgb24 or yuv420p.
+    #[arg(long)]
+    raw: Option<RawFormat>,
+    /// Raw frame size, WxH.
+    #[arg(long)]
+    size: Option<String>,
+    /// Read the source on its own thread and process the newest frame, dropping older ones
+    /// (always on for cameras, URLs and stdin).
+    #[arg(long)]
+    realtime: bool,
+    /// Process every frame of a live source in order, never dropping one (for a recorded raw
+    /// stream piped in, where arrival times mean nothing).
+    #[arg(long, conflicts_with = "realtime")]
+    no_drop: bool,
+    /// A folder of frames (png, jpg, jpeg), a video file, a camera (/dev/video0), a stream URL
+    /// (rtsp://…), or `-` for raw frames on stdin.
+    source: String,
 }
 
 fn read_speed_log(path: &Path) -> Result<HashMap<String, f64>, String> {
@@ -81,52 +116,45 @@ fn read_speed_log(path: &Path) -> Result<HashMap<String, f64>, String> {
         if line.is_empty() || line.starts_with('#') || (i == 0 && line.starts_with("frame")) {
             continue;
         }
-        let (frame, speed) = line.split_once(',').ok_or_else(|| {
-            format!(
-                "{}:{}: expected `frame,own_speed_mps`",
-                path.display(),
-                i + 1
-            )
-        })?;
-        let speed: f64 = speed.trim().parse().map_err(|_| {
-            format!(
-                "{}:{}: `{}` is not a speed",
-                path.display(),
-                i + 1,
-                speed.trim()
-            )
-        })?;
+        let at = |what: &str| format!("{}:{}: {what}", path.display(), i + 1);
+        let (frame, speed) = line
+            .split_once(',')
+            .ok_or_else(|| at("expected `frame,own_speed_mps`"))?;
+        let speed: f64 = speed
+            .trim()
+            .parse()
+            .map_err(|_| at(&format!("`{}` is not a speed", speed.trim())))?;
         speeds.insert(frame.trim().to_string(), speed);
     }
     Ok(speeds)
 }
 
-fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, String> {
-    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let mut frames: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                lifebuoy::IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str())
-            })
-        })
-        .collect();
-    frames.sort();
-    if frames.is_empty() {
-        return Err(format!("{}: no png/jpg/jpeg frames", dir.display()));
+fn open_source(args: &Args) -> Result<Box<dyn FrameSource>, String> {
+    if args.source == "-" {
+        let (Some(format), Some(size)) = (args.raw, args.size.as_deref()) else {
+            return Err("SOURCE `-` needs --raw rgb24|yuv420p and --size WxH".into());
+        };
+        let (w, h) = size
+            .split_once('x')
+            .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+            .ok_or_else(|| format!("--size {size}: expected WxH, e.g. 640x480"))?;
+        let source = RawSource::new(std::io::stdin(), format, w, h, "stdin");
+        return Ok(Box::new(source.map_err(|e| e.to_string())?));
     }
-    Ok(frames)
+    let path = Path::new(&args.source);
+    if path.is_dir() {
+        let source = FolderSource::open(path, args.fps, ImageLimits::default());
+        return Ok(Box::new(source.map_err(|e| e.to_string())?));
+    }
+    if !path.exists() && !args.source.contains("://") {
+        return Err(format!("{}: no such file, folder or device", args.source));
+    }
+    Ok(Box::new(
+        FfmpegSource::open(&args.source).map_err(|e| e.to_string())?,
+    ))
 }
 
-fn run(args: Args) -> Result<(), String> {
-    if !(args.fps.is_finite() && args.fps > 0.0) {
-        return Err(format!("--fps {} must be positive", args.fps));
-    }
-    let frames = list_frames(&args.frames)?;
-    let speeds = match &args.speed_log {
-        Some(p) => read_speed_log(p)?,
-        None => HashMap::new(),
-    };
+fn pipeline(args: &Args) -> Result<RescuePipeline, String> {
     let mut config = match &args.config {
         Some(path) => PipelineConfig::from_file(path).map_err(|e| e.to_string())?,
         None => PipelineConfig {
@@ -150,91 +178,134 @@ fn run(args: Args) -> Result<(), String> {
             Filter::None => TemporalConfig::None,
         };
     }
-    let mut pipeline = RescuePipeline::from_files(
+    RescuePipeline::from_files(
         &args.cfg,
         &args.weights,
         args.names.as_deref(),
         config,
         &cpu_device(),
     )
-    .map_err(|e| e.to_string())?;
-    let dt = 1.0 / args.fps;
-    let mut own_speed = args.speed;
-    let (mut identified, mut first_seen) = (0usize, None);
-    let mut levels: HashMap<&'static str, usize> = HashMap::new();
-    let show_progress = frames.len() > 20;
-    let started = std::time::Instant::now();
-    println!(
-        "frame                          identified   sum   bearing   dist_raw  dist_filt  command"
+    .map_err(|e| e.to_string())
+}
+
+/// One line of the text table.
+fn table_row(r: &FrameRecord) -> String {
+    let fmt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v:.2}{unit}"));
+    let mut row = format!(
+        "{:<30} {:<10} {:5.2} {:>9} {:>10} {:>10}  {} {:.1} m/s",
+        // A folder's frames are named by their files, a stream's by label and index.
+        match Path::new(&r.source).extension().and_then(|e| e.to_str()) {
+            Some(e) if lifebuoy::IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()) => {
+                r.source.clone()
+            }
+            _ => format!(
+                "{}#{}",
+                r.source.chars().take(22).collect::<String>(),
+                r.frame
+            ),
+        },
+        if r.identified { "yes" } else { "no" },
+        r.confidence_sum,
+        fmt(r.bearing_deg, "°"),
+        fmt(r.distance_m, "m"),
+        fmt(r.distance_filtered_m, "m"),
+        r.level,
+        r.speed_mps
     );
-    for (i, path) in frames.iter().enumerate() {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default();
-        if let Some(&s) = speeds.get(&name) {
-            own_speed = s;
-        }
-        let image = decode_image_file(path, &ImageLimits::default())
-            .map_err(|e| format!("cannot read image {e}"))?;
-        let r = pipeline
-            .process(&image, own_speed, dt)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        let fmt =
-            |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v:.2}{unit}"));
-        println!(
-            "{name:<30} {:<10} {:5.2} {:>9} {:>10} {:>10}  {} {:.1} m/s",
-            if r.identified { "yes" } else { "no" },
-            r.confidence_sum,
-            fmt(r.bearing_deg, "°"),
-            fmt(r.distance_m, "m"),
-            fmt(r.distance_filtered_m, "m"),
-            r.level_name(),
-            r.command.speed_mps
-        );
-        if r.identified {
-            identified += 1;
-            first_seen.get_or_insert(i);
-        }
-        *levels.entry(r.level_name()).or_default() += 1;
-        if show_progress {
-            eprint!(
-                "\r[{:>5}/{:<5}] {:>5.1} frames/s",
-                i + 1,
-                frames.len(),
-                (i + 1) as f64 / started.elapsed().as_secs_f64()
-            );
-            let _ = std::io::stderr().flush();
-        }
+    if r.lost {
+        row.push_str("  LOST");
     }
-    if show_progress {
-        eprintln!();
+    if let Some(e) = &r.error {
+        row.push_str(&format!("  error: {e}"));
     }
-    println!(
-        "\n{} frames, person identified in {identified}{}",
-        frames.len(),
-        first_seen.map_or(String::new(), |f| format!(" (first at frame {})", f + 1))
-    );
-    let mut levels: Vec<_> = levels.into_iter().collect();
-    levels.sort();
-    println!(
-        "commands: {}",
-        levels
-            .iter()
-            .map(|(l, n)| format!("{l} x{n}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    println!(
-        "{:.1} frames/s",
-        frames.len() as f64 / started.elapsed().as_secs_f64()
-    );
-    Ok(())
+    row
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    let setup = || -> Result<_, String> {
+        let speeds = match &args.speed_log {
+            Some(p) => read_speed_log(p)?,
+            None => HashMap::new(),
+        };
+        let jsonl: Option<Box<dyn Write>> = match args.jsonl.as_deref() {
+            None => None,
+            Some("-") => Some(Box::new(std::io::stdout())),
+            Some(path) => Some(Box::new(
+                std::fs::File::create(path).map_err(|e| format!("{path}: {e}"))?,
+            )),
+        };
+        Ok((speeds, jsonl, pipeline(&args)?, open_source(&args)?))
+    };
+    let (speeds, mut jsonl, pipeline, source) = match setup() {
+        Ok(parts) => parts,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let on_signal = Arc::clone(&stop);
+    if let Err(e) = ctrlc::set_handler(move || on_signal.store(true, Ordering::Relaxed)) {
+        eprintln!("warning: no Ctrl-C handler ({e}); Ctrl-C ends without the summary");
+    }
+    let table = args.jsonl.as_deref() != Some("-");
+    let realtime = (args.realtime || source.is_live()) && !args.no_drop;
+    let mut own_speed = args.speed;
+    let mut speed_of = |label: &str| {
+        if let Some(&s) = speeds.get(label) {
+            own_speed = s;
+        }
+        own_speed
+    };
+    let (mut frames, mut first_seen) = (0u64, None);
+    let mut sink = |r: &FrameRecord| -> std::io::Result<()> {
+        if let Some(out) = jsonl.as_mut() {
+            let line = serde_json::to_string(r).map_err(std::io::Error::other)?;
+            writeln!(out, "{line}")?;
+            out.flush()?;
+        }
+        if table {
+            if frames == 0 {
+                println!(
+                    "frame                          identified   sum   bearing   dist_raw  dist_filt  command"
+                );
+            }
+            println!("{}", table_row(r));
+        }
+        frames += 1;
+        if r.identified {
+            first_seen.get_or_insert(r.frame);
+        }
+        Ok(())
+    };
+    let mut rescue = RescueLoop::new(pipeline);
+    let outcome = run(
+        source,
+        &mut rescue,
+        realtime,
+        &mut speed_of,
+        &mut sink,
+        &stop,
+    );
+    let stats = rescue.stats();
+    let summary = format!(
+        "{frames} frames, person identified in {}{}\n{}",
+        stats.identified,
+        first_seen.map_or(String::new(), |f| format!(" (first at frame {})", f + 1)),
+        stats.summary()
+    );
+    if table {
+        println!("\n{summary}");
+    } else {
+        eprintln!("{summary}");
+    }
+    match outcome {
         Ok(()) => ExitCode::SUCCESS,
+        Err(RunError::Source(e)) => {
+            eprintln!("error: the source failed: {e}");
+            ExitCode::FAILURE
+        }
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE

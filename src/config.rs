@@ -42,7 +42,7 @@ impl PipelineConfig {
                 "nms_threshold: {n} is outside [0, 1]"
             )));
         }
-        Ok(())
+        self.live.validate()
     }
 
     /// Parses a TOML document (see the module docs).

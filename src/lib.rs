@@ -37,8 +37,10 @@ pub mod classes;
 pub mod config;
 pub mod draw;
 pub mod error;
+pub mod live;
 pub mod pipeline;
 pub mod report;
+pub mod source;
 
 pub use lifebuoy_core as core;
 pub use lifebuoy_eval as eval;
@@ -59,8 +61,12 @@ pub use lifebuoy_ranging::{
     Camera, KalmanConfig, RangingConfig, RealSizeTable, SpeedCommand, SpeedConfig, SpeedLevel,
     TemporalConfig,
 };
+pub use live::{FrameRecord, JSONL_SCHEMA_VERSION, LiveConfig, LoopStats, RescueLoop};
 pub use pipeline::{Detection, FrameReport, NmsChoice, PipelineConfig, RescuePipeline};
 pub use report::ImageReport;
+pub use source::{
+    FfmpegSource, FolderSource, Frame, FrameFault, FrameSource, RawFormat, RawSource, SourceError,
+};
 
 /// The README's Rust snippets, compiled and run as doctests against this crate alone.
 #[cfg(doctest)]

@@ -70,6 +70,8 @@ pub struct PipelineConfig {
     pub temporal: TemporalConfig,
     /// Speed levels.
     pub speed: SpeedConfig,
+    /// The live loop: when the target counts as lost, what a stall is, the safe command.
+    pub live: crate::live::LiveConfig,
 }
 
 impl Default for PipelineConfig {
@@ -85,6 +87,7 @@ impl Default for PipelineConfig {
             },
             temporal: TemporalConfig::default(),
             speed: SpeedConfig::default(),
+            live: crate::live::LiveConfig::default(),
         }
     }
 }
@@ -350,6 +353,20 @@ impl<N: YoloNetwork> RescuePipeline<N> {
             command,
             measurement,
         })
+    }
+
+    /// A frame without a measurement (it could not be read or decoded): the temporal filter
+    /// predicts from the lifebuoy's own speed over `dt_s` (Eq. 11, or the Kalman prediction),
+    /// and the speed controller holds the last heading. Returns the predicted distance (`None`
+    /// once the filter has dropped its track) and the command.
+    pub fn predict(
+        &mut self,
+        own_speed_mps: f64,
+        dt_s: f64,
+    ) -> Result<(Option<f64>, SpeedCommand)> {
+        let distance_filtered_m = self.filter.update(None, own_speed_mps, dt_s)?;
+        let command = self.speed.update(distance_filtered_m, None)?;
+        Ok((distance_filtered_m, command))
     }
 
     /// Forgets the temporal state (a new mission).

@@ -368,3 +368,313 @@ fn detect_takes_a_config_file_and_names_a_bad_key() {
     std::fs::write(&range, "{\"ranging\": {\"camera\": {\"fov_deg\": 200}}}").unwrap();
     fails(run(&range, &[]), "fov_deg");
 }
+
+/// Runs `rescue` on the shared model with `args`, returning the process output.
+fn rescue(args: &[&std::ffi::OsStr], stdin: Option<Vec<u8>>) -> Output {
+    use std::io::Write as _;
+    let (cfg, weights, names) = model();
+    let mut command = example("rescue");
+    command
+        .arg("--cfg")
+        .arg(&cfg)
+        .arg("--weights")
+        .arg(&weights)
+        .arg("--names")
+        .arg(&names)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    command.stdin(if stdin.is_some() {
+        std::process::Stdio::piped()
+    } else {
+        std::process::Stdio::null()
+    });
+    let mut child = command.spawn().unwrap();
+    if let Some(bytes) = stdin {
+        let mut pipe = child.stdin.take().unwrap();
+        // Written from a thread: the child reads while it writes its records.
+        std::thread::spawn(move || {
+            let _ = pipe.write_all(&bytes);
+        });
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn records(jsonl: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(jsonl)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn ffmpeg(args: &[&str]) {
+    let out = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y"])
+        .args(args)
+        .output()
+        .expect("ffmpeg (Debian package `ffmpeg`) is needed by this test");
+    assert!(
+        out.status.success(),
+        "ffmpeg {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Five 640x480 PNG frames made from the shared images (a person, other scenes, the person).
+fn same_size_frames(name: &str) -> PathBuf {
+    let dir = temp_dir(name);
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for (i, image) in ["person", "dog", "horses", "eagle", "person"]
+        .iter()
+        .enumerate()
+    {
+        let src = support::shared(&format!("images/{image}.png"));
+        let dst = frames.join(format!("frame_{:03}.png", i + 1));
+        ffmpeg(&[
+            "-i",
+            src.to_str().unwrap(),
+            "-vf",
+            "scale=640:480,format=rgb24",
+            dst.to_str().unwrap(),
+        ]);
+    }
+    dir
+}
+
+fn os(s: &str) -> &std::ffi::OsStr {
+    std::ffi::OsStr::new(s)
+}
+
+#[test]
+fn rescue_keeps_going_through_bad_frames_and_writes_one_record_per_frame() {
+    let dir = temp_dir("rescue-bad-frames");
+    let good = support::shared("images/person.png");
+    std::fs::copy(&good, dir.join("f1.png")).unwrap();
+    let jpeg = std::fs::read(support::shared("images/person.jpg")).unwrap();
+    std::fs::write(dir.join("f2.jpg"), &jpeg[..5000]).unwrap(); // truncated
+    std::fs::write(dir.join("f3.jpg"), b"").unwrap(); // zero bytes
+    std::fs::write(dir.join("f4.jpg"), b"not an image\n").unwrap(); // text named .jpg
+    std::fs::copy(&good, dir.join("f5.png")).unwrap();
+    let jsonl = dir.join("run.jsonl");
+    let out = rescue(
+        &[
+            os("--speed"),
+            os("1.0"),
+            os("--jsonl"),
+            jsonl.as_os_str(),
+            dir.as_os_str(),
+        ],
+        None,
+    );
+    let stdout = ok(out);
+    let records = records(&jsonl);
+    assert_eq!(records.len(), 5, "{stdout}");
+    for (i, r) in records.iter().enumerate() {
+        assert_eq!(r["frame"], i as u64);
+        assert_eq!(r["schema"], 1);
+        let bad = (1..=3).contains(&i);
+        assert_eq!(r["error"].is_string(), bad, "{r}");
+        assert_eq!(r["identified"], !bad, "{r}");
+        assert!(r["level"].is_string() && r["speed_mps"].is_number(), "{r}");
+    }
+    assert!(records[1]["error"].as_str().unwrap().contains("f2.jpg"));
+    // Faults advance the filter by prediction: 1 m/s over 0.1 s per frame.
+    let d0 = records[0]["distance_filtered_m"].as_f64().unwrap();
+    let d3 = records[3]["distance_filtered_m"].as_f64().unwrap();
+    assert!((d0 - 0.3 - d3).abs() < 1e-9, "{d0} {d3}");
+    assert!(stdout.contains("2 frames processed, 3 failed"), "{stdout}");
+}
+
+#[test]
+fn a_lossless_video_gives_the_folders_detections_and_h264_comes_close() {
+    let dir = same_size_frames("rescue-video");
+    let frames = dir.join("frames");
+    let pattern = frames.join("frame_%03d.png");
+    let mkv = dir.join("frames.mkv");
+    let mp4 = dir.join("frames.mp4");
+    let pattern = pattern.to_str().unwrap();
+    ffmpeg(&[
+        "-framerate",
+        "5",
+        "-i",
+        pattern,
+        "-c:v",
+        "ffv1",
+        "-pix_fmt",
+        "bgr0",
+        mkv.to_str().unwrap(),
+    ]);
+    ffmpeg(&[
+        "-framerate",
+        "5",
+        "-i",
+        pattern,
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-crf",
+        "18",
+        mp4.to_str().unwrap(),
+    ]);
+    let run = |source: &std::path::Path, name: &str| {
+        let jsonl = dir.join(name);
+        ok(rescue(
+            &[
+                os("--fps"),
+                os("5"),
+                os("--jsonl"),
+                jsonl.as_os_str(),
+                source.as_os_str(),
+            ],
+            None,
+        ));
+        records(&jsonl)
+    };
+    let folder = run(&frames, "folder.jsonl");
+    let video = run(&mkv, "mkv.jsonl");
+    let h264 = run(&mp4, "mp4.jsonl");
+    assert_eq!(folder.len(), 5);
+    assert_eq!(video.len(), 5);
+    assert_eq!(h264.len(), 5);
+    for ((f, v), h) in folder.iter().zip(&video).zip(&h264) {
+        // FFV1 is lossless in RGB: the same pixels, the same detections, to the last bit.
+        assert_eq!(f["detections"], v["detections"], "frame {}", f["frame"]);
+        // The stream's own timestamps (5 fps) equal the folder's 1/fps.
+        assert_eq!(f["t_s"], v["t_s"]);
+        assert_eq!(f["t_s"], h["t_s"]);
+        // H.264 (crf 18, 4:2:0) changes pixels: every folder detection above 0.5 has one of
+        // the same class with IoU >= 0.85 and |dconf| <= 0.1 (measured on these frames with
+        // Debian's ffmpeg 5.1 / libx264: min IoU 0.905, max |dconf| 0.061).
+        assert_eq!(f["identified"], h["identified"]);
+        for d in f["detections"].as_array().unwrap() {
+            if d["confidence"].as_f64().unwrap() <= 0.5 {
+                continue;
+            }
+            let close = h["detections"].as_array().unwrap().iter().any(|e| {
+                e["class_id"] == d["class_id"]
+                    && iou(&d["bbox"], &e["bbox"]) >= 0.85
+                    && (e["confidence"].as_f64().unwrap() - d["confidence"].as_f64().unwrap()).abs()
+                        <= 0.1
+            });
+            assert!(
+                close,
+                "frame {}: {d} not in {}",
+                f["frame"], h["detections"]
+            );
+        }
+    }
+}
+
+fn iou(a: &serde_json::Value, b: &serde_json::Value) -> f64 {
+    let v = |x: &serde_json::Value| -> lifebuoy::BBox<f64> {
+        let c: Vec<f64> = x
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        lifebuoy::BBox::new(c[0], c[1], c[2], c[3])
+    };
+    v(a).iou(&v(b))
+}
+
+#[test]
+fn raw_frames_on_stdin_give_the_files_detections_and_a_cut_stream_ends_cleanly() {
+    let dir = same_size_frames("rescue-raw");
+    let frames = dir.join("frames");
+    let raw_of = |pix_fmt: &str| {
+        let path = dir.join(format!("frames.{pix_fmt}"));
+        let pattern = frames.join("frame_%03d.png");
+        ffmpeg(&[
+            "-i",
+            pattern.to_str().unwrap(),
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            pix_fmt,
+            path.to_str().unwrap(),
+        ]);
+        std::fs::read(path).unwrap()
+    };
+    let folder_jsonl = dir.join("folder.jsonl");
+    ok(rescue(
+        &[os("--jsonl"), folder_jsonl.as_os_str(), frames.as_os_str()],
+        None,
+    ));
+    let folder = records(&folder_jsonl);
+    // --no-drop: every frame of the piped stream, in order (a live run may drop frames while
+    // the detector is busy; the last test case runs that way).
+    for (pix_fmt, cut, no_drop) in [
+        ("rgb24", false, true),
+        ("yuv420p", false, true),
+        ("rgb24", true, true),
+        ("rgb24", false, false),
+    ] {
+        let mut bytes = raw_of(pix_fmt);
+        if cut {
+            // Four frames and half of the fifth.
+            bytes.truncate(640 * 480 * 3 * 4 + 1000);
+        }
+        let jsonl = dir.join(format!("{pix_fmt}-{cut}-{no_drop}.jsonl"));
+        let out = rescue(
+            &[
+                os(if no_drop { "--no-drop" } else { "--realtime" }),
+                os("--raw"),
+                os(pix_fmt),
+                os("--size"),
+                os("640x480"),
+                os("--jsonl"),
+                jsonl.as_os_str(),
+                os("-"),
+            ],
+            Some(bytes),
+        );
+        ok(out);
+        let raw = records(&jsonl);
+        // Real time: a frame may be dropped while the detector is busy, never reordered.
+        assert!(
+            raw.windows(2)
+                .all(|w| w[0]["frame"].as_u64() < w[1]["frame"].as_u64())
+        );
+        assert_eq!(raw.last().unwrap()["frame"], 4);
+        if no_drop {
+            assert_eq!(raw.len(), 5);
+        }
+        for r in &raw {
+            let i = r["frame"].as_u64().unwrap() as usize;
+            if cut && i == 4 {
+                assert!(
+                    r["error"]
+                        .as_str()
+                        .unwrap()
+                        .contains("ended inside frame 4"),
+                    "{r}"
+                );
+                continue;
+            }
+            let f = &folder[i];
+            if pix_fmt == "rgb24" {
+                assert_eq!(r["detections"], f["detections"], "frame {i}");
+            } else {
+                // yuv420p halves the chroma resolution: same identification, boxes IoU >= 0.9
+                // (measured: min IoU 0.933, max |dconf| 0.022 over the detections above 0.5).
+                assert_eq!(r["identified"], f["identified"], "frame {i}");
+                for d in f["detections"].as_array().unwrap() {
+                    if d["confidence"].as_f64().unwrap() > 0.5 {
+                        assert!(
+                            r["detections"]
+                                .as_array()
+                                .unwrap()
+                                .iter()
+                                .any(|e| e["class_id"] == d["class_id"]
+                                    && iou(&d["bbox"], &e["bbox"]) >= 0.9)
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
