@@ -31,7 +31,7 @@ use clap::{Parser, ValueEnum};
 use lifebuoy::live::{RunError, run};
 use lifebuoy::{
     FfmpegSource, FolderSource, FrameRecord, FrameSource, ImageLimits, KalmanConfig, NmsChoice,
-    NmsMethodName, PipelineConfig, RawFormat, RawSource, RescueLoop, RescuePipeline,
+    NmsMethodName, PipelineConfig, RawFormat, RawSource, RescueLoop, RescuePipeline, SourceError,
     TemporalConfig, cpu_device,
 };
 
@@ -52,11 +52,15 @@ enum Filter {
 )]
 struct Args {
     /// Darknet .cfg file.
-    #[arg(long)]
-    cfg: PathBuf,
+    #[arg(long, required_unless_present = "replay")]
+    cfg: Option<PathBuf>,
     /// Darknet .weights file.
-    #[arg(long)]
-    weights: PathBuf,
+    #[arg(long, required_unless_present = "replay")]
+    weights: Option<PathBuf>,
+    /// Replay a recorded run (the --jsonl output of an earlier run, or hand-written lines with
+    /// t_s, width, height, own_speed_mps, detections) without a model.
+    #[arg(long, conflicts_with_all = ["cfg", "weights", "source"])]
+    replay: Option<PathBuf>,
     /// Class names (.names).
     #[arg(long)]
     names: Option<PathBuf>,
@@ -89,6 +93,9 @@ struct Args {
     /// is not printed).
     #[arg(long)]
     jsonl: Option<String>,
+    /// Also send each record as one UDP datagram to HOST:PORT.
+    #[arg(long)]
+    udp: Option<String>,
     /// SOURCE `-` is raw frames on stdin in this format: rgb24 or yuv420p.
     #[arg(long)]
     raw: Option<RawFormat>,
@@ -105,7 +112,8 @@ struct Args {
     no_drop: bool,
     /// A folder of frames (png, jpg, jpeg), a video file, a camera (/dev/video0), a stream URL
     /// (rtsp://…), or `-` for raw frames on stdin.
-    source: String,
+    #[arg(required_unless_present = "replay")]
+    source: Option<String>,
 }
 
 fn read_speed_log(path: &Path) -> Result<HashMap<String, f64>, String> {
@@ -129,8 +137,8 @@ fn read_speed_log(path: &Path) -> Result<HashMap<String, f64>, String> {
     Ok(speeds)
 }
 
-fn open_source(args: &Args) -> Result<Box<dyn FrameSource>, String> {
-    if args.source == "-" {
+fn open_source(args: &Args, source: &str) -> Result<Box<dyn FrameSource>, String> {
+    if source == "-" {
         let (Some(format), Some(size)) = (args.raw, args.size.as_deref()) else {
             return Err("SOURCE `-` needs --raw rgb24|yuv420p and --size WxH".into());
         };
@@ -141,20 +149,20 @@ fn open_source(args: &Args) -> Result<Box<dyn FrameSource>, String> {
         let source = RawSource::new(std::io::stdin(), format, w, h, "stdin");
         return Ok(Box::new(source.map_err(|e| e.to_string())?));
     }
-    let path = Path::new(&args.source);
+    let path = Path::new(source);
     if path.is_dir() {
         let source = FolderSource::open(path, args.fps, ImageLimits::default());
         return Ok(Box::new(source.map_err(|e| e.to_string())?));
     }
-    if !path.exists() && !args.source.contains("://") {
-        return Err(format!("{}: no such file, folder or device", args.source));
+    if !path.exists() && !source.contains("://") {
+        return Err(format!("{source}: no such file, folder or device"));
     }
     Ok(Box::new(
-        FfmpegSource::open(&args.source).map_err(|e| e.to_string())?,
+        FfmpegSource::open(source).map_err(|e| e.to_string())?,
     ))
 }
 
-fn pipeline(args: &Args) -> Result<RescuePipeline, String> {
+fn pipeline_config(args: &Args) -> Result<PipelineConfig, String> {
     let mut config = match &args.config {
         Some(path) => PipelineConfig::from_file(path).map_err(|e| e.to_string())?,
         None => PipelineConfig {
@@ -178,14 +186,46 @@ fn pipeline(args: &Args) -> Result<RescuePipeline, String> {
             Filter::None => TemporalConfig::None,
         };
     }
-    RescuePipeline::from_files(
-        &args.cfg,
-        &args.weights,
-        args.names.as_deref(),
-        config,
-        &cpu_device(),
-    )
-    .map_err(|e| e.to_string())
+    Ok(config)
+}
+
+/// The loop with the model, and the source; or, for --replay, the loop without a model.
+fn rescue_loop(args: &Args) -> Result<(RescueLoop, Option<Box<dyn FrameSource>>), String> {
+    let config = pipeline_config(args)?;
+    if args.replay.is_some() {
+        let rescue = RescueLoop::replay(&config).map_err(|e| e.to_string())?;
+        return Ok((rescue, None));
+    }
+    let (Some(cfg), Some(weights), Some(source)) = (&args.cfg, &args.weights, &args.source) else {
+        return Err("--cfg, --weights and SOURCE are needed unless --replay".into());
+    };
+    let pipeline =
+        RescuePipeline::from_files(cfg, weights, args.names.as_deref(), config, &cpu_device())
+            .map_err(|e| e.to_string())?;
+    Ok((RescueLoop::new(pipeline), Some(open_source(args, source)?)))
+}
+
+/// Replays a recorded run, one record per line.
+fn replay(
+    path: &Path,
+    rescue: &mut RescueLoop,
+    sink: &mut dyn FnMut(&FrameRecord) -> std::io::Result<()>,
+    stop: &AtomicBool,
+) -> Result<(), RunError> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        RunError::Source(SourceError::Io {
+            what: path.display().to_string(),
+            source: e,
+        })
+    })?;
+    let lines = text.lines().filter(|l| !l.trim().is_empty());
+    for (i, line) in lines.enumerate() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        sink(&rescue.replay_line(i as u64, line))?;
+    }
+    Ok(())
 }
 
 /// One line of the text table.
@@ -235,9 +275,19 @@ fn main() -> ExitCode {
                 std::fs::File::create(path).map_err(|e| format!("{path}: {e}"))?,
             )),
         };
-        Ok((speeds, jsonl, pipeline(&args)?, open_source(&args)?))
+        let udp = match &args.udp {
+            None => None,
+            Some(addr) => {
+                let socket = std::net::UdpSocket::bind("0.0.0.0:0")
+                    .and_then(|s| s.connect(addr.as_str()).map(|()| s))
+                    .map_err(|e| format!("--udp {addr}: {e}"))?;
+                Some(socket)
+            }
+        };
+        let (rescue, source) = rescue_loop(&args)?;
+        Ok((speeds, jsonl, udp, rescue, source))
     };
-    let (speeds, mut jsonl, pipeline, source) = match setup() {
+    let (speeds, mut jsonl, udp, mut rescue, source) = match setup() {
         Ok(parts) => parts,
         Err(e) => {
             eprintln!("error: {e}");
@@ -250,7 +300,10 @@ fn main() -> ExitCode {
         eprintln!("warning: no Ctrl-C handler ({e}); Ctrl-C ends without the summary");
     }
     let table = args.jsonl.as_deref() != Some("-");
-    let realtime = (args.realtime || source.is_live()) && !args.no_drop;
+    let realtime = source
+        .as_ref()
+        .is_some_and(|s| (args.realtime || s.is_live()) && !args.no_drop);
+    let mut udp_failures = 0u64;
     let mut own_speed = args.speed;
     let mut speed_of = |label: &str| {
         if let Some(&s) = speeds.get(label) {
@@ -260,10 +313,16 @@ fn main() -> ExitCode {
     };
     let (mut frames, mut first_seen) = (0u64, None);
     let mut sink = |r: &FrameRecord| -> std::io::Result<()> {
+        let line = serde_json::to_string(r).map_err(std::io::Error::other)?;
         if let Some(out) = jsonl.as_mut() {
-            let line = serde_json::to_string(r).map_err(std::io::Error::other)?;
             writeln!(out, "{line}")?;
             out.flush()?;
+        }
+        // A datagram nobody receives is not a reason to stop steering: count and go on.
+        if let Some(socket) = &udp {
+            if socket.send(line.as_bytes()).is_err() {
+                udp_failures += 1;
+            }
         }
         if table {
             if frames == 0 {
@@ -279,15 +338,18 @@ fn main() -> ExitCode {
         }
         Ok(())
     };
-    let mut rescue = RescueLoop::new(pipeline);
-    let outcome = run(
-        source,
-        &mut rescue,
-        realtime,
-        &mut speed_of,
-        &mut sink,
-        &stop,
-    );
+    let outcome = match (source, &args.replay) {
+        (Some(source), _) => run(
+            source,
+            &mut rescue,
+            realtime,
+            &mut speed_of,
+            &mut sink,
+            &stop,
+        ),
+        (None, Some(path)) => replay(path, &mut rescue, &mut sink, &stop),
+        (None, None) => Ok(()),
+    };
     let stats = rescue.stats();
     let summary = format!(
         "{frames} frames, person identified in {}{}\n{}",
@@ -299,6 +361,9 @@ fn main() -> ExitCode {
         println!("\n{summary}");
     } else {
         eprintln!("{summary}");
+    }
+    if udp_failures > 0 {
+        eprintln!("warning: {udp_failures} UDP datagrams could not be sent");
     }
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

@@ -41,6 +41,7 @@ pub mod live;
 pub mod pipeline;
 pub mod report;
 pub mod source;
+pub mod steering;
 
 pub use lifebuoy_core as core;
 pub use lifebuoy_eval as eval;
@@ -67,6 +68,7 @@ pub use report::ImageReport;
 pub use source::{
     FfmpegSource, FolderSource, Frame, FrameFault, FrameSource, RawFormat, RawSource, SourceError,
 };
+pub use steering::Steering;
 
 /// The README's Rust snippets, compiled and run as doctests against this crate alone.
 #[cfg(doctest)]

@@ -28,8 +28,9 @@ use lifebuoy_ranging::{SpeedCommand, SpeedLevel};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::pipeline::{Detection, FrameReport, RescuePipeline, level_name};
+use crate::pipeline::{Detection, FrameReport, PipelineConfig, RescuePipeline, level_name};
 use crate::source::{Frame, FrameFault, FrameSource, SourceError};
+use crate::steering::Steering;
 
 /// The version of the [`FrameRecord`] JSON Lines schema (its `schema` key).
 pub const JSONL_SCHEMA_VERSION: u32 = 1;
@@ -165,6 +166,32 @@ impl FrameRecord {
     }
 }
 
+/// One line of a replay input: a [`FrameRecord`] of an earlier run, or a hand-written object
+/// with at least `t_s`, `width`, `height` and `detections` (`own_speed_mps` defaults to 0,
+/// `frame` to the line's index, `source` to `replay`). Other keys are ignored.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ReplayFrame {
+    /// Frame index.
+    pub frame: Option<u64>,
+    /// File name or stream label.
+    pub source: Option<String>,
+    /// Timestamp, s.
+    pub t_s: f64,
+    /// Frame size the boxes refer to, px.
+    pub width: u32,
+    /// Frame height, px.
+    pub height: u32,
+    /// The lifebuoy's own speed, m/s.
+    #[serde(default)]
+    pub own_speed_mps: f64,
+    /// Detections after NMS.
+    #[serde(default)]
+    pub detections: Vec<Detection>,
+    /// The recorded fault, if the frame had one.
+    #[serde(default)]
+    pub error: Option<String>,
+}
+
 /// Counts and latencies of a run.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LoopStats {
@@ -214,10 +241,18 @@ impl LoopStats {
     }
 }
 
+/// What turns a frame into a report: the whole pipeline, or (replaying recorded detections)
+/// only its stages after detection.
+#[derive(Debug)]
+enum Stages {
+    Detect(Box<RescuePipeline>),
+    Replay(Steering),
+}
+
 /// The stateful loop around a [`RescuePipeline`] (see the [module documentation](self)).
 #[derive(Debug)]
 pub struct RescueLoop {
-    pipeline: RescuePipeline,
+    stages: Stages,
     config: LiveConfig,
     last_t_s: Option<f64>,
     last_identified_t_s: Option<f64>,
@@ -229,8 +264,21 @@ impl RescueLoop {
     /// A loop with the pipeline's own `live` settings.
     pub fn new(pipeline: RescuePipeline) -> Self {
         let config = pipeline.config().live;
+        Self::with_stages(Stages::Detect(Box::new(pipeline)), config)
+    }
+
+    /// A loop without a detector, for [`RescueLoop::step_detections`]: replaying a recorded
+    /// run (its JSON Lines) through identification, ranging, filtering and command.
+    pub fn replay(config: &PipelineConfig) -> Result<Self> {
+        Ok(Self::with_stages(
+            Stages::Replay(Steering::new(config)?),
+            config.live,
+        ))
+    }
+
+    fn with_stages(stages: Stages, config: LiveConfig) -> Self {
         Self {
-            pipeline,
+            stages,
             config,
             last_t_s: None,
             last_identified_t_s: None,
@@ -239,9 +287,19 @@ impl RescueLoop {
         }
     }
 
-    /// The pipeline.
-    pub fn pipeline(&self) -> &RescuePipeline {
-        &self.pipeline
+    /// The pipeline (`None` for a replay).
+    pub fn pipeline(&self) -> Option<&RescuePipeline> {
+        match &self.stages {
+            Stages::Detect(p) => Some(p),
+            Stages::Replay(_) => None,
+        }
+    }
+
+    fn steering(&mut self) -> &mut Steering {
+        match &mut self.stages {
+            Stages::Detect(p) => p.steering_mut(),
+            Stages::Replay(s) => s,
+        }
     }
 
     /// The counts so far.
@@ -270,13 +328,96 @@ impl RescueLoop {
         let mut record = FrameRecord::new(index, &label, t_s, own_speed_mps);
         let processed = match item {
             Ok(frame) => {
-                let result = self.pipeline.process(&frame.image, own_speed_mps, dt_s);
-                record.width = frame.image.width();
-                record.height = frame.image.height();
+                let (width, height) = (frame.image.width(), frame.image.height());
+                (record.width, record.height) = (width, height);
+                let result = match &mut self.stages {
+                    Stages::Detect(p) => p.process(&frame.image, own_speed_mps, dt_s),
+                    Stages::Replay(_) => Err(Error::Config(
+                        "a replay has no detector to run on an image".into(),
+                    )),
+                };
                 result.map_err(|e| crate::source::one_line(&e.to_string()))
             }
             Err(fault) => Err(fault.message),
         };
+        self.record_outcome(record, processed, own_speed_mps, dt_s)
+    }
+
+    /// One frame given by its detections (a replay, or a detector of your own): `width x
+    /// height` is the frame size the boxes refer to. Always a record.
+    pub fn step_detections(
+        &mut self,
+        index: u64,
+        label: &str,
+        t_s: f64,
+        (width, height): (u32, u32),
+        detections: Vec<Detection>,
+        own_speed_mps: f64,
+    ) -> FrameRecord {
+        self.next_index = index + 1;
+        let dt_s = self.dt_s(t_s);
+        let mut record = FrameRecord::new(index, label, t_s, own_speed_mps);
+        (record.width, record.height) = (width, height);
+        let processed = self
+            .steering()
+            .steer(width, height, detections, own_speed_mps, dt_s)
+            .map_err(|e| crate::source::one_line(&e.to_string()));
+        self.record_outcome(record, processed, own_speed_mps, dt_s)
+    }
+
+    /// One line of a recorded run (see [`ReplayFrame`]); `line_index` counts from 0. A
+    /// recorded fault is replayed as a fault, a recorded stall as a stall, and a line that is
+    /// not a valid object becomes a fault record naming the line: always a record.
+    pub fn replay_line(&mut self, line_index: u64, line: &str) -> FrameRecord {
+        let input: ReplayFrame = match serde_json::from_str(line) {
+            Ok(input) => input,
+            Err(e) => {
+                let t_s = self.last_t_s.unwrap_or(0.0);
+                return self.step(
+                    Err(FrameFault {
+                        index: line_index,
+                        t_s,
+                        label: "replay".into(),
+                        message: format!("line {}: {e}", line_index + 1),
+                    }),
+                    0.0,
+                );
+            }
+        };
+        let index = input.frame.unwrap_or(line_index);
+        let label = input.source.unwrap_or_else(|| "replay".into());
+        match input.error {
+            Some(error) if error.starts_with("stall") => {
+                let stalled = self.last_t_s.map_or(0.0, |t| input.t_s - t);
+                self.stall(input.t_s, stalled, &label, input.own_speed_mps)
+            }
+            Some(message) if input.detections.is_empty() => self.step(
+                Err(FrameFault {
+                    index,
+                    t_s: input.t_s,
+                    label,
+                    message,
+                }),
+                input.own_speed_mps,
+            ),
+            _ => self.step_detections(
+                index,
+                &label,
+                input.t_s,
+                (input.width, input.height),
+                input.detections,
+                input.own_speed_mps,
+            ),
+        }
+    }
+
+    fn record_outcome(
+        &mut self,
+        mut record: FrameRecord,
+        processed: std::result::Result<FrameReport, String>,
+        own_speed_mps: f64,
+        dt_s: f64,
+    ) -> FrameRecord {
         match processed {
             Ok(report) => {
                 self.stats.processed += 1;
@@ -311,7 +452,7 @@ impl RescueLoop {
     }
 
     fn predict_into(&mut self, record: &mut FrameRecord, own_speed_mps: f64, dt_s: f64) {
-        match self.pipeline.predict(own_speed_mps, dt_s) {
+        match self.steering().predict(own_speed_mps, dt_s) {
             Ok((distance, command)) => {
                 record.distance_filtered_m = distance;
                 record.set_command(&command);

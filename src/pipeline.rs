@@ -14,14 +14,14 @@ use lifebuoy_postprocess::{
     BBox, Candidate, NmsConfig, NmsMethod, NmsMethodName, expand_multilabel, nms,
 };
 use lifebuoy_ranging::{
-    Camera, FrameMeasurement, FrameRanger, PartObservation, RangeFilter, RangingConfig,
-    RealSizeTable, SpeedCommand, SpeedConfig, SpeedController, SpeedLevel, TemporalConfig,
-    TemporalFilter,
+    FrameMeasurement, RangingConfig, RealSizeTable, SpeedCommand, SpeedConfig, SpeedLevel,
+    TemporalConfig,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::classes::ClassNames;
 use crate::error::Result;
+use crate::steering::Steering;
 
 /// Which NMS the pipeline runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -157,9 +157,7 @@ pub struct RescuePipeline<N: YoloNetwork = DarknetNetwork> {
     names: ClassNames,
     config: PipelineConfig,
     nms_method: NmsMethod,
-    ranger: Option<FrameRanger>,
-    filter: TemporalFilter,
-    speed: SpeedController,
+    steering: Steering,
 }
 
 impl RescuePipeline<DarknetNetwork> {
@@ -209,17 +207,13 @@ impl<N: YoloNetwork> RescuePipeline<N> {
             ..NmsConfig::default()
         }
         .validate()?;
-        config.ranging.validate()?;
-        let filter = TemporalFilter::try_new(config.temporal)?;
-        let speed = SpeedController::try_new(config.speed)?;
+        let steering = Steering::new(&config)?;
         Ok(Self {
             detector,
             names,
             config,
             nms_method,
-            ranger: None,
-            filter,
-            speed,
+            steering,
         })
     }
 
@@ -294,38 +288,12 @@ impl<N: YoloNetwork> RescuePipeline<N> {
         height: u32,
         detections: &[Detection],
     ) -> Result<FrameMeasurement> {
-        let fits = self.ranger.as_ref().is_some_and(|r| {
-            let c = r.config().camera;
-            (c.width_px, c.height_px) == (width, height)
-        });
-        if !fits {
-            let camera = Camera {
-                width_px: width,
-                height_px: height,
-                ..self.config.ranging.camera
-            };
-            self.ranger = Some(FrameRanger::try_new(RangingConfig {
-                camera,
-                ..self.config.ranging.clone()
-            })?);
-        }
-        let Some(ranger) = self.ranger.as_ref() else {
-            unreachable!("set just above")
-        };
-        let observations: Vec<PartObservation<'_>> = detections
-            .iter()
-            .map(|d| PartObservation {
-                class_name: &d.class_name,
-                bbox: d.bbox.into(),
-                confidence: f64::from(d.confidence).clamp(0.0, 1.0),
-            })
-            .collect();
-        Ok(ranger.locate(&observations)?)
+        self.steering.locate(width, height, detections)
     }
 
-    /// One frame of the rescue loop: detect, locate, correct the distance with the
-    /// lifebuoy's own speed `own_speed_mps` over the `dt_s` seconds since the last frame, and
-    /// derive the command.
+    /// One frame of the rescue loop: detect, then [`Steering::steer`]: locate, correct the
+    /// distance with the lifebuoy's own speed `own_speed_mps` over the `dt_s` seconds since
+    /// the last frame, and derive the command.
     pub fn process(
         &mut self,
         frame: &DynamicImage,
@@ -333,46 +301,31 @@ impl<N: YoloNetwork> RescuePipeline<N> {
         dt_s: f64,
     ) -> Result<FrameReport> {
         let detections = self.detect(frame)?;
-        let (width, height) = (frame.width(), frame.height());
-        let measurement = self.locate(width, height, &detections)?;
-        let distance_filtered_m =
-            self.filter
-                .update(measurement.distance_m, own_speed_mps, dt_s)?;
-        let command = self
-            .speed
-            .update(distance_filtered_m, measurement.bearing_deg)?;
-        Ok(FrameReport {
-            width,
-            height,
+        self.steering.steer(
+            frame.width(),
+            frame.height(),
             detections,
-            identified: measurement.identified,
-            confidence_sum: measurement.confidence_sum,
-            bearing_deg: measurement.bearing_deg,
-            distance_m: measurement.distance_m,
-            distance_filtered_m,
-            command,
-            measurement,
-        })
+            own_speed_mps,
+            dt_s,
+        )
     }
 
-    /// A frame without a measurement (it could not be read or decoded): the temporal filter
-    /// predicts from the lifebuoy's own speed over `dt_s` (Eq. 11, or the Kalman prediction),
-    /// and the speed controller holds the last heading. Returns the predicted distance (`None`
-    /// once the filter has dropped its track) and the command.
+    /// A frame without a measurement: see [`Steering::predict`].
     pub fn predict(
         &mut self,
         own_speed_mps: f64,
         dt_s: f64,
     ) -> Result<(Option<f64>, SpeedCommand)> {
-        let distance_filtered_m = self.filter.update(None, own_speed_mps, dt_s)?;
-        let command = self.speed.update(distance_filtered_m, None)?;
-        Ok((distance_filtered_m, command))
+        self.steering.predict(own_speed_mps, dt_s)
     }
 
     /// Forgets the temporal state (a new mission).
     pub fn reset(&mut self) -> Result<()> {
-        self.filter = TemporalFilter::try_new(self.config.temporal)?;
-        self.speed = SpeedController::try_new(self.config.speed)?;
-        Ok(())
+        self.steering.reset()
+    }
+
+    /// The stages after detection.
+    pub fn steering_mut(&mut self) -> &mut Steering {
+        &mut self.steering
     }
 }

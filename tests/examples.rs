@@ -678,3 +678,151 @@ fn raw_frames_on_stdin_give_the_files_detections_and_a_cut_stream_ends_cleanly()
         }
     }
 }
+
+/// A folder of good and bad frames, run with --speed 1 into `dir/run.jsonl`.
+fn recorded_run(name: &str) -> (PathBuf, PathBuf) {
+    let dir = temp_dir(name);
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for (i, image) in ["person.png", "eagle.png", "", "person.jpg", "person.png"]
+        .iter()
+        .enumerate()
+    {
+        let dst = frames.join(format!(
+            "f{i}.{}",
+            if image.is_empty() {
+                "jpg"
+            } else {
+                &image[image.len() - 3..]
+            }
+        ));
+        if image.is_empty() {
+            std::fs::write(dst, b"").unwrap();
+        } else {
+            std::fs::copy(support::shared(&format!("images/{image}")), dst).unwrap();
+        }
+    }
+    let jsonl = dir.join("run.jsonl");
+    ok(rescue(
+        &[
+            os("--speed"),
+            os("1.0"),
+            os("--fps"),
+            os("2"),
+            os("--jsonl"),
+            jsonl.as_os_str(),
+            frames.as_os_str(),
+        ],
+        None,
+    ));
+    (dir, jsonl)
+}
+
+#[test]
+fn replaying_a_run_gives_its_commands_without_a_model() {
+    let (dir, run) = recorded_run("rescue-replay");
+    let replayed = dir.join("replay.jsonl");
+    let out = example("rescue")
+        .arg("--replay")
+        .arg(&run)
+        .arg("--jsonl")
+        .arg(&replayed)
+        .output()
+        .unwrap();
+    ok(out);
+    let (a, b) = (records(&run), records(&replayed));
+    assert_eq!(a.len(), 5);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        for key in [
+            "frame",
+            "source",
+            "t_s",
+            "own_speed_mps",
+            "width",
+            "height",
+            "detections",
+            "identified",
+            "confidence_sum",
+            "bearing_deg",
+            "distance_m",
+            "distance_filtered_m",
+            "level",
+            "speed_mps",
+            "heading_deg",
+            "lost",
+            "error",
+        ] {
+            assert_eq!(x[key], y[key], "frame {} key {key}", x["frame"]);
+        }
+    }
+    assert!(a[2]["error"].is_string());
+    // A hand-written file: only t_s, width, height, own_speed_mps, detections; a bad line is
+    // a record naming it, and the loop goes on.
+    let person = &a[0]["detections"];
+    let hand = dir.join("hand.jsonl");
+    std::fs::write(
+        &hand,
+        format!(
+            "{{\"t_s\": 0.0, \"width\": 640, \"height\": 424, \"own_speed_mps\": 1.0, \"detections\": {person}}}\n\
+             {{\"t_s\": 0.5, \"width\": 640}}\n\
+             {{\"t_s\": 1.0, \"width\": 640, \"height\": 424, \"detections\": []}}\n"
+        ),
+    )
+    .unwrap();
+    let out_path = dir.join("hand-out.jsonl");
+    ok(example("rescue")
+        .arg("--replay")
+        .arg(&hand)
+        .arg("--jsonl")
+        .arg(&out_path)
+        .output()
+        .unwrap());
+    let h = records(&out_path);
+    assert_eq!(h.len(), 3);
+    assert_eq!(h[0]["identified"], true);
+    assert_eq!(h[0]["bearing_deg"], a[0]["bearing_deg"]);
+    assert!(
+        h[1]["error"].as_str().unwrap().starts_with("line 2:"),
+        "{}",
+        h[1]
+    );
+    assert_eq!(
+        (h[2]["identified"].clone(), h[2]["frame"].clone()),
+        (false.into(), 2.into())
+    );
+}
+
+#[test]
+fn records_go_out_as_udp_datagrams() {
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket
+        .set_read_timeout(Some(std::time::Duration::from_secs(20)))
+        .unwrap();
+    let addr = socket.local_addr().unwrap().to_string();
+    let (dir, run) = recorded_run("rescue-udp");
+    let jsonl = dir.join("udp.jsonl");
+    ok(rescue(
+        &[
+            os("--speed"),
+            os("1.0"),
+            os("--fps"),
+            os("2"),
+            os("--udp"),
+            os(&addr),
+            os("--jsonl"),
+            jsonl.as_os_str(),
+            dir.join("frames").as_os_str(),
+        ],
+        None,
+    ));
+    let lines = std::fs::read_to_string(&jsonl).unwrap();
+    let mut buf = vec![0u8; 65536];
+    for line in lines.lines() {
+        let n = socket.recv(&mut buf).unwrap();
+        let datagram: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
+        let expected: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(datagram, expected);
+    }
+    assert_eq!(records(&run).len(), lines.lines().count());
+}
