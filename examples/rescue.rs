@@ -28,6 +28,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, ValueEnum};
+use lifebuoy::autopilot::{MavlinkIds, MavlinkLink};
 use lifebuoy::live::{RunError, run};
 use lifebuoy::{
     FfmpegSource, FolderSource, FrameRecord, FrameSource, ImageLimits, KalmanConfig, NmsChoice,
@@ -96,6 +97,10 @@ struct Args {
     /// Also send each record as one UDP datagram to HOST:PORT.
     #[arg(long)]
     udp: Option<String>,
+    /// Also send each command as MAVLink 2 over UDP to HOST:PORT (an autopilot, a router,
+    /// or ArduPilot SITL): SET_POSITION_TARGET_LOCAL_NED plus a 1 Hz heartbeat.
+    #[arg(long)]
+    mavlink: Option<String>,
     /// SOURCE `-` is raw frames on stdin in this format: rgb24 or yuv420p.
     #[arg(long)]
     raw: Option<RawFormat>,
@@ -284,10 +289,17 @@ fn main() -> ExitCode {
                 Some(socket)
             }
         };
+        let mavlink = match &args.mavlink {
+            None => None,
+            Some(addr) => Some(
+                MavlinkLink::connect(addr.as_str(), MavlinkIds::default())
+                    .map_err(|e| format!("--mavlink {addr}: {e}"))?,
+            ),
+        };
         let (rescue, source) = rescue_loop(&args)?;
-        Ok((speeds, jsonl, udp, rescue, source))
+        Ok((speeds, jsonl, udp, mavlink, rescue, source))
     };
-    let (speeds, mut jsonl, udp, mut rescue, source) = match setup() {
+    let (speeds, mut jsonl, udp, mut mavlink, mut rescue, source) = match setup() {
         Ok(parts) => parts,
         Err(e) => {
             eprintln!("error: {e}");
@@ -321,6 +333,11 @@ fn main() -> ExitCode {
         // A datagram nobody receives is not a reason to stop steering: count and go on.
         if let Some(socket) = &udp {
             if socket.send(line.as_bytes()).is_err() {
+                udp_failures += 1;
+            }
+        }
+        if let Some(link) = mavlink.as_mut() {
+            if link.send(r).is_err() {
                 udp_failures += 1;
             }
         }

@@ -33,6 +33,7 @@
 // hot path, so their size is not boxed away.
 #![allow(clippy::result_large_err)]
 
+pub mod autopilot;
 pub mod classes;
 pub mod config;
 pub mod draw;

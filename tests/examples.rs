@@ -800,6 +800,11 @@ fn records_go_out_as_udp_datagrams() {
         .set_read_timeout(Some(std::time::Duration::from_secs(20)))
         .unwrap();
     let addr = socket.local_addr().unwrap().to_string();
+    let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    autopilot
+        .set_read_timeout(Some(std::time::Duration::from_secs(20)))
+        .unwrap();
+    let autopilot_addr = autopilot.local_addr().unwrap().to_string();
     let (dir, run) = recorded_run("rescue-udp");
     let jsonl = dir.join("udp.jsonl");
     ok(rescue(
@@ -810,6 +815,8 @@ fn records_go_out_as_udp_datagrams() {
             os("2"),
             os("--udp"),
             os(&addr),
+            os("--mavlink"),
+            os(&autopilot_addr),
             os("--jsonl"),
             jsonl.as_os_str(),
             dir.join("frames").as_os_str(),
@@ -825,4 +832,20 @@ fn records_go_out_as_udp_datagrams() {
         assert_eq!(datagram, expected);
     }
     assert_eq!(records(&run).len(), lines.lines().count());
+    // MAVLink: a heartbeat first (message id 0), then one SET_POSITION_TARGET_LOCAL_NED (#84)
+    // per record, each carrying the record's commanded speed.
+    let first = autopilot.recv(&mut buf).unwrap();
+    assert_eq!((buf[0], buf[7]), (0xfd, 0), "{:02x?}", &buf[..first]);
+    for line in lines.lines() {
+        let record: serde_json::Value = serde_json::from_str(line).unwrap();
+        let n = autopilot.recv(&mut buf).unwrap();
+        assert_eq!((buf[0], buf[7]), (0xfd, 84));
+        // vx is the f32 at payload offset 16 (after time_boot_ms and x, y, z).
+        let vx = f32::from_le_bytes(buf[10 + 16..10 + 20].try_into().unwrap());
+        assert_eq!(
+            f64::from(vx),
+            record["speed_mps"].as_f64().unwrap(),
+            "{n} bytes"
+        );
+    }
 }

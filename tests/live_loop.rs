@@ -190,13 +190,23 @@ fn a_silent_live_source_stalls_with_the_safe_command_and_recovers() {
         ..LiveConfig::default()
     };
     let mut rescue = rescue_loop(live);
-    // Two frames 0.9 s apart: about four stall records between them.
-    let records = run_paced(&mut rescue, 2, Duration::from_millis(900));
+    // How long one frame takes here (much longer under qemu than natively), so that the
+    // silence between the two frames is long enough for at least two stalls.
+    let started = Instant::now();
+    rescue_loop(live).step(frame(0, 0.0, &image("images/person.png")), 1.0);
+    let step_s = started.elapsed().as_secs_f64();
+    let gap_s = (3.0 * step_s + 0.6).max(0.9);
+    let records = run_paced(&mut rescue, 2, Duration::from_secs_f64(gap_s));
     let stalls: Vec<&FrameRecord> = records
         .iter()
         .filter(|r| r.error.as_deref().is_some_and(|e| e.starts_with("stall")))
         .collect();
-    assert!((2..=5).contains(&stalls.len()), "{records:#?}");
+    let most = (gap_s / live.stall_after_s).ceil() as usize + 1;
+    assert!(
+        (2..=most).contains(&stalls.len()),
+        "{} stalls in a {gap_s:.2} s gap: {records:#?}",
+        stalls.len()
+    );
     for s in &stalls {
         assert_eq!((s.level.as_str(), s.heading_deg), ("search", None));
         assert_eq!(s.speed_mps, live.lost_speed_mps);
