@@ -833,13 +833,19 @@ fn records_go_out_as_udp_datagrams() {
     }
     assert_eq!(records(&run).len(), lines.lines().count());
     // MAVLink: a heartbeat first (message id 0), then one SET_POSITION_TARGET_LOCAL_NED (#84)
-    // per record, each carrying the record's commanded speed.
+    // per record, each carrying the record's commanded speed; more heartbeats (1 Hz) may come
+    // between them when the run takes over a second (e.g. under qemu).
     let first = autopilot.recv(&mut buf).unwrap();
     assert_eq!((buf[0], buf[7]), (0xfd, 0), "{:02x?}", &buf[..first]);
     for line in lines.lines() {
         let record: serde_json::Value = serde_json::from_str(line).unwrap();
-        let n = autopilot.recv(&mut buf).unwrap();
-        assert_eq!((buf[0], buf[7]), (0xfd, 84));
+        let n = loop {
+            let n = autopilot.recv(&mut buf).unwrap();
+            if buf[7] != 0 {
+                break n;
+            }
+        };
+        assert_eq!((buf[0], buf[7]), (0xfd, 84), "{:02x?}", &buf[..n]);
         // vx is the f32 at payload offset 16 (after time_boot_ms and x, y, z).
         let vx = f32::from_le_bytes(buf[10 + 16..10 + 20].try_into().unwrap());
         assert_eq!(
