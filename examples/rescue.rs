@@ -239,15 +239,14 @@ fn table_row(r: &FrameRecord) -> String {
     let mut row = format!(
         "{:<30} {:<10} {:5.2} {:>9} {:>10} {:>10}  {} {:.1} m/s",
         // A folder's frames are named by their files, a stream's by label and index.
-        match Path::new(&r.source).extension().and_then(|e| e.to_str()) {
-            Some(e) if lifebuoy::IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()) => {
-                r.source.clone()
-            }
-            _ => format!(
+        if lifebuoy::source::is_image_file(Path::new(&r.source)) {
+            r.source.clone()
+        } else {
+            format!(
                 "{}#{}",
                 r.source.chars().take(22).collect::<String>(),
                 r.frame
-            ),
+            )
         },
         if r.identified { "yes" } else { "no" },
         r.confidence_sum,

@@ -489,6 +489,14 @@ pub enum RunError {
     Sink(#[from] std::io::Error),
 }
 
+/// When an item arrived (a fault: now) and its label, for the latency and the speed lookup.
+fn arrival_and_label(item: &std::result::Result<Frame, FrameFault>) -> (Instant, String) {
+    match item {
+        Ok(f) => (f.arrived, f.label.clone()),
+        Err(f) => (Instant::now(), f.label.clone()),
+    }
+}
+
 /// The newest frame from a capture thread, and how many it overwrote.
 #[derive(Default)]
 struct Latest {
@@ -525,11 +533,7 @@ pub fn run(
             let Some(item) = source.next_frame() else {
                 break;
             };
-            let arrived = item.as_ref().map_or_else(|_| Instant::now(), |f| f.arrived);
-            let label = match &item {
-                Ok(f) => f.label.clone(),
-                Err(f) => f.label.clone(),
-            };
+            let (arrived, label) = arrival_and_label(&item);
             let record = rescue.step(item, own_speed(&label));
             emit(rescue, record, arrived)?;
         }
@@ -583,11 +587,8 @@ pub fn run(
         if let Some(item) = latest.item.take() {
             drop(latest);
             last_frame_at = Instant::now();
-            let arrived = item.as_ref().map_or_else(|_| Instant::now(), |f| f.arrived);
-            label = match &item {
-                Ok(f) => f.label.clone(),
-                Err(f) => f.label.clone(),
-            };
+            let arrived;
+            (arrived, label) = arrival_and_label(&item);
             let record = rescue.step(item, own_speed(&label));
             last_frame_t_s = Some(record.t_s);
             if let Err(e) = emit(rescue, record, arrived) {

@@ -89,6 +89,13 @@ pub trait FrameSource: Send {
     fn is_live(&self) -> bool;
 }
 
+/// Whether `path` has one of the [`IMAGE_EXTENSIONS`] (any case): a file a folder source reads.
+pub fn is_image_file(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
 /// The frames of a folder, in file-name order, at `fps` frames per second.
 #[derive(Debug)]
 pub struct FolderSource {
@@ -112,11 +119,7 @@ impl FolderSource {
         let mut frames = Vec::new();
         for entry in std::fs::read_dir(dir).map_err(io)? {
             let path = entry.map_err(io)?.path();
-            let is_image = path
-                .extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()));
-            if is_image {
+            if is_image_file(&path) {
                 frames.push(path);
             }
         }

@@ -228,7 +228,7 @@ fn calibrate_recovers_a_known_line() {
 
 #[test]
 fn rescue_runs_a_folder_in_name_order() {
-    let (cfg, weights, names) = model();
+    let (cfg, weights, _) = model();
     let dir = temp_dir("rescue");
     std::fs::copy(
         support::shared("images/person.png"),
@@ -240,17 +240,16 @@ fn rescue_runs_a_folder_in_name_order() {
         dir.join("frame_001.png"),
     )
     .unwrap();
-    let out = example("rescue")
-        .arg("--cfg")
-        .arg(&cfg)
-        .arg("--weights")
-        .arg(&weights)
-        .arg("--names")
-        .arg(&names)
-        .args(["--speed", "1.5", "--fps", "5"])
-        .arg(&dir)
-        .output()
-        .unwrap();
+    let out = rescue(
+        &[
+            os("--speed"),
+            os("1.5"),
+            os("--fps"),
+            os("5"),
+            dir.as_os_str(),
+        ],
+        None,
+    );
     let stdout = ok(out);
     let lines: Vec<&str> = stdout.lines().collect();
     assert!(
@@ -793,18 +792,21 @@ fn replaying_a_run_gives_its_commands_without_a_model() {
     );
 }
 
-#[test]
-fn records_go_out_as_udp_datagrams() {
+/// A UDP socket on an ephemeral localhost port that waits up to 20 s per datagram, and its
+/// address.
+fn udp_listener() -> (std::net::UdpSocket, String) {
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     socket
         .set_read_timeout(Some(std::time::Duration::from_secs(20)))
         .unwrap();
     let addr = socket.local_addr().unwrap().to_string();
-    let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    autopilot
-        .set_read_timeout(Some(std::time::Duration::from_secs(20)))
-        .unwrap();
-    let autopilot_addr = autopilot.local_addr().unwrap().to_string();
+    (socket, addr)
+}
+
+#[test]
+fn records_go_out_as_udp_datagrams() {
+    let (socket, addr) = udp_listener();
+    let (autopilot, autopilot_addr) = udp_listener();
     let (dir, run) = recorded_run("rescue-udp");
     let jsonl = dir.join("udp.jsonl");
     ok(rescue(
