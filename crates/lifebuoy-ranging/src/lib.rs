@@ -89,6 +89,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod distance;
 pub mod error;
+pub mod group;
 pub mod identify;
 pub mod kalman;
 pub mod observation;
@@ -108,11 +109,14 @@ pub use calibrate::{
 pub use camera::Camera;
 pub use distance::{Calibration, DistanceModel};
 pub use error::{CsvIssue, ObservationIssue, RangingError};
+pub use group::{GroupingConfig, PartGeometry, group_parts};
 pub use identify::{Identification, PAPER_IDENTIFICATION_THRESHOLD, identify};
 pub use kalman::{KalmanConfig, KalmanFilter};
 pub use lifebuoy_postprocess::BBox;
 pub use observation::PartObservation;
-pub use ranger::{FrameMeasurement, FrameRanger, ObservationRange, RangingConfig};
+pub use ranger::{
+    FrameMeasurement, FramePersons, FrameRanger, ObservationRange, PersonMeasurement, RangingConfig,
+};
 pub use real_size::{PERSON_REAL_SIZE_CM, RealSize, RealSizeTable, TABLE_I_CM};
 pub use speed::{SpeedCommand, SpeedConfig, SpeedController, SpeedLevel};
 pub use temporal::{

@@ -7,7 +7,8 @@ use crate::bearing::{BearingMapper, BearingModel};
 use crate::camera::Camera;
 use crate::distance::{Calibration, DistanceModel};
 use crate::error::{RangingError, Result};
-use crate::identify::{PAPER_IDENTIFICATION_THRESHOLD, identify};
+use crate::group::{GroupingConfig, PartGeometry, group_parts};
+use crate::identify::{Identification, PAPER_IDENTIFICATION_THRESHOLD, identify};
 use crate::observation::PartObservation;
 use crate::real_size::RealSizeTable;
 use crate::vote::{Ballot, Tolerance, VoteConfig, vote_weighted_mean};
@@ -47,6 +48,9 @@ pub struct RangingConfig {
     pub vote: VoteConfig,
     /// Eq. 9 coefficients and the resolution they were fitted at (paper: Eq. 13).
     pub calibration: Calibration,
+    /// How [`FrameRanger::locate_persons`] groups parts into persons (not used by
+    /// [`FrameRanger::locate`]).
+    pub grouping: GroupingConfig,
 }
 
 impl Default for RangingConfig {
@@ -58,6 +62,7 @@ impl Default for RangingConfig {
             bearing_model: BearingModel::default(),
             vote: VoteConfig::default(),
             calibration: Calibration::default(),
+            grouping: GroupingConfig::default(),
         }
     }
 }
@@ -71,7 +76,8 @@ impl RangingConfig {
             self.identification_threshold,
         )?;
         self.vote.validate()?;
-        self.calibration.validate()
+        self.calibration.validate()?;
+        self.grouping.validate()
     }
 }
 
@@ -83,6 +89,7 @@ crate::serde_support::deserialize_validated!(RangingConfig as "RangingConfig" vi
     bearing_model: BearingModel,
     vote: VoteConfig,
     calibration: Calibration,
+    grouping: GroupingConfig,
 });
 
 /// What the ranging made of one observation; same index as in the input slice.
@@ -137,6 +144,35 @@ pub struct FrameMeasurement {
     pub observations: Vec<ObservationRange>,
 }
 
+/// One person hypothesis of a frame: a group of body parts (see [`crate::group`]) with Eq. 4,
+/// Eq. 6 and Eq. 10 computed over its parts alone. (With the `serde` feature, `Serialize`
+/// only.)
+#[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct PersonMeasurement {
+    /// IR of Eq. 4 over this person's parts.
+    pub identified: bool,
+    /// Σ P over this person's parts.
+    pub confidence_sum: f64,
+    /// Eq. 6 over this person's parts after the vote, degrees; `None` unless identified.
+    pub bearing_deg: Option<f64>,
+    /// Eq. 10 over this person's parts after the vote, m; `None` unless identified.
+    pub distance_m: Option<f64>,
+    /// Indices of this person's parts in the frame's observations, ascending.
+    pub parts: Vec<usize>,
+}
+
+/// The persons of one frame ([`FrameRanger::locate_persons`]). (With the `serde` feature,
+/// `Serialize` only.)
+#[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct FramePersons {
+    /// One entry per group of body parts, in the order of each group's first part.
+    pub persons: Vec<PersonMeasurement>,
+    /// One entry per input observation, in input order.
+    pub observations: Vec<ObservationRange>,
+}
+
 /// Ranges the detections of one frame. Build once with [`FrameRanger::try_new`], then call
 /// [`locate`](Self::locate) for every frame; it keeps no state between frames.
 #[derive(Debug, Clone, PartialEq)]
@@ -181,6 +217,61 @@ impl FrameRanger {
     /// with a non-finite box, zero or negative width or height, or a confidence outside
     /// [0, 1] — body part or not, since such a box means the stage before is broken.
     pub fn locate(&self, observations: &[PartObservation<'_>]) -> Result<FrameMeasurement> {
+        let mut ranges = self.range_all(observations)?;
+        let all_parts: Vec<usize> = (0..ranges.len())
+            .filter(|&i| ranges[i].real_size_cm.is_some())
+            .collect();
+        let person = self.fuse(observations, &mut ranges, all_parts);
+        Ok(FrameMeasurement {
+            identified: person.identified,
+            confidence_sum: person.confidence_sum,
+            bearing_deg: person.bearing_deg,
+            distance_m: person.distance_m,
+            observations: ranges,
+        })
+    }
+
+    /// Like [`locate`](Self::locate), but first groups the body parts into persons by the
+    /// configured [rule](crate::group), then runs Eq. 4, the vote, Eq. 6 and Eq. 10 inside
+    /// each group. A frame whose parts form one group gives exactly `locate`'s numbers (the
+    /// same arithmetic on the same values in the same order). The per-observation
+    /// `bearing_kept`/`distance_kept` flags are those of the vote inside the part's group.
+    /// Errors as `locate`.
+    pub fn locate_persons(&self, observations: &[PartObservation<'_>]) -> Result<FramePersons> {
+        let mut ranges = self.range_all(observations)?;
+        let geometry: Vec<Option<PartGeometry>> = observations
+            .iter()
+            .zip(&ranges)
+            .map(|(o, r)| {
+                let (x, y) = o.bbox.center();
+                Some(PartGeometry {
+                    centre_px: [x, y],
+                    box_diagonal_px: o.bbox.diagonal(),
+                    real_size_cm: r.real_size_cm?,
+                    distance_m: r.distance_m?,
+                })
+            })
+            .collect();
+        let labels = group_parts(&geometry, &self.config.grouping);
+        let groups = labels.iter().flatten().max().map_or(0, |g| g + 1);
+        let mut members: Vec<Vec<usize>> = alloc::vec![Vec::new(); groups];
+        for (index, label) in labels.iter().enumerate() {
+            if let Some(g) = label {
+                members[*g].push(index);
+            }
+        }
+        let persons = members
+            .into_iter()
+            .map(|parts| self.fuse(observations, &mut ranges, parts))
+            .collect();
+        Ok(FramePersons {
+            persons,
+            observations: ranges,
+        })
+    }
+
+    /// Checks every observation and ranges each one (Eq. 5, Eq. 8-9).
+    fn range_all(&self, observations: &[PartObservation<'_>]) -> Result<Vec<ObservationRange>> {
         let mut ranges = Vec::with_capacity(observations.len());
         for (index, observation) in observations.iter().enumerate() {
             observation
@@ -188,42 +279,54 @@ impl FrameRanger {
                 .map_err(|issue| RangingError::InvalidObservation { index, issue })?;
             ranges.push(self.range_one(observation));
         }
-        let parts = || {
-            observations
-                .iter()
-                .zip(&ranges)
-                .filter(|(_, r)| r.real_size_cm.is_some())
-        };
-        let identification = identify(
-            parts().map(|(o, _)| o.confidence),
+        Ok(ranges)
+    }
+
+    /// Eq. 4 over the body parts `parts` (indices in ascending order) and, if identified,
+    /// the votes and weighted means of Eq. 6 and Eq. 10, each voted on independently: a part
+    /// whose apparent size misleads (an arm pointing at the camera) still gives a good
+    /// direction. Sets the parts' `kept` flags.
+    fn fuse(
+        &self,
+        observations: &[PartObservation<'_>],
+        ranges: &mut [ObservationRange],
+        parts: Vec<usize>,
+    ) -> PersonMeasurement {
+        let Identification {
+            confidence_sum,
+            identified,
+        } = identify(
+            parts.iter().map(|&i| observations[i].confidence),
             self.config.identification_threshold,
         );
-        let mut measurement = FrameMeasurement {
-            identified: identification.identified,
-            confidence_sum: identification.confidence_sum,
+        let mut person = PersonMeasurement {
+            identified,
+            confidence_sum,
             bearing_deg: None,
             distance_m: None,
-            observations: Vec::new(),
+            parts,
         };
-        if identification.identified {
+        if identified {
             let ballots = |value: fn(&ObservationRange) -> Option<f64>| -> Vec<Ballot> {
-                parts()
-                    .filter_map(|(o, r)| value(r).map(|v| Ballot::new(v, o.confidence)))
+                person
+                    .parts
+                    .iter()
+                    .filter_map(|&i| {
+                        value(&ranges[i]).map(|v| Ballot::new(v, observations[i].confidence))
+                    })
                     .collect()
             };
             let mut bearings = ballots(|r| r.bearing_deg);
             let mut distances = ballots(|r| r.distance_m);
-            measurement.bearing_deg = self.vote(&mut bearings, self.config.vote.bearing_tolerance);
-            measurement.distance_m = self.vote(&mut distances, self.config.vote.distance_tolerance);
+            person.bearing_deg = self.vote(&mut bearings, self.config.vote.bearing_tolerance);
+            person.distance_m = self.vote(&mut distances, self.config.vote.distance_tolerance);
             // Every body part has both values, so both ballot lists line up with the parts.
-            let part_ranges = ranges.iter_mut().filter(|r| r.real_size_cm.is_some());
-            for ((range, b), d) in part_ranges.zip(&bearings).zip(&distances) {
-                range.bearing_kept = b.kept;
-                range.distance_kept = d.kept;
+            for ((&i, b), d) in person.parts.iter().zip(&bearings).zip(&distances) {
+                ranges[i].bearing_kept = b.kept;
+                ranges[i].distance_kept = d.kept;
             }
         }
-        measurement.observations = ranges;
-        Ok(measurement)
+        person
     }
 
     /// The one vote + weighted-mean routine shared by Eq. 6 and Eq. 10.
@@ -253,6 +356,7 @@ impl FrameRanger {
 mod tests {
     use super::*;
     use crate::error::ObservationIssue;
+    use alloc::vec;
     use lifebuoy_postprocess::BBox;
 
     fn ranger() -> FrameRanger {
@@ -357,6 +461,78 @@ mod tests {
                 Err(RangingError::InvalidObservation { index: 1, issue })
             );
         }
+    }
+
+    #[test]
+    fn one_person_gives_exactly_the_frame_wide_numbers() {
+        // Five parts of one person around 8 m, 20 deg left, and a far false "arm" that the
+        // vote drops from the frame-wide bearing but that groups on its own.
+        let obs = [
+            PartObservation::new("face", box_at(640.0, 186.0), 0.9),
+            PartObservation::new("boat", box_at(100.0, 500.0), 0.9),
+            PartObservation::new("arm", box_at(700.0, 300.0), 0.6),
+            PartObservation::new("hand", box_at(560.0, 125.0), 0.4),
+            PartObservation::new("back", box_at(650.0, 420.0), 0.7),
+        ];
+        let ranger = ranger();
+        let frame = ranger.locate(&obs).unwrap();
+        let persons = ranger.locate_persons(&obs).unwrap();
+        assert_eq!(persons.persons.len(), 1);
+        let p = &persons.persons[0];
+        assert_eq!(p.parts, vec![0, 2, 3, 4]);
+        assert_eq!(
+            (p.identified, p.confidence_sum, p.bearing_deg, p.distance_m),
+            (
+                frame.identified,
+                frame.confidence_sum,
+                frame.bearing_deg,
+                frame.distance_m
+            )
+        );
+        assert_eq!(persons.observations, frame.observations);
+    }
+
+    #[test]
+    fn two_people_are_located_apart_not_between() {
+        // Two faces at 8 m, 40 deg left and 40 deg right (Eq. 5: x = 960 -+ 640).
+        let obs = [
+            PartObservation::new("face", box_at(320.0, 186.0), 0.9),
+            PartObservation::new("face", box_at(1600.0, 186.0), 0.85),
+            PartObservation::new("hand", box_at(1640.0, 124.0), 0.5),
+        ];
+        let ranger = ranger();
+        // The paper's fusion: with the two faces alone (too few values to vote) it steers
+        // into the gap; with the hand too the vote drops one person and keeps the other.
+        let between = ranger.locate(&obs[..2]).unwrap().bearing_deg.unwrap();
+        assert!(between.abs() < 2.0, "{between}");
+        let one_side = ranger.locate(&obs).unwrap().bearing_deg.unwrap();
+        assert!(one_side > 40.0, "{one_side}");
+        let persons = ranger.locate_persons(&obs).unwrap().persons;
+        assert_eq!(persons.len(), 2);
+        assert_eq!(
+            (persons[0].parts.clone(), persons[1].parts.clone()),
+            (vec![0], vec![1, 2])
+        );
+        assert_eq!(persons[0].bearing_deg, Some(-40.0));
+        let right = persons[1].bearing_deg.unwrap();
+        assert!((40.0..42.0).contains(&right), "{right}");
+        assert!(persons.iter().all(|p| p.identified));
+        // Eq. 4 per person: a lone weak hand far away is a person hypothesis, not identified.
+        let weak = [
+            PartObservation::new("hand", box_at(1800.0, 60.0), 0.5),
+            obs[0],
+        ];
+        let persons = ranger.locate_persons(&weak).unwrap().persons;
+        assert_eq!(persons.len(), 2);
+        assert!(!persons[0].identified && persons[0].bearing_deg.is_none());
+        assert!(persons[1].identified);
+        assert_eq!(
+            ranger.locate_persons(&[obs[0], PartObservation::new("arm", box_at(0.0, 0.0), 0.5)]),
+            Err(RangingError::InvalidObservation {
+                index: 1,
+                issue: ObservationIssue::NonPositiveSize
+            })
+        );
     }
 
     #[test]

@@ -49,7 +49,7 @@ pub struct Tolerance {
 impl Tolerance {
     /// Checks that both parts are finite and ≥ 0; `names` are those of `absolute` and
     /// `relative` in the error.
-    fn validate(&self, names: [&'static str; 2]) -> Result<()> {
+    pub(crate) fn validate(&self, names: [&'static str; 2]) -> Result<()> {
         require_non_negative(names[0], self.absolute)?;
         require_non_negative(names[1], self.relative)
     }
@@ -59,7 +59,7 @@ impl Tolerance {
 #[cfg(feature = "serde")]
 #[derive(serde::Deserialize)]
 #[serde(rename = "Tolerance", deny_unknown_fields)]
-struct ToleranceFields {
+pub(crate) struct ToleranceFields {
     absolute: f64,
     relative: f64,
 }
