@@ -197,37 +197,79 @@ impl KalmanFilter {
 
     /// Time update: `x = F x + B v`, `P = F P Fᵀ + Q`.
     fn predict(s: &mut KalmanState, own_speed_mps: f64, dt_s: f64, accel_std_mps2: f64) {
-        let [p_rr, p_ru, p_uu] = s.covariance;
-        let q = accel_std_mps2 * accel_std_mps2;
-        let (dt2, dt3, dt4) = (dt_s * dt_s, dt_s * dt_s * dt_s, dt_s * dt_s * dt_s * dt_s);
-        s.range_m += (s.range_rate_mps - own_speed_mps) * dt_s;
-        s.covariance = [
-            p_rr + 2.0 * dt_s * p_ru + dt2 * p_uu + q * dt4 / 4.0,
-            p_ru + dt_s * p_uu + q * dt3 / 2.0,
-            p_uu + q * dt2,
-        ];
+        let rate = s.range_rate_mps;
+        cv_predict(
+            &mut s.range_m,
+            rate,
+            &mut s.covariance,
+            -own_speed_mps,
+            dt_s,
+            accel_std_mps2,
+        );
     }
 
     /// Measurement update if the innovation passes the gate; returns whether it did.
     fn correct(s: &mut KalmanState, measurement_m: f64, r_var: f64, gate_sigma: f64) -> bool {
-        let [p_rr, p_ru, p_uu] = s.covariance;
         let innovation = measurement_m - s.range_m;
-        let s_var = p_rr + r_var;
+        let s_var = s.covariance[0] + r_var;
         if innovation * innovation > gate_sigma * gate_sigma * s_var {
             return false;
         }
-        let (k_r, k_u) = (p_rr / s_var, p_ru / s_var);
-        s.range_m += k_r * innovation;
-        s.range_rate_mps += k_u * innovation;
-        // Joseph form: P = (I − K H) P (I − K H)ᵀ + K R Kᵀ.
-        let a = 1.0 - k_r;
-        s.covariance = [
-            a * a * p_rr + k_r * k_r * r_var,
-            a * (p_ru - k_u * p_rr) + k_r * k_u * r_var,
-            p_uu - 2.0 * k_u * p_ru + k_u * k_u * p_rr + k_u * k_u * r_var,
-        ];
+        cv_correct(
+            &mut s.range_m,
+            &mut s.range_rate_mps,
+            &mut s.covariance,
+            innovation,
+            r_var,
+        );
         true
     }
+}
+
+/// The constant-velocity time update of one axis `[value, rate]` with covariance
+/// `[P_vv, P_vr, P_rr]`: `value += (rate + drift)·dt` (the drift is the control input, e.g.
+/// `−v` for the range while the lifebuoy closes at `v`), `P = F P Fᵀ + Q` with a white
+/// acceleration of standard deviation `accel_std` (the [module documentation](self)'s model,
+/// shared by the person tracks of [`crate::track`]).
+pub(crate) fn cv_predict(
+    value: &mut f64,
+    rate: f64,
+    covariance: &mut [f64; 3],
+    drift: f64,
+    dt_s: f64,
+    accel_std: f64,
+) {
+    let [p_rr, p_ru, p_uu] = *covariance;
+    let q = accel_std * accel_std;
+    let (dt2, dt3, dt4) = (dt_s * dt_s, dt_s * dt_s * dt_s, dt_s * dt_s * dt_s * dt_s);
+    *value += (rate + drift) * dt_s;
+    *covariance = [
+        p_rr + 2.0 * dt_s * p_ru + dt2 * p_uu + q * dt4 / 4.0,
+        p_ru + dt_s * p_uu + q * dt3 / 2.0,
+        p_uu + q * dt2,
+    ];
+}
+
+/// The measurement update of one axis (`H = [1, 0]`) for `innovation = z − value` and
+/// measurement variance `r_var`, in Joseph form: `P = (I − K H) P (I − K H)ᵀ + K R Kᵀ`.
+pub(crate) fn cv_correct(
+    value: &mut f64,
+    rate: &mut f64,
+    covariance: &mut [f64; 3],
+    innovation: f64,
+    r_var: f64,
+) {
+    let [p_rr, p_ru, p_uu] = *covariance;
+    let s_var = p_rr + r_var;
+    let (k_r, k_u) = (p_rr / s_var, p_ru / s_var);
+    *value += k_r * innovation;
+    *rate += k_u * innovation;
+    let a = 1.0 - k_r;
+    *covariance = [
+        a * a * p_rr + k_r * k_r * r_var,
+        a * (p_ru - k_u * p_rr) + k_r * k_u * r_var,
+        p_uu - 2.0 * k_u * p_ru + k_u * k_u * p_rr + k_u * k_u * r_var,
+    ];
 }
 
 impl RangeFilter for KalmanFilter {

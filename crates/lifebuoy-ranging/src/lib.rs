@@ -84,6 +84,7 @@ extern crate alloc;
 #[cfg(any(test, feature = "std"))]
 extern crate std;
 
+pub mod assign;
 pub mod bearing;
 pub mod calibrate;
 pub mod camera;
@@ -98,9 +99,12 @@ pub mod real_size;
 #[cfg(feature = "serde")]
 mod serde_support;
 pub mod speed;
+pub mod target;
 pub mod temporal;
+pub mod track;
 pub mod vote;
 
+pub use assign::min_cost_assignment;
 pub use bearing::{BearingMapper, BearingModel};
 pub use calibrate::{
     CalibrationFit, CalibrationSample, fit_calibration, fit_calibration_csv, parse_calibration_csv,
@@ -119,7 +123,9 @@ pub use ranger::{
 };
 pub use real_size::{PERSON_REAL_SIZE_CM, RealSize, RealSizeTable, TABLE_I_CM};
 pub use speed::{SpeedCommand, SpeedConfig, SpeedController, SpeedLevel};
+pub use target::{TargetConfig, TargetPolicy, TargetSelector};
 pub use temporal::{
     BlendConfig, BlendFilter, Passthrough, RangeFilter, TemporalConfig, TemporalFilter,
 };
+pub use track::{PersonTracker, Track, TrackerConfig};
 pub use vote::{Ballot, Tolerance, VoteConfig, vote_weighted_mean};
