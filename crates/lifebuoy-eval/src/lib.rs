@@ -12,6 +12,8 @@
 //!   threshold, VOC all-point AP and mAP@0.5, the PR curves and the F1-versus-threshold curve.
 //! - [`coco_evaluate`]: COCO mAP@[.5:.95], matching pycocotools' `COCOeval` (bbox,
 //!   `maxDets=100`, area `all`) to 1e-4 on a generated fixture set.
+//! - [`evaluate_mot`] ([`mot`]): multi-object-tracking CLEAR MOT (MOTA, MOTP, switches) and
+//!   IDF1, matching py-motmetrics 1.4.0 exactly on a generated fixture set.
 //! - [`BinaryCounts`]: image-level drowning identification P/R/F1 (§V.A, Eq. 4 decides).
 //! - [`write_curves`]: CSV files and PNG plots (plotters, no system fonts).
 //! - [`EvaluationReport`]: the JSON and terminal table of the `evaluate` example.
@@ -53,6 +55,7 @@ pub mod error;
 pub mod identification;
 pub mod labels;
 pub mod matching;
+pub mod mot;
 pub mod plot;
 pub mod report;
 pub mod split;
@@ -76,6 +79,7 @@ pub use matching::{
     ApSummary, ClassMatching, Counts, F1Point, Outcome, PrPoint, RankedPrediction, ThresholdCounts,
     VocMatching, default_thresholds, voc_ap,
 };
+pub use mot::{MotFrame, MotObject, MotSummary, evaluate_mot};
 pub use report::{ClassReport, EvaluationReport, IdentificationReport, PrfReport};
 pub use split::{SplitMix64, shuffle, split_dataset};
 pub use types::{EvalImage, GroundTruth, Prediction, class_ids, validate};
