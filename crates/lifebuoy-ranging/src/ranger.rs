@@ -158,6 +158,11 @@ pub struct PersonMeasurement {
     pub bearing_deg: Option<f64>,
     /// Eq. 10 over this person's parts after the vote, m; `None` unless identified.
     pub distance_m: Option<f64>,
+    /// The bearing span, degrees, of one body extent ([`GroupingConfig::body_extent_cm`])
+    /// at this person's scale (the mean `w / W` of the parts) around their parts' mean
+    /// centre: how far the person's bearing can move as parts are found or missed. 0 from
+    /// [`FrameRanger::locate`].
+    pub extent_deg: f64,
     /// Indices of this person's parts in the frame's observations, ascending.
     pub parts: Vec<usize>,
 }
@@ -262,12 +267,36 @@ impl FrameRanger {
         }
         let persons = members
             .into_iter()
-            .map(|parts| self.fuse(observations, &mut ranges, parts))
+            .map(|parts| {
+                let extent_deg = self.extent_deg(&geometry, &parts);
+                PersonMeasurement {
+                    extent_deg,
+                    ..self.fuse(observations, &mut ranges, parts)
+                }
+            })
             .collect();
         Ok(FramePersons {
             persons,
             observations: ranges,
         })
+    }
+
+    /// [`PersonMeasurement::extent_deg`] of a group of body parts.
+    fn extent_deg(&self, geometry: &[Option<PartGeometry>], parts: &[usize]) -> f64 {
+        let (mut n, mut x, mut scale) = (0.0, 0.0, 0.0);
+        for g in parts.iter().filter_map(|&i| geometry[i]) {
+            n += 1.0;
+            x += g.centre_px[0];
+            scale += g.box_diagonal_px / g.real_size_cm;
+        }
+        if n == 0.0 {
+            return 0.0;
+        }
+        let half_px = self.config.grouping.body_extent_cm * scale / n / 2.0;
+        let centre = x / n;
+        let span =
+            self.bearing.bearing_deg(centre + half_px) - self.bearing.bearing_deg(centre - half_px);
+        if span.is_finite() { span } else { 0.0 }
     }
 
     /// Checks every observation and ranges each one (Eq. 5, Eq. 8-9).
@@ -304,6 +333,7 @@ impl FrameRanger {
             confidence_sum,
             bearing_deg: None,
             distance_m: None,
+            extent_deg: 0.0,
             parts,
         };
         if identified {

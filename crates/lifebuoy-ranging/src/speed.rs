@@ -195,9 +195,11 @@ pub struct SpeedCommand {
     pub level: SpeedLevel,
     /// Commanded speed, m/s.
     pub speed_mps: f64,
-    /// Relative heading to steer to, degrees, negative = left (the fused bearing, Eq. 6);
-    /// the last known bearing while the distance is only predicted; `None` without a target
-    /// or before any bearing has been seen.
+    /// Relative heading to steer to, degrees, negative = left (the fused bearing, Eq. 6), in
+    /// a frame that measured one; `None` = hold the current course: without a target, and
+    /// while the distance is only predicted. (A relative heading repeated from an earlier
+    /// frame would turn the lifebuoy by it again at every frame; having turned towards the
+    /// person, holding the course keeps closing on them.)
     pub heading_deg: Option<f64>,
 }
 
@@ -246,7 +248,7 @@ impl SpeedController {
             }
             Some(d) => {
                 self.level = self.config.next_level(self.level, d);
-                self.heading_deg = bearing_deg.or(self.heading_deg);
+                self.heading_deg = bearing_deg;
             }
         }
         Ok(SpeedCommand {
@@ -319,15 +321,14 @@ mod tests {
     }
 
     #[test]
-    fn lost_target_searches_and_heading_is_held_while_predicting() {
+    fn lost_target_searches_and_the_course_is_held_while_predicting() {
         let mut c = controller();
         let cmd = c.update(Some(7.0), Some(-39.6)).unwrap();
         assert_eq!(cmd.heading_deg, Some(-39.6));
+        // Predicted only: the level follows the distance, the course is held (not turned
+        // by -39.6 deg once more).
         let cmd = c.update(Some(6.8), None).unwrap();
-        assert_eq!(
-            (cmd.level, cmd.heading_deg),
-            (SpeedLevel::Cruise, Some(-39.6))
-        );
+        assert_eq!((cmd.level, cmd.heading_deg), (SpeedLevel::Cruise, None));
         let cmd = c.update(None, None).unwrap();
         assert_eq!(
             cmd,

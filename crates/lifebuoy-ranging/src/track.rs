@@ -49,10 +49,18 @@ use crate::temporal::{RangeFilter, TemporalConfig, TemporalFilter, check_update}
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct TrackerConfig {
-    /// Standard deviation of a person's measured bearing, degrees (default 2).
+    /// Fixed part of the standard deviation of a person's measured bearing, degrees
+    /// (default 2: box-centre noise).
     pub bearing_std_deg: f64,
-    /// Unmodelled bearing acceleration, deg/s² (default 30: the lifebuoy turning towards
-    /// its target at up to about 30°/s within a second).
+    /// The part of a person's bearing span ([`PersonMeasurement::extent_deg`]) added to the
+    /// bearing's standard deviation (default 0.25): a person's Eq. 6 bearing moves sideways
+    /// as arms and hands are found or missed, by a fraction of their image width, so the
+    /// bearing's standard deviation is `bearing_std_deg + fraction × extent_deg`, wide up
+    /// close.
+    pub part_spread_fraction: f64,
+    /// Unmodelled bearing acceleration, deg/s² (default 100: the replay input has no yaw
+    /// rate, and the lifebuoy turning towards its target changes every bearing by tens of
+    /// degrees per second within a frame or two).
     pub bearing_accel_std_dps2: f64,
     /// Initial standard deviation of the bearing rate, deg/s (default 10).
     pub initial_bearing_rate_std_dps: f64,
@@ -66,8 +74,11 @@ pub struct TrackerConfig {
     pub initial_range_rate_std_mps: f64,
     /// Association gate on `d²` (default 11.83; must be > 0).
     pub gate_chi2: f64,
-    /// M: matches needed within the window to confirm a track (default 3; 1 confirms at
-    /// once; at most `confirm_window`).
+    /// M: matches needed within the window to confirm a track (1 to `confirm_window`).
+    /// Default 1, confirmed at once: the paper acts on every identified frame, and so does a
+    /// one-person mission with the defaults, exactly. At 10 frames/s or more, 3 (of 5) keeps
+    /// a false identification that lasts one or two frames from ever becoming a target, at
+    /// the cost of two frames' delay; at a frame every second or two, that delay is seconds.
     pub confirm_hits: u32,
     /// N: the window, frames (default 5; 1 to 32).
     pub confirm_window: u32,
@@ -79,14 +90,15 @@ impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
             bearing_std_deg: 2.0,
-            bearing_accel_std_dps2: 30.0,
+            part_spread_fraction: 0.25,
+            bearing_accel_std_dps2: 100.0,
             initial_bearing_rate_std_dps: 10.0,
             range_std_floor_m: 0.3,
             range_std_fraction: 0.15,
             range_accel_std_mps2: 0.5,
             initial_range_rate_std_mps: 1.0,
             gate_chi2: 11.83,
-            confirm_hits: 3,
+            confirm_hits: 1,
             confirm_window: 5,
             drop_after_s: 2.0,
         }
@@ -98,6 +110,10 @@ impl TrackerConfig {
     /// ≥ 0, `1 <= confirm_hits <= confirm_window <= 32`).
     pub fn validate(&self) -> Result<()> {
         require_positive("tracking.bearing_std_deg", self.bearing_std_deg)?;
+        crate::error::require_non_negative(
+            "tracking.part_spread_fraction",
+            self.part_spread_fraction,
+        )?;
         require_positive(
             "tracking.bearing_accel_std_dps2",
             self.bearing_accel_std_dps2,
@@ -132,6 +148,12 @@ impl TrackerConfig {
         Ok(())
     }
 
+    /// Bearing measurement variance of a person whose bearing span is `extent_deg`, deg².
+    fn bearing_variance(&self, extent_deg: f64) -> f64 {
+        let std = self.bearing_std_deg + self.part_spread_fraction * extent_deg.max(0.0);
+        std * std
+    }
+
     fn range_variance(&self, range_m: f64) -> f64 {
         let std = self.range_std_floor_m + self.range_std_fraction * range_m.max(0.0);
         std * std
@@ -141,6 +163,7 @@ impl TrackerConfig {
 #[cfg(feature = "serde")]
 crate::serde_support::deserialize_validated!(TrackerConfig as "TrackerConfig" via TrackerConfigFields {
     bearing_std_deg: f64,
+    part_spread_fraction: f64,
     bearing_accel_std_dps2: f64,
     initial_bearing_rate_std_dps: f64,
     range_std_floor_m: f64,
@@ -343,7 +366,6 @@ impl PersonTracker {
             }
         }
         let config = self.config;
-        let bearing_var = config.bearing_std_deg * config.bearing_std_deg;
         // Predict.
         for t in &mut self.tracks {
             let closing_mps = own_speed_mps * libm::cos(t.bearing.value.to_radians());
@@ -360,7 +382,8 @@ impl PersonTracker {
         let (rows, cols) = (self.tracks.len(), measured.len());
         let mut costs = Vec::with_capacity(rows * cols);
         for t in &self.tracks {
-            for &(_, bearing_deg, distance_m) in &measured {
+            for &(index, bearing_deg, distance_m) in &measured {
+                let bearing_var = config.bearing_variance(persons[index].extent_deg);
                 let d2 = t.bearing.normalised_sq(bearing_deg, bearing_var)
                     + t.range
                         .normalised_sq(distance_m, config.range_variance(t.range.value));
@@ -383,7 +406,10 @@ impl PersonTracker {
             }
             let (index, bearing_deg, distance_m) = measured[c];
             taken[c] = true;
-            t.bearing.correct(bearing_deg, bearing_var);
+            t.bearing.correct(
+                bearing_deg,
+                config.bearing_variance(persons[index].extent_deg),
+            );
             let r_var = config.range_variance(t.range.value);
             t.range.correct(distance_m, r_var);
             t.matched(index, persons[index].confidence_sum, &config);
@@ -404,7 +430,7 @@ impl PersonTracker {
                 id: self.next_id,
                 bearing: Axis::new(
                     bearing_deg,
-                    bearing_var,
+                    config.bearing_variance(persons[index].extent_deg),
                     config.initial_bearing_rate_std_dps,
                 ),
                 range: Axis::new(
@@ -469,6 +495,7 @@ pub(crate) mod tests {
             confidence_sum: 0.9,
             bearing_deg: Some(bearing_deg),
             distance_m: Some(distance_m),
+            extent_deg: 0.0,
             parts: vec![0],
         }
     }
