@@ -256,6 +256,10 @@ fn table_row(r: &FrameRecord) -> String {
         r.level,
         r.speed_mps
     );
+    let tracked = r.persons.iter().filter(|p| p.id.is_some()).count();
+    if let Some(target) = r.target {
+        row.push_str(&format!("  target #{target} of {tracked}"));
+    }
     if r.lost {
         row.push_str("  LOST");
     }

@@ -78,15 +78,40 @@ pub fn draw_text(
 }
 
 /// Draws a frame report onto a copy of the frame: one box per detection labelled
-/// `name confidence`, and a banner with the identification, bearing and distance.
+/// `name confidence`, coloured by person (`#id` for a tracked person) with the target's parts
+/// drawn twice as thick and marked `*`; detections that are not body parts keep their class
+/// colour. A banner gives the target's identification, bearing and distance.
 pub fn annotate(frame: &RgbImage, report: &FrameReport) -> RgbImage {
     let mut out = frame.clone();
     let scale = (out.width().max(out.height()) / 500).max(1);
     let black = Rgb([0, 0, 0]);
-    for d in &report.detections {
-        let color = class_color(d.class_id);
-        draw_rect(&mut out, d.bbox, color, scale + 1);
-        let label = format!("{} {:.2}", d.class_name, d.confidence);
+    let mut person_of = vec![None; report.detections.len()];
+    for (k, person) in report.persons.iter().enumerate() {
+        for &i in &person.parts {
+            if let Some(slot) = person_of.get_mut(i) {
+                *slot = Some((k, person.id));
+            }
+        }
+    }
+    for (d, person) in report.detections.iter().zip(&person_of) {
+        let (color, thickness, tag) = match *person {
+            Some((k, id)) => {
+                let is_target = id.is_some() && id == report.target;
+                let tag = match id {
+                    Some(id) => format!("#{id}{} ", if is_target { "*" } else { "" }),
+                    None => String::new(),
+                };
+                let palette = id.map_or(k, |id| id as usize);
+                (
+                    class_color(palette),
+                    (scale + 1) * if is_target { 2 } else { 1 },
+                    tag,
+                )
+            }
+            None => (class_color(d.class_id), scale + 1, String::new()),
+        };
+        draw_rect(&mut out, d.bbox, color, thickness);
+        let label = format!("{tag}{} {:.2}", d.class_name, d.confidence);
         let y = (d.bbox.ymin as i64 - 8 * scale as i64).max(0);
         draw_text(
             &mut out,
@@ -100,7 +125,8 @@ pub fn annotate(frame: &RgbImage, report: &FrameReport) -> RgbImage {
     }
     let banner = match (report.identified, report.bearing_deg, report.distance_m) {
         (true, Some(b), Some(d)) => format!(
-            "PERSON IN WATER  sum {:.2}  bearing {:+.1}\u{b0}  distance {:.2} m  {}",
+            "PERSON IN WATER{}  sum {:.2}  bearing {:+.1}\u{b0}  distance {:.2} m  {}",
+            report.target.map_or(String::new(), |id| format!(" #{id}")),
             report.confidence_sum,
             b,
             d,

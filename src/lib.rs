@@ -64,7 +64,9 @@ pub use lifebuoy_ranging::{
     TemporalConfig,
 };
 pub use live::{FrameRecord, JSONL_SCHEMA_VERSION, LiveConfig, LoopStats, RescueLoop};
-pub use pipeline::{Detection, FrameReport, NmsChoice, PipelineConfig, RescuePipeline};
+pub use pipeline::{
+    Detection, FrameReport, NmsChoice, PersonReport, PipelineConfig, RescuePipeline,
+};
 pub use report::ImageReport;
 pub use source::{
     FfmpegSource, FolderSource, Frame, FrameFault, FrameSource, RawFormat, RawSource, SourceError,

@@ -28,12 +28,14 @@ use lifebuoy_ranging::{SpeedCommand, SpeedLevel};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::pipeline::{Detection, FrameReport, PipelineConfig, RescuePipeline, level_name};
+use crate::pipeline::{
+    Detection, FrameReport, PersonReport, PipelineConfig, RescuePipeline, level_name,
+};
 use crate::source::{Frame, FrameFault, FrameSource, SourceError};
 use crate::steering::Steering;
 
 /// The version of the [`FrameRecord`] JSON Lines schema (its `schema` key).
-pub const JSONL_SCHEMA_VERSION: u32 = 1;
+pub const JSONL_SCHEMA_VERSION: u32 = 2;
 
 /// The smallest time step fed to the filter, s, for repeated or backward timestamps.
 pub const MIN_DT_S: f64 = 1e-3;
@@ -111,15 +113,20 @@ pub struct FrameRecord {
     pub height: u32,
     /// Detections after NMS.
     pub detections: Vec<Detection>,
-    /// Eq. 4.
+    /// The persons: this frame's groups of body parts with their track IDs, then the
+    /// confirmed tracks not seen in this frame (schema 2).
+    pub persons: Vec<PersonReport>,
+    /// The target's track ID (schema 2).
+    pub target: Option<u64>,
+    /// Eq. 4 for the target in this frame.
     pub identified: bool,
-    /// Eq. 4's sum of body-part confidences.
+    /// Eq. 4's sum of the target's body-part confidences in this frame.
     pub confidence_sum: f64,
-    /// Eq. 6, degrees, negative = left.
+    /// Eq. 6 for the target, degrees, negative = left.
     pub bearing_deg: Option<f64>,
-    /// Eq. 10, m.
+    /// Eq. 10 for the target, m.
     pub distance_m: Option<f64>,
-    /// After the temporal filter, m.
+    /// The target's distance after its temporal filter, m.
     pub distance_filtered_m: Option<f64>,
     /// `full`, `cruise`, `coast` or `search`.
     pub level: String,
@@ -163,6 +170,8 @@ impl FrameRecord {
         self.distance_filtered_m = r.distance_filtered_m;
         self.set_command(&r.command);
         self.detections = r.detections;
+        self.persons = r.persons;
+        self.target = r.target;
     }
 }
 
@@ -456,6 +465,8 @@ impl RescueLoop {
             Ok((distance, command)) => {
                 record.distance_filtered_m = distance;
                 record.set_command(&command);
+                record.target = self.steering().target();
+                record.persons = self.steering().unseen_persons().collect();
             }
             Err(_) => record.set_command(&self.config.safe_command()),
         }

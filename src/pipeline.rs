@@ -14,8 +14,8 @@ use lifebuoy_postprocess::{
     BBox, Candidate, NmsConfig, NmsMethod, NmsMethodName, expand_multilabel, nms,
 };
 use lifebuoy_ranging::{
-    FrameMeasurement, RangingConfig, RealSizeTable, SpeedCommand, SpeedConfig, SpeedLevel,
-    TemporalConfig,
+    FrameMeasurement, FramePersons, RangingConfig, RealSizeTable, SpeedCommand, SpeedConfig,
+    SpeedLevel, TargetConfig, TemporalConfig, TrackerConfig,
 };
 use serde::{Deserialize, Serialize};
 
@@ -70,6 +70,10 @@ pub struct PipelineConfig {
     pub temporal: TemporalConfig,
     /// Speed levels.
     pub speed: SpeedConfig,
+    /// Person tracks across frames (see [`lifebuoy_ranging::track`]).
+    pub tracking: TrackerConfig,
+    /// Which person to steer to (see [`lifebuoy_ranging::target`]).
+    pub target: TargetConfig,
     /// The live loop: when the target counts as lost, what a stall is, the safe command.
     pub live: crate::live::LiveConfig,
 }
@@ -87,6 +91,8 @@ impl Default for PipelineConfig {
             },
             temporal: TemporalConfig::default(),
             speed: SpeedConfig::default(),
+            tracking: TrackerConfig::default(),
+            target: TargetConfig::default(),
             live: crate::live::LiveConfig::default(),
         }
     }
@@ -106,7 +112,33 @@ pub struct Detection {
     pub bbox: BBox,
 }
 
-/// What one frame gave.
+/// One person of a frame: a group of body parts (see [`lifebuoy_ranging::group`]) and the
+/// track it belongs to, or a confirmed track not seen in this frame (then `parts` is empty
+/// and only `id` and `distance_filtered_m` are set). It serializes as the `persons` entries
+/// of the rescue JSON Lines.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PersonReport {
+    /// Track ID (from 1, stable over frames); `null` for a group that is not identified,
+    /// hence not tracked.
+    pub id: Option<u64>,
+    /// Eq. 4 over this person's parts.
+    pub identified: bool,
+    /// Eq. 4's sum over this person's parts.
+    pub confidence_sum: f64,
+    /// Eq. 6 over this person's parts, degrees, negative = left; `null` unless identified.
+    pub bearing_deg: Option<f64>,
+    /// Eq. 10 over this person's parts, m; `null` unless identified.
+    pub distance_m: Option<f64>,
+    /// The track's temporal filter (Eq. 11-12 or Kalman), m.
+    pub distance_filtered_m: Option<f64>,
+    /// Indices of this person's parts in `detections`.
+    pub parts: Vec<usize>,
+}
+
+/// What one frame gave. The top-level identification, bearing, distances and command are
+/// those of the **target**, the person chosen to steer to (see [`lifebuoy_ranging::target`]):
+/// with one person in the water, exactly the paper's per-frame numbers; with no target,
+/// `identified` is false, the sum 0 and the command `search`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameReport {
     /// Frame width, px.
@@ -115,20 +147,27 @@ pub struct FrameReport {
     pub height: u32,
     /// Detections after NMS, highest confidence first.
     pub detections: Vec<Detection>,
-    /// Eq. 4: whether the body parts' confidences sum above the threshold.
+    /// Eq. 4: whether the target's body parts in this frame sum above the threshold.
     pub identified: bool,
-    /// Eq. 4: the sum of the body parts' confidences.
+    /// Eq. 4: the sum of the target's body parts' confidences in this frame.
     pub confidence_sum: f64,
-    /// Eq. 5-6: bearing of the person, degrees, negative = left; `None` unless identified.
+    /// Eq. 5-6: bearing of the target, degrees, negative = left; `None` unless it was
+    /// identified in this frame.
     pub bearing_deg: Option<f64>,
-    /// Eq. 7-10: the distance measured in this frame, m; `None` unless identified.
+    /// Eq. 7-10: the target's distance measured in this frame, m; `None` unless identified.
     pub distance_m: Option<f64>,
-    /// Eq. 11-12 (or Kalman): the distance after temporal correction, m.
+    /// Eq. 11-12 (or Kalman): the target's distance after temporal correction, m.
     pub distance_filtered_m: Option<f64>,
     /// §V.C: the command for the controller.
     pub command: SpeedCommand,
-    /// The per-frame ranging details (per-box bearing and distance, vote results).
-    pub measurement: FrameMeasurement,
+    /// The persons: this frame's groups of body parts, then the confirmed tracks not seen
+    /// in it.
+    pub persons: Vec<PersonReport>,
+    /// The target's track ID.
+    pub target: Option<u64>,
+    /// The per-frame ranging details (per-box bearing and distance, the votes inside each
+    /// person).
+    pub measurement: FramePersons,
 }
 
 impl FrameReport {

@@ -472,10 +472,20 @@ fn rescue_keeps_going_through_bad_frames_and_writes_one_record_per_frame() {
     assert_eq!(records.len(), 5, "{stdout}");
     for (i, r) in records.iter().enumerate() {
         assert_eq!(r["frame"], i as u64);
-        assert_eq!(r["schema"], 1);
+        assert_eq!(r["schema"], 2);
         let bad = (1..=3).contains(&i);
         assert_eq!(r["error"].is_string(), bad, "{r}");
         assert_eq!(r["identified"], !bad, "{r}");
+        // The same person in f0 and f5: one track, the target, kept through the bad frames.
+        assert_eq!(r["target"], 1, "{r}");
+        let persons = r["persons"].as_array().unwrap();
+        assert_eq!(persons.len(), 1, "{r}");
+        assert_eq!(persons[0]["id"], 1, "{r}");
+        assert_eq!(
+            persons[0]["parts"].as_array().unwrap().is_empty(),
+            bad,
+            "{r}"
+        );
         assert!(r["level"].is_string() && r["speed_mps"].is_number(), "{r}");
     }
     assert!(records[1]["error"].as_str().unwrap().contains("f2.jpg"));
@@ -718,6 +728,69 @@ fn recorded_run(name: &str) -> (PathBuf, PathBuf) {
 }
 
 #[test]
+fn a_simulated_mission_replays_to_the_same_persons_targets_and_commands() {
+    let dir = temp_dir("simulate");
+    let (mission, records_path) = (dir.join("mission.jsonl"), dir.join("records.jsonl"));
+    let stdout = ok(example("simulate")
+        .arg("two_far_apart")
+        .arg("--out")
+        .arg(&mission)
+        .arg("--jsonl")
+        .arg(&records_path)
+        .output()
+        .unwrap());
+    assert!(stdout.contains("person 1: closest approach 0."), "{stdout}");
+    let replayed = dir.join("replayed.jsonl");
+    ok(example("rescue")
+        .arg("--replay")
+        .arg(&mission)
+        .arg("--jsonl")
+        .arg(&replayed)
+        .output()
+        .unwrap());
+    let (a, b) = (records(&records_path), records(&replayed));
+    assert_eq!(a.len(), 200);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        for key in [
+            "persons",
+            "target",
+            "bearing_deg",
+            "distance_filtered_m",
+            "level",
+            "heading_deg",
+        ] {
+            assert_eq!(x[key], y[key], "frame {} key {key}", x["frame"]);
+        }
+    }
+    // Both people are tracked apart from the first frame, and the nearer one is the target.
+    let first = &a[0];
+    assert_eq!(first["target"], 1);
+    let persons = first["persons"].as_array().unwrap();
+    let ids: Vec<_> = persons.iter().map(|p| p["id"].as_u64()).collect();
+    assert_eq!(ids, [Some(1), Some(2)], "{first}");
+    for p in persons {
+        for key in [
+            "identified",
+            "confidence_sum",
+            "bearing_deg",
+            "distance_m",
+            "distance_filtered_m",
+            "parts",
+        ] {
+            assert!(p.get(key).is_some(), "{key}: {p}");
+        }
+    }
+    fails(
+        example("simulate")
+            .arg("no_such_scenario")
+            .output()
+            .unwrap(),
+        "unknown scenario `no_such_scenario`",
+    );
+}
+
+#[test]
 fn replaying_a_run_gives_its_commands_without_a_model() {
     let (dir, run) = recorded_run("rescue-replay");
     let replayed = dir.join("replay.jsonl");
@@ -751,6 +824,8 @@ fn replaying_a_run_gives_its_commands_without_a_model() {
             "heading_deg",
             "lost",
             "error",
+            "persons",
+            "target",
         ] {
             assert_eq!(x[key], y[key], "frame {} key {key}", x["frame"]);
         }

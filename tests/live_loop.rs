@@ -60,7 +60,8 @@ fn faults_predict_from_the_timestamps_then_the_lost_target_gets_the_safe_command
         "{first:?}"
     );
     let d0 = first.distance_filtered_m.unwrap();
-    // A fault 0.5 s later: Eq. 11 prediction only, D - v dt, and the heading is held.
+    // A fault 0.5 s later: Eq. 11 prediction only, D - v dt, and the course is held (a
+    // relative heading repeated would turn the lifebuoy again).
     let r = rescue.step(fault(1, 0.5), speed);
     assert_eq!(r.error.as_deref(), Some("corrupt"));
     assert!(!r.identified && !r.lost);
@@ -69,7 +70,8 @@ fn faults_predict_from_the_timestamps_then_the_lost_target_gets_the_safe_command
         (predicted - (d0 - speed * 0.5)).abs() < 1e-9,
         "{d0} -> {predicted}"
     );
-    assert_eq!(r.heading_deg, first.heading_deg);
+    assert!(first.heading_deg.is_some());
+    assert_eq!(r.heading_deg, None);
     // The gap between timestamps is the filter's dt: 1.0 s more.
     let r = rescue.step(fault(2, 1.5), speed);
     assert!((r.distance_filtered_m.unwrap() - (d0 - speed * 1.5)).abs() < 1e-9);
