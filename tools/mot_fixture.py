@@ -3,6 +3,7 @@
 
     pip install motmetrics==1.4.0 numpy scipy pandas
     python3 tools/mot_fixture.py
+    LIFEBUOY_WRITE_MOT=/tmp/mot cargo test --test scenarios && python3 tools/mot_fixture.py --scenarios /tmp/mot
 
 writes crates/lifebuoy-eval/tests/fixtures/mot/<name>.json (deterministic: fixed seeds). The Rust
 test (crates/lifebuoy-eval/tests/motmetrics.rs) only reads the committed files; it never runs
@@ -36,6 +37,7 @@ Sequences:
 - `hand_empty`: no frames at all (MOTA, MOTP, IDF1 nan).
 """
 
+import glob
 import json
 import math
 import os
@@ -229,9 +231,29 @@ def write(name, frames, max_distance):
     print("%-22s %3d frames  %s" % (name, len(frames), json.dumps(expected)))
 
 
+def scenarios(directory):
+    """The simulator's scenarios, as tests/scenarios.rs writes them with
+    LIFEBUOY_WRITE_MOT=DIR: one `<name>.json` per scenario, `{"max_distance", "frames"}` with the
+    ground truth and the rescue loop's person tracks. Each becomes the fixture
+    `scenario_<name>.json`, which tests/scenarios.rs compares its own run and metrics with."""
+    for path in sorted(glob.glob(os.path.join(directory, "*.json"))):
+        with open(path) as fh:
+            doc = json.load(fh)
+        frames = [([(o["id"], o["position"]) for o in f["truth"]],
+                   [(o["id"], o["position"]) for o in f["hypotheses"]]) for f in doc["frames"]]
+        ambiguous = sum(not frame_is_unambiguous(t, h, doc["max_distance"]) for t, h in frames if t and h)
+        if ambiguous:
+            print("warning: %s has %d frames with tied distances" % (path, ambiguous), file=sys.stderr)
+        name = os.path.splitext(os.path.basename(path))[0]
+        write("scenario_" + name, frames, doc["max_distance"])
+
+
 def main():
     print("motmetrics", mm.__version__, "numpy", np.__version__, file=sys.stderr)
     os.makedirs(OUT, exist_ok=True)
+    if len(sys.argv) == 3 and sys.argv[1] == "--scenarios":
+        scenarios(sys.argv[2])
+        return
     for k in range(8):
         frames, md = random_sequence(1000 + k)
         write("random_%d" % k, frames, md)
