@@ -1,5 +1,8 @@
 //! One frame with 20 detections through identification (Eq. 4), bearing (Eq. 5-6),
 //! distance (Eq. 8-10) with the vote, and the temporal filter. Goal: under 10 µs.
+//!
+//! Several people: 20 parts of five persons grouped (single linkage), ranged per person,
+//! associated with five tracks (Hungarian) and a target chosen. Goal: under 20 µs.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
@@ -8,7 +11,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use lifebuoy_ranging::kalman::KalmanConfig;
 use lifebuoy_ranging::speed::{SpeedConfig, SpeedController};
 use lifebuoy_ranging::temporal::{BlendConfig, RangeFilter, TemporalConfig, TemporalFilter};
-use lifebuoy_ranging::{BBox, FrameRanger, PartObservation, RangingConfig};
+use lifebuoy_ranging::{
+    BBox, FrameRanger, PartObservation, PersonTracker, RangingConfig, TargetConfig, TargetSelector,
+    TrackerConfig,
+};
 
 /// 20 detections: 17 parts of one person around 8 m and 20° left with scatter, two false
 /// parts elsewhere and one class that is not a body part.
@@ -78,5 +84,54 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// Five persons of four parts each (face, two arms, a hand) at 5-27 m, spread over the view
+/// (neighbours differ in range by more than the grouping's tolerance).
+fn five_persons() -> Vec<PartObservation<'static>> {
+    let mut obs = Vec::new();
+    for p in 0..5 {
+        let centre_x = 200.0 + 380.0 * p as f64;
+        let distance_m = [5.0, 9.0, 14.0, 20.0, 27.0][p];
+        let px_per_cm = 66.38 / (distance_m + 2.71);
+        for (class, size_cm, u_cm, conf) in [
+            ("face", 30.0, 0.0, 0.85),
+            ("arm", 50.0, -40.0, 0.7),
+            ("arm", 50.0, 40.0, 0.65),
+            ("hand", 20.0, 50.0, 0.55),
+        ] {
+            let d = size_cm * px_per_cm;
+            let cx = centre_x + u_cm * px_per_cm;
+            let bbox = BBox::new(cx - 0.3 * d, 500.0, cx + 0.3 * d, 500.0 + 0.8 * d);
+            obs.push(PartObservation::new(class, bbox, conf));
+        }
+    }
+    obs
+}
+
+fn bench_persons(c: &mut Criterion) {
+    let ranger = FrameRanger::try_new(RangingConfig::default()).unwrap();
+    let obs = five_persons();
+    assert_eq!(obs.len(), 20);
+    let persons = ranger.locate_persons(&obs).unwrap();
+    assert_eq!(persons.persons.len(), 5);
+    let mut tracker =
+        PersonTracker::try_new(TrackerConfig::default(), TemporalConfig::default()).unwrap();
+    let mut target = TargetSelector::try_new(TargetConfig::default()).unwrap();
+    tracker.update(&persons.persons, 0.0, 0.1).unwrap();
+    assert_eq!(tracker.tracks().len(), 5);
+
+    c.bench_function("locate_persons_20_parts", |b| {
+        b.iter(|| ranger.locate_persons(black_box(&obs)).unwrap())
+    });
+    // Steady state: five tracks matched with the five persons of every frame.
+    c.bench_function("persons_20_parts_5_tracks", |b| {
+        b.iter(|| {
+            let persons = ranger.locate_persons(black_box(&obs)).unwrap();
+            tracker.update(&persons.persons, 0.0, 0.1).unwrap();
+            target.choose(tracker.tracks())
+        })
+    });
+    assert_eq!(tracker.tracks().len(), 5, "the tracks must stay matched");
+}
+
+criterion_group!(benches, bench, bench_persons);
 criterion_main!(benches);
