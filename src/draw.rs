@@ -144,6 +144,48 @@ mod tests {
     use super::*;
 
     #[test]
+    fn persons_get_their_colour_and_the_target_a_thicker_box() {
+        use crate::pipeline::{Detection, PersonReport};
+        let detection = |class_id: usize, x: f32| Detection {
+            class_id,
+            class_name: "face".into(),
+            confidence: 0.9,
+            bbox: BBox::new(x, 40.0, x + 40.0, 90.0),
+        };
+        let person = |id, part| PersonReport {
+            id: Some(id),
+            identified: true,
+            parts: vec![part],
+            ..PersonReport::default()
+        };
+        let report = FrameReport {
+            width: 200,
+            height: 100,
+            detections: vec![detection(0, 20.0), detection(0, 120.0)],
+            identified: true,
+            confidence_sum: 0.9,
+            bearing_deg: Some(-20.0),
+            distance_m: Some(5.0),
+            distance_filtered_m: Some(5.0),
+            command: lifebuoy_ranging::SpeedCommand {
+                level: lifebuoy_ranging::SpeedLevel::Cruise,
+                speed_mps: 2.0,
+                heading_deg: Some(-20.0),
+            },
+            persons: vec![person(3, 0), person(4, 1)],
+            target: Some(3),
+            measurement: Default::default(),
+        };
+        let out = annotate(&RgbImage::new(200, 100), &report);
+        // Scale 1: boxes are 2 px thick, the target's 4 px; colours by track ID.
+        assert_eq!(out.get_pixel(20, 70), &class_color(3));
+        assert_eq!(out.get_pixel(23, 70), &class_color(3), "target: 4 px");
+        assert_eq!(out.get_pixel(120, 70), &class_color(4));
+        assert_eq!(out.get_pixel(123, 70), &Rgb([0, 0, 0]), "other: 2 px");
+        assert_ne!(class_color(3), class_color(4));
+    }
+
+    #[test]
     fn rectangle_and_text_are_drawn_and_clipped() {
         let mut img = RgbImage::new(40, 30);
         draw_rect(
