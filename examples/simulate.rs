@@ -4,13 +4,16 @@
 //! as JSON Lines, and prints one line per second.
 //!
 //! ```sh
-//! cargo run --example simulate -- two_crossing --out mission.jsonl --jsonl records.jsonl
-//! cargo run --example rescue -- --replay mission.jsonl --jsonl - # the same records again
+//! cargo run --example simulate -- two_crossing --out mission.jsonl --config-out sim.toml
+//! cargo run --example rescue -- --replay mission.jsonl --config sim.toml --jsonl - # its records
 //! ```
 //!
-//! Scenarios: `one_person`, `two_far_apart`, `two_crossing`, `occluded`, `false_positives`,
-//! `drifting_out_of_view` (see `lifebuoy_sim::Scenario::builtin`). `--config` takes a
-//! pipeline configuration (TOML or JSON, as `cfg/pipeline.toml`).
+//! Scenarios: `one_person`, `two_far_apart`, `two_crossing`, `crossing_same_range`,
+//! `occluded`, `false_positives`, `drifting_out_of_view` (see `lifebuoy_sim::Scenario::builtin`). `--config` takes a
+//! pipeline configuration (TOML or JSON, as `cfg/pipeline.toml`); its camera, bearing model
+//! and Eq. 9 calibration are replaced by the simulated camera's (a 120° pinhole, for which
+//! `a = f / 100`, `b = 0`). `--config-out` writes the configuration used, for
+//! `rescue --replay MISSION --config CONFIG`.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -34,6 +37,9 @@ struct Args {
     /// Pipeline configuration file.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Write the configuration used (the simulated camera's calibration included) as TOML.
+    #[arg(long)]
+    config_out: Option<PathBuf>,
 }
 
 fn create(path: &Option<PathBuf>) -> Result<Option<std::io::BufWriter<std::fs::File>>, String> {
@@ -54,15 +60,22 @@ fn simulate(args: &Args) -> Result<(), String> {
             Scenario::BUILTIN.join(", ")
         )
     })?;
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(path) => PipelineConfig::from_file(path).map_err(|e| e.to_string())?,
         None => PipelineConfig::default(),
     };
+    // The simulated camera is a 120° pinhole, which the paper's Eq. 13 does not describe.
+    config.ranging = scenario.ranging_config(config.ranging);
+    if let Some(path) = &args.config_out {
+        let toml = config.to_toml_string().map_err(|e| e.to_string())?;
+        std::fs::write(path, toml).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     let mut world = World::new(scenario).map_err(|e| e.to_string())?;
     let mut rescue = RescueLoop::replay(&config).map_err(|e| e.to_string())?;
     let (mut out, mut jsonl) = (create(&args.out)?, create(&args.jsonl)?);
     let fps = world.scenario().fps.round().max(1.0) as u64;
     let mut closest: Vec<(u64, f64)> = Vec::new();
+    let mut stdout = std::io::stdout().lock();
     while !world.done() {
         let frame = world.observe();
         let line = frame.to_replay_line();
@@ -98,7 +111,8 @@ fn simulate(args: &Args) -> Result<(), String> {
                     format!("#{id} {b} {d}")
                 })
                 .collect();
-            println!(
+            writeln!(
+                stdout,
                 "t {:5.1} s  truth [{}]  tracks [{}]  target {}  {} {:.1} m/s heading {}",
                 frame.t_s,
                 truth.join(", "),
@@ -109,14 +123,15 @@ fn simulate(args: &Args) -> Result<(), String> {
                 record
                     .heading_deg
                     .map_or("hold".into(), |h| format!("{h:+.0}°"))
-            );
+            )
+            .map_err(|e| e.to_string())?;
         }
         world.advance(record.speed_mps, record.heading_deg);
     }
     for (id, d) in closest {
-        println!("person {id}: closest approach {d:.2} m");
+        writeln!(stdout, "person {id}: closest approach {d:.2} m").map_err(|e| e.to_string())?;
     }
-    println!("{}", rescue.stats().summary());
+    writeln!(stdout, "{}", rescue.stats().summary()).map_err(|e| e.to_string())?;
     Ok(())
 }
 

@@ -731,12 +731,15 @@ fn recorded_run(name: &str) -> (PathBuf, PathBuf) {
 fn a_simulated_mission_replays_to_the_same_persons_targets_and_commands() {
     let dir = temp_dir("simulate");
     let (mission, records_path) = (dir.join("mission.jsonl"), dir.join("records.jsonl"));
+    let config = dir.join("sim.toml");
     let stdout = ok(example("simulate")
         .arg("two_far_apart")
         .arg("--out")
         .arg(&mission)
         .arg("--jsonl")
         .arg(&records_path)
+        .arg("--config-out")
+        .arg(&config)
         .output()
         .unwrap());
     assert!(stdout.contains("person 1: closest approach 0."), "{stdout}");
@@ -744,6 +747,8 @@ fn a_simulated_mission_replays_to_the_same_persons_targets_and_commands() {
     ok(example("rescue")
         .arg("--replay")
         .arg(&mission)
+        .arg("--config")
+        .arg(&config)
         .arg("--jsonl")
         .arg(&replayed)
         .output()

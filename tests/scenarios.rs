@@ -28,6 +28,17 @@ struct Run {
     distances: Vec<Vec<(u64, f64)>>,
 }
 
+/// The default pipeline, with the ranging calibrated for the scenario's camera.
+fn config_for(name: &str) -> PipelineConfig {
+    let base = PipelineConfig::default();
+    PipelineConfig {
+        ranging: Scenario::builtin(name)
+            .unwrap()
+            .ranging_config(base.ranging.clone()),
+        ..base
+    }
+}
+
 /// Closed loop: each frame's command moves the simulated lifebuoy.
 fn run(name: &str, config: &PipelineConfig) -> Run {
     let mut world = World::new(Scenario::builtin(name).unwrap()).unwrap();
@@ -188,7 +199,7 @@ fn reached_s(run: &Run, id: u64) -> Option<f64> {
 
 #[test]
 fn one_person_is_the_paper_pipeline_and_is_reached() {
-    let config = PipelineConfig::default();
+    let config = config_for("one_person");
     let run = run("one_person", &config);
     let m = scored("one_person", &run);
     let (ids, targets) = ids_and_targets(&run);
@@ -201,18 +212,9 @@ fn one_person_is_the_paper_pipeline_and_is_reached() {
     // The same frames through the paper's single-person stages, by hand: all parts fused
     // (Eq. 4-10), one temporal filter, the speed controller. Commands equal exactly.
     use lifebuoy_ranging::{
-        BBox, Camera, FrameRanger, PartObservation, RangeFilter, RangingConfig, SpeedController,
-        TemporalFilter,
+        BBox, FrameRanger, PartObservation, RangeFilter, SpeedController, TemporalFilter,
     };
-    let ranger = FrameRanger::try_new(RangingConfig {
-        camera: Camera {
-            width_px: 1920,
-            height_px: 1080,
-            ..config.ranging.camera
-        },
-        ..config.ranging.clone()
-    })
-    .unwrap();
+    let ranger = FrameRanger::try_new(config.ranging.clone()).unwrap();
     let mut filter = TemporalFilter::try_new(config.temporal).unwrap();
     let mut speed = SpeedController::try_new(config.speed).unwrap();
     let mut last_t = None;
@@ -258,7 +260,7 @@ fn one_person_is_the_paper_pipeline_and_is_reached() {
 
 #[test]
 fn two_people_far_apart_the_nearest_is_chosen_held_and_reached() {
-    let run = run("two_far_apart", &PipelineConfig::default());
+    let run = run("two_far_apart", &config_for("two_far_apart"));
     let m = scored("two_far_apart", &run);
     let (ids, targets) = ids_and_targets(&run);
     assert_eq!(ids.len(), 2, "{ids:?}");
@@ -277,7 +279,7 @@ fn two_people_far_apart_the_nearest_is_chosen_held_and_reached() {
 
 #[test]
 fn two_people_crossing_keep_their_ids_and_the_target_never_switches() {
-    let run = run("two_crossing", &PipelineConfig::default());
+    let run = run("two_crossing", &config_for("two_crossing"));
     let m = scored("two_crossing", &run);
     let (ids, targets) = ids_and_targets(&run);
     assert_eq!(ids.len(), 2, "{ids:?}");
@@ -293,8 +295,33 @@ fn two_people_crossing_keep_their_ids_and_the_target_never_switches() {
 }
 
 #[test]
+fn two_people_at_the_same_range_crossing_the_bow_keep_their_ids() {
+    let run = run("crossing_same_range", &config_for("crossing_same_range"));
+    let m = scored("crossing_same_range", &run);
+    let (ids, targets) = ids_and_targets(&run);
+    assert_eq!(ids.len(), 2, "{ids:?}");
+    assert_eq!(m.num_switches, 0, "{m:?}");
+    // Person 1 (nearer) is the target whenever it is seen; the lifebuoy runs straight
+    // between them, and only after it has passed person 1 may person 2 take over.
+    for ((frame, record), target) in run.frames.iter().zip(&run.records).zip(&targets) {
+        if frame.truth[0].visible
+            && record
+                .persons
+                .iter()
+                .any(|p| p.id == Some(1) && !p.parts.is_empty())
+        {
+            assert_eq!(*target, Some(1), "t = {}", frame.t_s);
+        }
+    }
+    // Both are seen apart from the first frame (the paper's fusion would steer between).
+    let first = &run.records[0];
+    assert_eq!(first.persons.len(), 2, "{first:?}");
+    assert!(first.bearing_deg.unwrap() < -15.0, "{first:?}");
+}
+
+#[test]
 fn a_person_hidden_by_waves_keeps_their_id() {
-    let run = run("occluded", &PipelineConfig::default());
+    let run = run("occluded", &config_for("occluded"));
     let m = scored("occluded", &run);
     let (ids, targets) = ids_and_targets(&run);
     assert_eq!(ids.len(), 1, "one ID through both waves: {ids:?}");
@@ -323,7 +350,7 @@ fn a_person_hidden_by_waves_keeps_their_id() {
 
 #[test]
 fn false_positives_on_the_water_never_become_a_target() {
-    let run = run("false_positives", &PipelineConfig::default());
+    let run = run("false_positives", &config_for("false_positives"));
     let m = scored("false_positives", &run);
     let (ids, targets) = ids_and_targets(&run);
     assert_eq!(
@@ -338,7 +365,7 @@ fn false_positives_on_the_water_never_become_a_target() {
 
 #[test]
 fn a_person_drifting_out_of_view_is_lost_and_the_safe_command_follows() {
-    let config = PipelineConfig::default();
+    let config = config_for("drifting_out_of_view");
     let run = run("drifting_out_of_view", &config);
     let m = scored("drifting_out_of_view", &run);
     let (ids, _) = ids_and_targets(&run);

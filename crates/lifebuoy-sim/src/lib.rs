@@ -14,12 +14,17 @@
 //! detect example's schema), plus `truth`, which the replay ignores and the tests score
 //! tracks against.
 //!
-//! # The camera is the ranging's own model
-//! A part of real size W (Table I) at distance D gets the box diagonal that Eq. 9 inverts to,
-//! `w = a·W / (D − b)` at the calibration resolution (scaled to the frame width), and its
-//! centre the column that Eq. 5 maps to its bearing. So, without noise, ranging a simulated
-//! part gives back its true bearing and distance exactly; every error in a scenario comes from
-//! the noise, misses, false positives and poses the scenario asks for.
+//! # A pinhole camera, and the ranging calibrated for it
+//! The camera is a pinhole with the scenario's horizontal field of view (the paper's 120°):
+//! focal length `f = (width / 2) / tan(fov / 2)` px (554 px at 1920 px). A part of real size W
+//! (Table I) at range D gets the box diagonal `f·W / D` (its angular size; W in metres), its
+//! centre the column `width/2 + f·tan θ` of its bearing θ, and its offsets on the body, `u`
+//! and `v` cm, move it by `f·u / D` px. The paper's Eq. 13 (a = 66.38) does not describe such
+//! a camera (it implies f ≈ 6640 px, a 16° field of view at 1920 px), so the pipeline must be
+//! calibrated for it: [`Scenario::ranging_config`] gives Eq. 9 with `a = f / 100`, `b = 0` and
+//! the pinhole bearing, with which a noise-free part ranges back to its true bearing and
+//! distance exactly (tested). Every error in a scenario then comes from the noise, misses,
+//! false parts and poses it asks for.
 //!
 //! # Frames and motion
 //! World coordinates in metres: `x` north, `y` east; headings clockwise from north. Each
@@ -38,7 +43,7 @@
 //! world.advance(2.0, Some(frame.truth[0].bearing_deg));
 //! ```
 
-use lifebuoy_ranging::{Calibration, TABLE_I_CM};
+use lifebuoy_ranging::{BearingModel, Calibration, Camera, RangingConfig, TABLE_I_CM};
 use serde::{Deserialize, Serialize};
 
 /// What can be wrong with a scenario.
@@ -140,7 +145,7 @@ impl Default for Noise {
     fn default() -> Self {
         Self {
             size_fraction: 0.05,
-            centre_px: 4.0,
+            centre_px: 1.0,
             confidence: 0.08,
             clutter_per_frame: 0.0,
             seed: 1,
@@ -196,10 +201,11 @@ impl Scenario {
     }
 
     /// The names of the [built-in scenarios](Self::builtin).
-    pub const BUILTIN: [&'static str; 6] = [
+    pub const BUILTIN: [&'static str; 7] = [
         "one_person",
         "two_far_apart",
         "two_crossing",
+        "crossing_same_range",
         "occluded",
         "false_positives",
         "drifting_out_of_view",
@@ -210,6 +216,8 @@ impl Scenario {
     /// - `two_far_apart`: two people 60° apart, at 12 m and 18 m;
     /// - `two_crossing`: a person at 9 m and one at 16 m who drift across each other's
     ///   bearing;
+    /// - `crossing_same_range`: two people 40° apart at 14 m and 14.5 m swimming towards each
+    ///   other across the bow while the lifebuoy runs straight (no turning);
     /// - `occluded`: one person hidden by a wave for 1 s, twice;
     /// - `false_positives`: one person, a yellow buoy taken for an arm (Fig. 10) and random
     ///   clutter;
@@ -249,6 +257,17 @@ impl Scenario {
                 s.duration_s = 12.0;
                 s
             }
+            "crossing_same_range" => {
+                let mut a = at_bearing(1, 14.0, -20.0);
+                a.velocity_mps = [0.0, 1.0];
+                let mut b = at_bearing(2, 14.5, 20.0);
+                b.velocity_mps = [0.0, -1.0];
+                b.pose = Pose::Lifejacket;
+                let mut s = Self::base(name, vec![a, b]);
+                s.max_turn_rate_dps = 0.0;
+                s.duration_s = 10.0;
+                s
+            }
             "occluded" => {
                 let mut p = at_bearing(1, 16.0, -15.0);
                 p.hidden = vec![[2.0, 3.0], [5.0, 6.0]];
@@ -277,6 +296,31 @@ impl Scenario {
             }
             _ => return None,
         })
+    }
+
+    /// The camera's focal length, px.
+    pub fn focal_length_px(&self) -> f64 {
+        f64::from(self.width_px) / 2.0 / (self.fov_deg / 2.0).to_radians().tan()
+    }
+
+    /// `base` with this scenario's camera, the pinhole bearing and Eq. 9 calibrated for the
+    /// camera (`a = f / 100` m·px/cm, `b = 0`, at the frame's resolution).
+    pub fn ranging_config(&self, base: RangingConfig) -> RangingConfig {
+        RangingConfig {
+            camera: Camera {
+                fov_deg: self.fov_deg,
+                width_px: self.width_px,
+                height_px: self.height_px,
+            },
+            bearing_model: BearingModel::Pinhole,
+            calibration: Calibration {
+                a: self.focal_length_px() / 100.0,
+                b: 0.0,
+                reference_width_px: self.width_px,
+                reference_height_px: self.height_px,
+            },
+            ..base
+        }
     }
 
     /// Checks the parameters.
@@ -422,7 +466,7 @@ impl Rng {
 #[derive(Debug, Clone)]
 pub struct World {
     scenario: Scenario,
-    calibration: Calibration,
+    focal_length_px: f64,
     rng: Rng,
     frame: u64,
     lifebuoy_m: [f64; 2],
@@ -436,7 +480,7 @@ impl World {
         scenario.validate()?;
         Ok(Self {
             rng: Rng(scenario.noise.seed),
-            calibration: Calibration::default(),
+            focal_length_px: scenario.focal_length_px(),
             frame: 0,
             lifebuoy_m: scenario.lifebuoy_m,
             heading_deg: scenario.heading_deg,
@@ -497,12 +541,10 @@ impl World {
             return None;
         }
         let width = f64::from(s.width_px);
-        let cal = self.calibration;
-        let diagonal_px =
-            cal.a * size_cm / (distance_m - cal.b) * width / f64::from(cal.reference_width_px);
-        let px_per_cm = diagonal_px / size_cm;
-        // Eq. 5 inverted: the column whose bearing is the part's.
-        let cx = width / 2.0 + bearing_deg / (s.fov_deg / 2.0) * width / 2.0 + u_cm * px_per_cm;
+        let f = self.focal_length_px;
+        let px_per_cm = f / (100.0 * distance_m);
+        let diagonal_px = size_cm * px_per_cm;
+        let cx = width / 2.0 + f * bearing_deg.to_radians().tan() + u_cm * px_per_cm;
         let cy = f64::from(s.height_px) * 0.55 + v_cm * px_per_cm;
         if !(0.0..width).contains(&cx) {
             return None;
@@ -646,7 +688,8 @@ mod tests {
         };
         let mut world = World::new(scenario).unwrap();
         let frame = world.observe();
-        let ranger = FrameRanger::try_new(RangingConfig::default()).unwrap();
+        let config = world.scenario().ranging_config(RangingConfig::default());
+        let ranger = FrameRanger::try_new(config).unwrap();
         let truth = &frame.truth[0];
         assert!(
             truth.visible
