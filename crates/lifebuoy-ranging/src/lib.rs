@@ -21,6 +21,15 @@
 //! [Kalman filter](kalman)), and the [speed controller](speed) turns it into the §V.C speed
 //! levels. [`calibrate`] fits a and b to samples of known distance.
 //!
+//! # Several people
+//! The paper fuses all parts of a frame into one person. For more than one person in the
+//! water, [`FrameRanger::locate_persons`] first [groups](group) the parts into persons and
+//! runs Eq. 4-10 per person; a [`PersonTracker`] follows them over frames
+//! ([`track`]: constant-velocity bearing and range axes, the own speed as control, gated
+//! Hungarian [assignment](assign), M-of-N confirmation), and a [`TargetSelector`] chooses
+//! the one to steer to, with hysteresis ([`target`]). With one person this gives exactly the
+//! single-person numbers.
+//!
 //! # Units and conventions
 //! Distances in metres, real sizes W in centimetres, boxes and box diagonals in pixels,
 //! angles in degrees, speeds in m/s, times in seconds; field names carry the unit.

@@ -614,6 +614,48 @@ pub(crate) mod tests {
         assert!(PersonTracker::try_new(bad, TemporalConfig::default()).is_err());
     }
 
+    proptest::proptest! {
+        /// Any finite input, however extreme (time steps from 1 ns to 30 years, bearings and
+        /// distances up to 1e300), gives one ID per person, finite estimates and no panic.
+        #[test]
+        fn extreme_but_valid_input_never_breaks_the_tracker(
+            frames in proptest::collection::vec(
+                (
+                    proptest::collection::vec(
+                        (-1e300..1e300f64, 0.0..1e300f64, proptest::bool::ANY),
+                        0..5,
+                    ),
+                    -1e300..1e300f64,
+                    1e-9..1e9f64,
+                ),
+                1..12,
+            ),
+        ) {
+            let mut t = tracker(2);
+            for (persons, speed, dt) in frames {
+                let persons: Vec<PersonMeasurement> = persons
+                    .into_iter()
+                    .map(|(b, d, identified)| PersonMeasurement {
+                        identified,
+                        extent_deg: d.min(1e6),
+                        ..person(b, d)
+                    })
+                    .collect();
+                let ids = t.update(&persons, speed, dt).unwrap();
+                proptest::prop_assert_eq!(ids.len(), persons.len());
+                for (p, id) in persons.iter().zip(&ids) {
+                    proptest::prop_assert_eq!(id.is_some(), p.identified);
+                }
+                for track in t.tracks() {
+                    proptest::prop_assert!(track.bearing_deg().is_finite());
+                    proptest::prop_assert!(track.range_m().is_finite() && track.range_m() >= 0.0);
+                    let d = track.distance_filtered_m();
+                    proptest::prop_assert!(d.is_none_or(|d| d.is_finite() && d >= 0.0), "{:?}", d);
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_tracks_filtered_distance_is_the_single_person_filter() {
         // One person, confirmed at once: the track's temporal filter sees exactly what the
