@@ -334,15 +334,15 @@ fn main() -> ExitCode {
             out.flush()?;
         }
         // A datagram nobody receives is not a reason to stop steering: count and go on.
-        if let Some(socket) = &udp {
-            if socket.send(line.as_bytes()).is_err() {
-                udp_failures += 1;
-            }
+        if let Some(socket) = &udp
+            && socket.send(line.as_bytes()).is_err()
+        {
+            udp_failures += 1;
         }
-        if let Some(link) = mavlink.as_mut() {
-            if link.send(r).is_err() {
-                udp_failures += 1;
-            }
+        if let Some(link) = mavlink.as_mut()
+            && link.send(r).is_err()
+        {
+            udp_failures += 1;
         }
         if table {
             if frames == 0 {

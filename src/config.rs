@@ -187,9 +187,11 @@ mod tests {
 
     #[test]
     fn configs_round_trip_through_toml_and_json() {
-        let mut custom = PipelineConfig::default();
-        custom.nms = NmsChoice::Custom(NmsMethod::weighted_diou());
-        custom.nms_threshold = 0.5;
+        let mut custom = PipelineConfig {
+            nms: NmsChoice::Custom(NmsMethod::weighted_diou()),
+            nms_threshold: 0.5,
+            ..PipelineConfig::default()
+        };
         custom.detect.thresh = 0.3;
         custom.temporal = TemporalConfig::Kalman(KalmanConfig::default());
         custom.ranging.camera.fov_deg = 90.0;

@@ -255,7 +255,7 @@ impl LoopStats {
 #[derive(Debug)]
 enum Stages {
     Detect(Box<RescuePipeline>),
-    Replay(Steering),
+    Replay(Box<Steering>),
 }
 
 /// The stateful loop around a [`RescuePipeline`] (see the [module documentation](self)).
@@ -280,7 +280,7 @@ impl RescueLoop {
     /// run (its JSON Lines) through identification, ranging, filtering and command.
     pub fn replay(config: &PipelineConfig) -> Result<Self> {
         Ok(Self::with_stages(
-            Stages::Replay(Steering::new(config)?),
+            Stages::Replay(Box::new(Steering::new(config)?)),
             config.live,
         ))
     }

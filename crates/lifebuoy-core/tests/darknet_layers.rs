@@ -8,7 +8,10 @@ use lifebuoy_core::darknet::{LayerKind, NetworkSpec, weights::expected_len};
 use support::{shared, shared_models};
 
 /// (index, output (w, h, c) or flat count, bflops) from one line of darknet's table.
-fn parse_table(text: &str) -> (Vec<(usize, Vec<usize>, Option<f64>)>, f64) {
+/// One row of darknet's layer table: the index, the output shape, the BFLOPs if any.
+type LayerRow = (usize, Vec<usize>, Option<f64>);
+
+fn parse_table(text: &str) -> (Vec<LayerRow>, f64) {
     let mut rows = Vec::new();
     let mut total = None;
     for line in text.lines() {

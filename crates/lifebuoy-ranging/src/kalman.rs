@@ -97,11 +97,21 @@ impl KalmanConfig {
         check_max_prediction(self.max_prediction_s)
     }
 
-    /// Measurement variance at range `range_m`: `(floor + fraction × max(r, 0))²`.
+    /// Measurement variance at range `range_m`.
     fn measurement_variance(&self, range_m: f64) -> f64 {
-        let std = self.measurement_std_floor_m + self.measurement_std_fraction * range_m.max(0.0);
-        std * std
+        growing_variance(
+            self.measurement_std_floor_m,
+            self.measurement_std_fraction,
+            range_m,
+        )
     }
+}
+
+/// `(floor + fraction × max(x, 0))²`: the variance of a measurement whose standard deviation
+/// grows with `x` (a range, or a person's width in the image).
+pub(crate) fn growing_variance(floor: f64, fraction: f64, x: f64) -> f64 {
+    let std = floor + fraction * x.max(0.0);
+    std * std
 }
 
 #[cfg(feature = "serde")]

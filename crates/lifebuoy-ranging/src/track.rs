@@ -38,7 +38,7 @@ use alloc::vec::Vec;
 
 use crate::assign::min_cost_assignment;
 use crate::error::{RangingError, Result, require_positive};
-use crate::kalman::{cv_correct, cv_predict};
+use crate::kalman::{cv_correct, cv_predict, growing_variance};
 use crate::ranger::PersonMeasurement;
 use crate::temporal::{RangeFilter, TemporalConfig, TemporalFilter, check_update};
 
@@ -150,13 +150,12 @@ impl TrackerConfig {
 
     /// Bearing measurement variance of a person whose bearing span is `extent_deg`, deg².
     fn bearing_variance(&self, extent_deg: f64) -> f64 {
-        let std = self.bearing_std_deg + self.part_spread_fraction * extent_deg.max(0.0);
-        std * std
+        growing_variance(self.bearing_std_deg, self.part_spread_fraction, extent_deg)
     }
 
+    /// Range measurement variance at range `range_m`, m².
     fn range_variance(&self, range_m: f64) -> f64 {
-        let std = self.range_std_floor_m + self.range_std_fraction * range_m.max(0.0);
-        std * std
+        growing_variance(self.range_std_floor_m, self.range_std_fraction, range_m)
     }
 }
 

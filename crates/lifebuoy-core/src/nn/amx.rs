@@ -191,7 +191,7 @@ pub unsafe fn gemm_bf16(
                     if o >= rows.end {
                         break;
                     }
-                    // SAFETY (caller): out[o * out_stride + j] is writable for j < t.
+                    // SAFETY: (the caller guarantees) out[o * out_stride + j] is writable for j < t.
                     let dst = unsafe {
                         std::slice::from_raw_parts_mut(
                             out.add(o * out_stride + j0 + half * BLOCK)
@@ -259,7 +259,7 @@ unsafe fn block_32x32(
 ) {
     let a_stride = k_pad * 2; // bytes per weight row
     let b_stride = 4 * SPAN; // bytes per row of pairs
-    // SAFETY (caller): every tile load stays inside `a` / `b`; stores go to `c` (32 rows of
+    // SAFETY: (the caller guarantees) every tile load stays inside `a` / `b`; stores go to `c` (32 rows of
     // 128 bytes).
     unsafe {
         asm!(

@@ -337,7 +337,7 @@ unsafe fn tile(
             // The output may not be initialised yet (see `conv_into`): each row of the tile is
             // first written through `MaybeUninit`, and only then viewed as floats.
             for o in rows.clone() {
-                // SAFETY (caller): row o of this tile is out[o * n + p0 .. o * n + p0 + t],
+                // SAFETY: (the caller guarantees) row o of this tile is out[o * n + p0 .. o * n + p0 + t],
                 // disjoint from every other job's, inside the allocation.
                 let uninit = unsafe {
                     std::slice::from_raw_parts_mut(
@@ -377,7 +377,7 @@ unsafe fn tile(
     }
     if activation != Activation::Linear {
         for o in rows {
-            // SAFETY (caller): row o of the tile, written by the GEMM above.
+            // SAFETY: (the caller guarantees) row o of the tile, written by the GEMM above.
             activate_slice(
                 unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) },
                 activation,
@@ -605,6 +605,7 @@ unsafe fn depthwise_rows_avx512(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>])
                 // to the group, which the plane's PLANE_SLACK floats of slack cover.
                 let from = unsafe { plane.add(row + offset + first * 16) };
                 for (j, a) in acc.iter_mut().enumerate() {
+                    // SAFETY: lane group j < GROUP of the same row, covered as above.
                     *a = _mm512_fmadd_ps(wv, unsafe { _mm512_loadu_ps(from.add(16 * j)) }, *a);
                 }
             }

@@ -10,10 +10,14 @@ use lifebuoy_eval::{
     ClassNames, ImageLabels, LabelConfig, OutOfImage, UnknownClass, parse_voc, parse_yolo,
 };
 
+/// What the first bytes of a case choose: the reader, the image size, the label settings,
+/// and the rest of the bytes.
+type CasePrefix<'a> = (u8, (u32, u32), LabelConfig, &'a [u8]);
+
 /// The 4-byte prefix: flags, then the image width and height (`u16` LE, 0 allowed).
 /// Flag bit 0: the boxes outside the image are errors (else clipped); bit 1: unknown
 /// classes are skipped (else errors); bit 2 (VOC): the image size is known.
-fn prefix(data: &[u8]) -> Option<(u8, (u32, u32), LabelConfig, &[u8])> {
+fn prefix(data: &[u8]) -> Option<CasePrefix<'_>> {
     let (head, rest) = data.split_first_chunk::<5>()?;
     let flags = head[0];
     let size = (
