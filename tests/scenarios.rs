@@ -102,10 +102,9 @@ fn mot_frames(run: &Run) -> Vec<MotFrame> {
                 .iter()
                 .filter_map(|p| {
                     let (id, b, d) = (p.id?, p.bearing_deg?, p.distance_m?);
-                    let b = b.to_radians();
                     Some(MotObject {
                         id,
-                        position: [round_mm(d * b.cos()), round_mm(d * b.sin())],
+                        position: lifebuoy_sim::relative(b, d).map(round_mm),
                     })
                 })
                 .collect(),

@@ -234,7 +234,7 @@ impl Scenario {
         };
         let at_bearing = |id, range: f64, bearing_deg: f64| {
             let b = bearing_deg.to_radians();
-            person(id, range * b.cos(), range * b.sin())
+            person(id, range * libm::cos(b), range * libm::sin(b))
         };
         Some(match name {
             "one_person" => Self::base(name, vec![at_bearing(1, 15.0, 20.0)]),
@@ -279,7 +279,7 @@ impl Scenario {
                 let b = (-35.0_f64).to_radians();
                 s.false_parts.push(FalsePart {
                     class_id: 2,
-                    position_m: [6.0 * b.cos(), 6.0 * b.sin()],
+                    position_m: [6.0 * libm::cos(b), 6.0 * libm::sin(b)],
                     confidence: 0.62,
                     during_s: [0.0, 1e9],
                 });
@@ -300,7 +300,7 @@ impl Scenario {
 
     /// The camera's focal length, px.
     pub fn focal_length_px(&self) -> f64 {
-        f64::from(self.width_px) / 2.0 / (self.fov_deg / 2.0).to_radians().tan()
+        f64::from(self.width_px) / 2.0 / libm::tan((self.fov_deg / 2.0).to_radians())
     }
 
     /// `base` with this scenario's camera, the pinhole bearing and Eq. 9 calibrated for the
@@ -435,6 +435,24 @@ impl SimFrame {
     }
 }
 
+/// `[bearing_deg, distance_m]` of a point `[ahead, right]` m (bearing negative = left).
+///
+/// Like all of this crate's trigonometry it goes through `libm` (pure Rust), so a scenario
+/// gives the same numbers on every platform (the committed tracking fixtures rely on it).
+pub fn polar(relative_m: [f64; 2]) -> [f64; 2] {
+    [
+        libm::atan2(relative_m[1], relative_m[0]).to_degrees(),
+        libm::hypot(relative_m[0], relative_m[1]),
+    ]
+}
+
+/// `[ahead, right]` m of a bearing (degrees, negative = left) and a distance (m): the
+/// inverse of [`polar`].
+pub fn relative(bearing_deg: f64, distance_m: f64) -> [f64; 2] {
+    let (s, c) = libm::sincos(bearing_deg.to_radians());
+    [distance_m * c, distance_m * s]
+}
+
 /// A deterministic generator (SplitMix64) with uniform and normal draws.
 #[derive(Debug, Clone)]
 struct Rng(u64);
@@ -457,7 +475,7 @@ impl Rng {
     fn normal(&mut self) -> f64 {
         let u1 = self.uniform().max(1e-300);
         let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(std::f64::consts::TAU * u2)
     }
 }
 
@@ -521,7 +539,7 @@ impl World {
     /// `[ahead, right]` of a world point from the lifebuoy, m.
     fn relative_m(&self, point: [f64; 2]) -> [f64; 2] {
         let (dn, de) = (point[0] - self.lifebuoy_m[0], point[1] - self.lifebuoy_m[1]);
-        let (s, c) = self.heading_deg.to_radians().sin_cos();
+        let (s, c) = libm::sincos(self.heading_deg.to_radians());
         [dn * c + de * s, -dn * s + de * c]
     }
 
@@ -535,8 +553,7 @@ impl World {
         v_cm: f64,
     ) -> Option<[f64; 4]> {
         let s = &self.scenario;
-        let bearing_deg = relative_m[1].atan2(relative_m[0]).to_degrees();
-        let distance_m = relative_m[0].hypot(relative_m[1]);
+        let [bearing_deg, distance_m] = polar(relative_m);
         if relative_m[0] <= 0.3 || bearing_deg.abs() >= s.fov_deg / 2.0 {
             return None;
         }
@@ -544,7 +561,7 @@ impl World {
         let f = self.focal_length_px;
         let px_per_cm = f / (100.0 * distance_m);
         let diagonal_px = size_cm * px_per_cm;
-        let cx = width / 2.0 + f * bearing_deg.to_radians().tan() + u_cm * px_per_cm;
+        let cx = width / 2.0 + f * libm::tan(bearing_deg.to_radians()) + u_cm * px_per_cm;
         let cy = f64::from(s.height_px) * 0.55 + v_cm * px_per_cm;
         if !(0.0..width).contains(&cx) {
             return None;
@@ -588,7 +605,7 @@ impl World {
         for person in &persons {
             let relative_m = self.relative_m(self.person_m(person));
             let hidden = person.hidden.iter().any(|&[a, b]| (a..b).contains(&t_s));
-            let bob_cm = person.bob_cm * (t_s * 1.7 + person.id as f64).sin();
+            let bob_cm = person.bob_cm * libm::sin(t_s * 1.7 + person.id as f64);
             let mut indices = Vec::new();
             let mut in_view = false;
             for &(class_id, u, v, p_detect, confidence) in person.pose.parts() {
@@ -608,8 +625,8 @@ impl World {
             truth.push(TruthPerson {
                 id: person.id,
                 visible: in_view && !hidden,
-                bearing_deg: relative_m[1].atan2(relative_m[0]).to_degrees(),
-                distance_m: relative_m[0].hypot(relative_m[1]),
+                bearing_deg: polar(relative_m)[0],
+                distance_m: polar(relative_m)[1],
                 relative_m,
                 detections: indices,
             });
@@ -630,7 +647,7 @@ impl World {
             let range = 3.0 + 30.0 * self.rng.uniform();
             let b = bearing.to_radians();
             if let Some(bbox) = self.project(
-                [range * b.cos(), range * b.sin()],
+                [range * libm::cos(b), range * libm::sin(b)],
                 TABLE_I_CM[class_id].1,
                 0.0,
                 0.0,
@@ -665,7 +682,7 @@ impl World {
         } else {
             0.0
         };
-        let (s, c) = self.heading_deg.to_radians().sin_cos();
+        let (s, c) = libm::sincos(self.heading_deg.to_radians());
         self.lifebuoy_m[0] += self.speed_mps * dt * c;
         self.lifebuoy_m[1] += self.speed_mps * dt * s;
         self.frame += 1;
