@@ -15,9 +15,10 @@
 //! A frame that cannot be read is a record with `error` set, and the loop goes on; the exit
 //! status is 0 at the end of the source (or on Ctrl-C, after the summary) and 1 when the
 //! source fails (ffmpeg exits with an error). Videos, cameras and URLs need the `ffmpeg`
-//! program. The lifebuoy's own speed is `--speed` m/s throughout, or per frame from
-//! `--speed-log`, a CSV `frame,own_speed_mps` (frame = file name or stream label; frames not
-//! listed keep the last speed). `--filter kalman` uses the Kalman filter instead of the paper's
+//! program. The lifebuoy's own speed is `--speed` m/s throughout, or from `--speed-log`: a
+//! CSV `frame,own_speed_mps` (frame = file name or stream label; frames not listed keep the
+//! last speed), or, with the header `t_s,own_speed_mps`, speeds over time as an autopilot
+//! logs them (each frame takes the last entry at or before its timestamp). `--filter kalman` uses the Kalman filter instead of the paper's
 //! Eq. 11-12 blend. `--jsonl` writes the records as JSON Lines (schema in the README).
 
 use std::collections::HashMap;
@@ -81,7 +82,7 @@ struct Args {
     /// Constant own speed, m/s.
     #[arg(long, default_value_t = 0.0)]
     speed: f64,
-    /// Per-frame own speed: CSV `frame,own_speed_mps`.
+    /// Own speed per frame, CSV `frame,own_speed_mps`, or over time, `t_s,own_speed_mps`.
     #[arg(long)]
     speed_log: Option<PathBuf>,
     /// Temporal filter [default: the config's, else blend].
@@ -121,25 +122,77 @@ struct Args {
     source: Option<String>,
 }
 
-fn read_speed_log(path: &Path) -> Result<HashMap<String, f64>, String> {
+/// The `--speed-log`: speeds by frame label, or over time.
+enum SpeedLog {
+    ByFrame(HashMap<String, f64>),
+    /// `(t_s, speed)`, ascending in time.
+    ByTime(Vec<(f64, f64)>),
+}
+
+impl SpeedLog {
+    /// The speed for a frame, if the log sets one.
+    fn speed(&self, label: &str, t_s: f64) -> Option<f64> {
+        match self {
+            Self::ByFrame(speeds) => speeds.get(label).copied(),
+            Self::ByTime(speeds) => {
+                let after = speeds.partition_point(|&(t, _)| t <= t_s);
+                after.checked_sub(1).map(|i| speeds[i].1)
+            }
+        }
+    }
+}
+
+fn read_speed_log(path: &Path) -> Result<SpeedLog, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut speeds = HashMap::new();
+    let mut by_frame = HashMap::new();
+    let mut by_time: Option<Vec<(f64, f64)>> = None;
+    let mut first = true;
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
-        if line.is_empty() || line.starts_with('#') || (i == 0 && line.starts_with("frame")) {
+        if line.is_empty() || line.starts_with('#') {
             continue;
         }
         let at = |what: &str| format!("{}:{}: {what}", path.display(), i + 1);
-        let (frame, speed) = line
+        if std::mem::take(&mut first) {
+            if line.replace(' ', "") == "t_s,own_speed_mps" {
+                by_time = Some(Vec::new());
+                continue;
+            }
+            if line.starts_with("frame") {
+                continue;
+            }
+        }
+        let (key, speed) = line
             .split_once(',')
-            .ok_or_else(|| at("expected `frame,own_speed_mps`"))?;
+            .ok_or_else(|| at("expected `frame,own_speed_mps` or `t_s,own_speed_mps`"))?;
         let speed: f64 = speed
             .trim()
             .parse()
-            .map_err(|_| at(&format!("`{}` is not a speed", speed.trim())))?;
-        speeds.insert(frame.trim().to_string(), speed);
+            .ok()
+            .filter(|s: &f64| s.is_finite())
+            .ok_or_else(|| at(&format!("`{}` is not a speed", speed.trim())))?;
+        match by_time.as_mut() {
+            Some(entries) => {
+                let t: f64 = key
+                    .trim()
+                    .parse()
+                    .ok()
+                    .filter(|t: &f64| t.is_finite())
+                    .ok_or_else(|| at(&format!("`{}` is not a time in s", key.trim())))?;
+                if entries.last().is_some_and(|&(last, _)| t < last) {
+                    return Err(at("times must not decrease"));
+                }
+                entries.push((t, speed));
+            }
+            None => {
+                by_frame.insert(key.trim().to_string(), speed);
+            }
+        }
     }
-    Ok(speeds)
+    Ok(match by_time {
+        Some(entries) => SpeedLog::ByTime(entries),
+        None => SpeedLog::ByFrame(by_frame),
+    })
 }
 
 fn open_source(args: &Args, source: &str) -> Result<Box<dyn FrameSource>, String> {
@@ -274,7 +327,7 @@ fn main() -> ExitCode {
     let setup = || -> Result<_, String> {
         let speeds = match &args.speed_log {
             Some(p) => read_speed_log(p)?,
-            None => HashMap::new(),
+            None => SpeedLog::ByFrame(HashMap::new()),
         };
         let jsonl: Option<Box<dyn Write>> = match args.jsonl.as_deref() {
             None => None,
@@ -320,8 +373,8 @@ fn main() -> ExitCode {
         .is_some_and(|s| (args.realtime || s.is_live()) && !args.no_drop);
     let mut udp_failures = 0u64;
     let mut own_speed = args.speed;
-    let mut speed_of = |label: &str| {
-        if let Some(&s) = speeds.get(label) {
+    let mut speed_of = |label: &str, t_s: f64| {
+        if let Some(s) = speeds.speed(label, t_s) {
             own_speed = s;
         }
         own_speed

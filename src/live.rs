@@ -501,10 +501,10 @@ pub enum RunError {
 }
 
 /// When an item arrived (a fault: now) and its label, for the latency and the speed lookup.
-fn arrival_and_label(item: &std::result::Result<Frame, FrameFault>) -> (Instant, String) {
+fn arrival_and_label(item: &std::result::Result<Frame, FrameFault>) -> (Instant, String, f64) {
     match item {
-        Ok(f) => (f.arrived, f.label.clone()),
-        Err(f) => (Instant::now(), f.label.clone()),
+        Ok(f) => (f.arrived, f.label.clone(), f.t_s),
+        Err(f) => (Instant::now(), f.label.clone(), f.t_s),
     }
 }
 
@@ -518,9 +518,10 @@ struct Latest {
 
 /// Runs `rescue` over `source` until it ends or `stop` is set (Ctrl-C), handing every record
 /// to `sink` as it completes (with its latency). `own_speed` gives the lifebuoy's speed for a
-/// frame label. With `realtime` the source is read on its own thread and the newest frame is
-/// processed (older ones dropped and counted); a live source without a frame for
-/// `live.stall_after_s` gives stall records. Without it every frame is processed in order.
+/// frame from its label and timestamp. With `realtime` the source is read on its own thread
+/// and the newest frame is processed (older ones dropped and counted); a live source without
+/// a frame for `live.stall_after_s` gives stall records. Without it every frame is processed
+/// in order.
 ///
 /// # Errors
 /// The source failing ([`RunError::Source`]) or the sink ([`RunError::Sink`]); every record
@@ -529,7 +530,7 @@ pub fn run(
     mut source: Box<dyn FrameSource>,
     rescue: &mut RescueLoop,
     realtime: bool,
-    own_speed: &mut dyn FnMut(&str) -> f64,
+    own_speed: &mut dyn FnMut(&str, f64) -> f64,
     sink: &mut dyn FnMut(&FrameRecord) -> std::io::Result<()>,
     stop: &AtomicBool,
 ) -> std::result::Result<(), RunError> {
@@ -544,8 +545,8 @@ pub fn run(
             let Some(item) = source.next_frame() else {
                 break;
             };
-            let (arrived, label) = arrival_and_label(&item);
-            let record = rescue.step(item, own_speed(&label));
+            let (arrived, label, t_s) = arrival_and_label(&item);
+            let record = rescue.step(item, own_speed(&label, t_s));
             emit(rescue, record, arrived)?;
         }
         return Ok(source.finish()?);
@@ -598,9 +599,9 @@ pub fn run(
         if let Some(item) = latest.item.take() {
             drop(latest);
             last_frame_at = Instant::now();
-            let arrived;
-            (arrived, label) = arrival_and_label(&item);
-            let record = rescue.step(item, own_speed(&label));
+            let (arrived, t_s);
+            (arrived, label, t_s) = arrival_and_label(&item);
+            let record = rescue.step(item, own_speed(&label, t_s));
             last_frame_t_s = Some(record.t_s);
             if let Err(e) = emit(rescue, record, arrived) {
                 break Err(e.into());
@@ -612,7 +613,7 @@ pub fn run(
             // The stall is issued on the frames' clock: the last timestamp plus the wait.
             let stalled = last_frame_at.elapsed().as_secs_f64();
             let t_s = last_frame_t_s.map_or(clock.elapsed().as_secs_f64(), |t| t + stalled);
-            let record = rescue.stall(t_s, stalled, &label, own_speed(&label));
+            let record = rescue.stall(t_s, stalled, &label, own_speed(&label, t_s));
             if let Err(e) = emit(rescue, record, Instant::now()) {
                 break Err(e.into());
             }

@@ -728,6 +728,49 @@ fn recorded_run(name: &str) -> (PathBuf, PathBuf) {
 }
 
 #[test]
+fn the_speed_log_sets_the_own_speed_by_frame_or_over_time() {
+    let dir = temp_dir("speed-log");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for name in ["f0.png", "f1.png", "f2.png"] {
+        std::fs::copy(support::shared("images/person.png"), frames.join(name)).unwrap();
+    }
+    // At 10 frames/s the frames are at t = 0, 0.1 and 0.2 s.
+    let speeds = |log: &str| -> Vec<f64> {
+        let (csv, jsonl) = (dir.join("speeds.csv"), dir.join("run.jsonl"));
+        std::fs::write(&csv, log).unwrap();
+        let args = [
+            os("--speed"),
+            os("2.0"),
+            os("--speed-log"),
+            csv.as_os_str(),
+            os("--jsonl"),
+            jsonl.as_os_str(),
+            frames.as_os_str(),
+        ];
+        ok(rescue(&args, None));
+        records(&jsonl)
+            .iter()
+            .map(|r| r["own_speed_mps"].as_f64().unwrap())
+            .collect()
+    };
+    assert_eq!(
+        speeds("t_s,own_speed_mps\n0.05,3.5\n0.15,1.25\n"),
+        [2.0, 3.5, 1.25]
+    );
+    assert_eq!(speeds("frame,own_speed_mps\nf1.png,4.0\n"), [2.0, 4.0, 4.0]);
+    let csv = dir.join("bad.csv");
+    std::fs::write(&csv, "t_s,own_speed_mps\n0.5,1.0\n0.2,1.0\n").unwrap();
+    fails(
+        rescue(
+            &[os("--speed-log"), csv.as_os_str(), frames.as_os_str()],
+            None,
+        ),
+        "bad.csv:3: times must not decrease",
+    );
+}
+
+#[test]
 fn a_simulated_mission_replays_to_the_same_persons_targets_and_commands() {
     let dir = temp_dir("simulate");
     let (mission, records_path) = (dir.join("mission.jsonl"), dir.join("records.jsonl"));

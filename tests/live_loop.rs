@@ -151,7 +151,7 @@ fn run_paced(rescue: &mut RescueLoop, frames: u64, gap: Duration) -> Vec<FrameRe
         Box::new(source),
         rescue,
         true,
-        &mut |_| 1.0,
+        &mut |_, _| 1.0,
         &mut |r| {
             records.push(r.clone());
             Ok(())
