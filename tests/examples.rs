@@ -56,11 +56,30 @@ fn fails(out: Output, message: &str) {
     assert!(!stderr.contains("panicked"), "panic:\n{stderr}");
 }
 
-fn temp_dir(name: &str) -> PathBuf {
+/// A fresh directory for one test, removed when the test passes (kept for inspection when
+/// it fails).
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+impl std::ops::Deref for TempDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+fn temp_dir(name: &str) -> TempDir {
     let dir = std::env::temp_dir().join(format!("lifebuoy-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    TempDir(dir)
 }
 
 fn model() -> (PathBuf, PathBuf, PathBuf) {
@@ -264,12 +283,13 @@ fn rescue_runs_a_folder_in_name_order() {
         stdout.contains("2 frames, person identified in 1 (first at frame 2)"),
         "{stdout}"
     );
+    let empty = temp_dir("rescue-empty");
     let out = example("rescue")
         .arg("--cfg")
         .arg(&cfg)
         .arg("--weights")
         .arg(&weights)
-        .arg(temp_dir("rescue-empty"))
+        .arg(empty.as_os_str())
         .output()
         .unwrap();
     fails(out, "no png/jpg/jpeg frames");
@@ -421,7 +441,7 @@ fn ffmpeg(args: &[&str]) {
 }
 
 /// Five 640x480 PNG frames made from the shared images (a person, other scenes, the person).
-fn same_size_frames(name: &str) -> PathBuf {
+fn same_size_frames(name: &str) -> TempDir {
     let dir = temp_dir(name);
     let frames = dir.join("frames");
     std::fs::create_dir_all(&frames).unwrap();
@@ -689,7 +709,7 @@ fn raw_frames_on_stdin_give_the_files_detections_and_a_cut_stream_ends_cleanly()
 }
 
 /// A folder of good and bad frames, run with --speed 1 into `dir/run.jsonl`.
-fn recorded_run(name: &str) -> (PathBuf, PathBuf) {
+fn recorded_run(name: &str) -> (TempDir, PathBuf) {
     let dir = temp_dir(name);
     let frames = dir.join("frames");
     std::fs::create_dir_all(&frames).unwrap();
