@@ -198,9 +198,13 @@ macro_rules! dispatch {
 
 #[inline(always)]
 fn leaky_body(values: &mut [f32]) {
+    // darknet: (x > 0) ? x : .1f * x, as x times 1 or 0.1 (the same values, bit for bit:
+    // x * 1 is x). Written as the conditional, the compiler stores only the negative lanes,
+    // with masked stores that AMD's Zen cores microcode (measured: 22% of a yolo-fastest-1.1
+    // forward pass on an EPYC, in those stores).
     for v in values {
-        // darknet: (x > 0) ? x : .1f * x
-        *v = if *v > 0.0 { *v } else { 0.1 * *v };
+        let x = *v;
+        *v = x * if x > 0.0 { 1.0 } else { 0.1 };
     }
 }
 

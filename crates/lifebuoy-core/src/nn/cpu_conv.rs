@@ -499,10 +499,18 @@ fn depthwise_plane(
 ) {
     let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU supports AVX-512F (checked just above); `rows` is in bounds by
-        // construction.
-        return unsafe { depthwise_rows_avx512(&rows, dst) };
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above); `rows` is in bounds by
+            // construction.
+            return unsafe { depthwise_rows_avx512(&rows, dst) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above); `rows` is in bounds
+            // by construction.
+            return unsafe { depthwise_rows_avx2(&rows, dst) };
+        }
     }
     depthwise_rows(&rows, dst);
 }
@@ -618,6 +626,56 @@ unsafe fn depthwise_rows_avx512(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>])
                 let mask: __mmask16 = if n == 16 { 0xffff } else { (1 << n) - 1 };
                 // SAFETY: columns ox..ox + n of this output row exist.
                 unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(ox).cast(), mask, *a) };
+            }
+        }
+    }
+}
+
+/// [`DepthwiseRows`] with AVX2 and FMA (CPUs without AVX-512: AMD Zen 1-3, Intel before
+/// Skylake-SP and its client chips): the AVX-512 kernel's scheme on 8-column registers, four
+/// independent FMA chains of 8 columns, the same sum in the same order (so the same results
+/// as the AVX-512 kernel, bit for bit); a partial last block goes through a stack buffer.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA, and `r` must satisfy its bounds invariant.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn depthwise_rows_avx2(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
+    use std::arch::x86_64::*;
+    const GROUP: usize = 4;
+    let blocks = r.out_w.div_ceil(8);
+    let plane = r.plane.as_ptr();
+    for (oy, out) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
+        let row = oy * r.row_step;
+        for first in (0..blocks).step_by(GROUP) {
+            let mut acc = [_mm256_set1_ps(r.bias); GROUP];
+            for &(offset, weight) in r.taps {
+                let wv = _mm256_set1_ps(weight);
+                // SAFETY: the last lane read is at most row + offset + (out_w - 1) rounded up
+                // to the group (32 columns), which the plane's PLANE_SLACK floats cover.
+                let from = unsafe { plane.add(row + offset + first * 8) };
+                for (j, a) in acc.iter_mut().enumerate() {
+                    // SAFETY: lane group j < GROUP of the same row, covered as above.
+                    *a = _mm256_fmadd_ps(wv, unsafe { _mm256_loadu_ps(from.add(8 * j)) }, *a);
+                }
+            }
+            for (j, a) in acc.iter().enumerate() {
+                let ox = (first + j) * 8;
+                if ox >= r.out_w {
+                    break;
+                }
+                let n = (r.out_w - ox).min(8);
+                if n == 8 {
+                    // SAFETY: columns ox..ox + 8 of this output row exist.
+                    unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(ox).cast(), *a) };
+                } else {
+                    let mut lanes = [0.0f32; 8];
+                    // SAFETY: `lanes` holds 8 floats.
+                    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), *a) };
+                    for (o, v) in out[ox..ox + n].iter_mut().zip(lanes) {
+                        *o = MaybeUninit::new(v);
+                    }
+                }
             }
         }
     }
@@ -956,6 +1014,27 @@ mod tests {
             let out = values(simd);
             let worst = lifebuoy_test_support::max_rel_diff(&out, &portable);
             assert!(worst <= 1e-6, "k{k} s{s:?}: {worst}");
+            // The AVX2 kernel on its own (the dispatch above prefers AVX-512 where present):
+            // the same sums in the same order as the AVX-512 one, FMA against the portable
+            // code's separate multiply and add.
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                let mut avx2 = vec![MaybeUninit::new(f32::NAN); n];
+                // SAFETY: AVX2 and FMA were detected; `rows` comes from prepare_depthwise_plane.
+                unsafe { depthwise_rows_avx2(&rows, &mut avx2) };
+                let avx2 = values(avx2);
+                let worst = lifebuoy_test_support::max_rel_diff(&avx2, &portable);
+                assert!(worst <= 1e-6, "avx2 k{k} s{s:?}: {worst}");
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    assert_eq!(
+                        avx2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        out.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        "k{k} s{s:?}: AVX2 and AVX-512 differ"
+                    );
+                }
+            }
         }
     }
 
