@@ -170,7 +170,9 @@ def main():
             x = np.random.default_rng(2).random((1, 3, size, size), dtype=np.float32)
             e = Engines(name, cfg, size, weights, wfile, x, a.threads, tmp, not a.no_bf16)
             if peak is None:
-                peak = float(e.ours.ask("peak")[1])
+                # A peak is a maximum: the best of three (one reading on a busy VM read lower
+                # than the convolutions themselves reached).
+                peak = max(float(e.ours.ask("peak")[1]) for _ in range(3))
             cols = e.passes()
             for _ in range(a.warmup):
                 for _, f in cols:
