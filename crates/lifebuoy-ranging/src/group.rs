@@ -29,6 +29,15 @@
 //! - two sets of parts with no link between them are never merged.
 //!
 //! Classes that are not body parts (not in the real-size table) belong to no group.
+//!
+//! # A bound on the work
+//! Single linkage compares every pair of parts. A frame with more than
+//! [`GroupingConfig::max_parts`] body parts (128 by default; a scene of a few people has a
+//! few dozen) is a detector gone wrong, not a crowd in the water: only its `max_parts`
+//! most confident parts are grouped and the rest belong to no person, so such a frame costs
+//! no more than a full one. (Measured before the bound: the paper's 4-head network with
+//! random weights put thousands of boxes on one frame, and the grouping and tracking of that
+//! frame took over a minute.)
 
 use alloc::vec::Vec;
 
@@ -42,6 +51,7 @@ use crate::vote::Tolerance;
 /// ```toml
 /// body_extent_cm = 180.0
 /// range_tolerance = { absolute = 0.5, relative = 0.2 }
+/// max_parts = 128
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
@@ -54,6 +64,9 @@ pub struct GroupingConfig {
     /// How far apart the Eq. 9 distances of two linked parts may be (default 0.5 m + 20 % of
     /// the larger, the vote's default distance tolerance).
     pub range_tolerance: Tolerance,
+    /// At most this many body parts, the most confident, are grouped in one frame (default
+    /// 128; see [the bound](self#a-bound-on-the-work)).
+    pub max_parts: usize,
 }
 
 impl Default for GroupingConfig {
@@ -61,6 +74,7 @@ impl Default for GroupingConfig {
         Self {
             body_extent_cm: crate::real_size::PERSON_REAL_SIZE_CM,
             range_tolerance: crate::vote::VoteConfig::default().distance_tolerance,
+            max_parts: 128,
         }
     }
 }
@@ -94,6 +108,7 @@ impl GroupingConfig {
 crate::serde_support::deserialize_validated!(GroupingConfig as "GroupingConfig" via GroupingConfigFields {
     body_extent_cm: f64,
     range_tolerance: crate::vote::ToleranceFields,
+    max_parts: usize,
 });
 
 /// What the grouping needs of one body part.

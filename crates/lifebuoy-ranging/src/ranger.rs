@@ -244,7 +244,7 @@ impl FrameRanger {
     /// Errors as `locate`.
     pub fn locate_persons(&self, observations: &[PartObservation<'_>]) -> Result<FramePersons> {
         let mut ranges = self.range_all(observations)?;
-        let geometry: Vec<Option<PartGeometry>> = observations
+        let mut geometry: Vec<Option<PartGeometry>> = observations
             .iter()
             .zip(&ranges)
             .map(|(o, r)| {
@@ -257,6 +257,22 @@ impl FrameRanger {
                 })
             })
             .collect();
+        let max_parts = self.config.grouping.max_parts;
+        let mut parts: Vec<usize> = (0..geometry.len())
+            .filter(|&i| geometry[i].is_some())
+            .collect();
+        if parts.len() > max_parts {
+            // The most confident parts (ties: the earlier one); the rest join no person.
+            parts.sort_by(|&a, &b| {
+                observations[b]
+                    .confidence
+                    .total_cmp(&observations[a].confidence)
+                    .then(a.cmp(&b))
+            });
+            for &i in &parts[max_parts..] {
+                geometry[i] = None;
+            }
+        }
         let labels = group_parts(&geometry, &self.config.grouping);
         let groups = labels.iter().flatten().max().map_or(0, |g| g + 1);
         let mut members: Vec<Vec<usize>> = alloc::vec![Vec::new(); groups];
@@ -562,6 +578,32 @@ mod tests {
                 index: 1,
                 issue: ObservationIssue::NonPositiveSize
             })
+        );
+    }
+
+    #[test]
+    fn a_flood_of_parts_groups_only_the_most_confident() {
+        // 300 faces over the frame (a detector gone wrong): only the 128 most confident are
+        // grouped; the others belong to no person.
+        let obs: Vec<PartObservation<'_>> = (0..300)
+            .map(|i| {
+                let x = 20.0 + 6.0 * f64::from(i);
+                PartObservation::new(
+                    "face",
+                    box_at(x, 40.0 + f64::from(i % 7)),
+                    0.3 + 0.002 * f64::from(i),
+                )
+            })
+            .collect();
+        let persons = ranger().locate_persons(&obs).unwrap().persons;
+        let grouped: Vec<usize> = persons
+            .iter()
+            .flat_map(|p| p.parts.iter().copied())
+            .collect();
+        assert_eq!(grouped.len(), 128);
+        assert!(
+            grouped.iter().all(|&i| i >= 300 - 128),
+            "the most confident are the last ones"
         );
     }
 

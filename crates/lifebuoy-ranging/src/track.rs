@@ -84,6 +84,11 @@ pub struct TrackerConfig {
     pub confirm_window: u32,
     /// A track not matched for longer than this is deleted, s (default 2).
     pub drop_after_s: f64,
+    /// At most this many tracks at once (default 16, 1 or more): per frame, only the
+    /// `max_tracks` most confident identified persons are matched, and new tracks start only
+    /// while there is room. It bounds the work of a frame on which a broken detector finds
+    /// hundreds of people (the assignment is cubic in the count).
+    pub max_tracks: usize,
 }
 
 impl Default for TrackerConfig {
@@ -101,6 +106,7 @@ impl Default for TrackerConfig {
             confirm_hits: 1,
             confirm_window: 5,
             drop_after_s: 2.0,
+            max_tracks: 16,
         }
     }
 }
@@ -131,6 +137,13 @@ impl TrackerConfig {
         )?;
         require_positive("tracking.gate_chi2", self.gate_chi2)?;
         require_positive("tracking.drop_after_s", self.drop_after_s)?;
+        if self.max_tracks == 0 {
+            return Err(RangingError::InvalidParameter {
+                name: "tracking.max_tracks",
+                value: 0.0,
+                expected: "at least 1",
+            });
+        }
         if !(1..=32).contains(&self.confirm_window) {
             return Err(RangingError::InvalidParameter {
                 name: "tracking.confirm_window",
@@ -173,6 +186,7 @@ crate::serde_support::deserialize_validated!(TrackerConfig as "TrackerConfig" vi
     confirm_hits: u32,
     confirm_window: u32,
     drop_after_s: f64,
+    max_tracks: usize,
 });
 
 /// One constant-velocity axis: value, rate, covariance `[P_vv, P_vr, P_rr]`.
@@ -364,6 +378,17 @@ impl PersonTracker {
                 measured.push((index, bearing_deg, distance_m));
             }
         }
+        if measured.len() > self.config.max_tracks {
+            // The most confident persons (ties: the earlier one); the rest get no track.
+            measured.sort_by(|a, b| {
+                persons[b.0]
+                    .confidence_sum
+                    .total_cmp(&persons[a.0].confidence_sum)
+                    .then(a.0.cmp(&b.0))
+            });
+            measured.truncate(self.config.max_tracks);
+            measured.sort_by_key(|m| m.0);
+        }
         let config = self.config;
         // Predict.
         for t in &mut self.tracks {
@@ -420,7 +445,7 @@ impl PersonTracker {
             t.distance_filtered_m = t.range_filter.update(z, own_speed_mps, dt_s)?;
         }
         for (c, &(index, bearing_deg, distance_m)) in measured.iter().enumerate() {
-            if taken[c] {
+            if taken[c] || self.tracks.len() >= config.max_tracks {
                 continue;
             }
             let mut range_filter = TemporalFilter::try_new(self.range_filter)?;
@@ -650,6 +675,29 @@ pub(crate) mod tests {
                     proptest::prop_assert!(track.range_m().is_finite() && track.range_m() >= 0.0);
                     let d = track.distance_filtered_m();
                     proptest::prop_assert!(d.is_none_or(|d| d.is_finite() && d >= 0.0), "{:?}", d);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_frame_of_hundreds_of_people_is_bounded_by_max_tracks() {
+        // 500 identified "persons" at once (a broken detector): the 16 most confident get
+        // tracks, the rest none, and every later such frame stays as cheap.
+        let mut t = tracker(1);
+        let crowd: Vec<PersonMeasurement> = (0..500)
+            .map(|i| PersonMeasurement {
+                confidence_sum: 1.0 + f64::from(i % 37) / 37.0,
+                ..person(-60.0 + 0.24 * f64::from(i), 3.0 + 0.05 * f64::from(i))
+            })
+            .collect();
+        for _ in 0..3 {
+            let ids = t.update(&crowd, 0.0, DT).unwrap();
+            assert_eq!(ids.iter().flatten().count(), 16);
+            assert_eq!(t.tracks().len(), 16);
+            for (p, id) in crowd.iter().zip(&ids) {
+                if id.is_some() {
+                    assert!(p.confidence_sum > 1.8, "{}", p.confidence_sum);
                 }
             }
         }
