@@ -232,9 +232,11 @@ impl Scenario {
             bob_cm: 10.0,
             hidden: Vec::new(),
         };
+        // The lifebuoy starts at the origin heading north, so a world position at a bearing
+        // and range is `relative`'s `[ahead, right]`.
         let at_bearing = |id, range: f64, bearing_deg: f64| {
-            let b = bearing_deg.to_radians();
-            person(id, range * libm::cos(b), range * libm::sin(b))
+            let [north, east] = relative(bearing_deg, range);
+            person(id, north, east)
         };
         Some(match name {
             "one_person" => Self::base(name, vec![at_bearing(1, 15.0, 20.0)]),
@@ -276,10 +278,9 @@ impl Scenario {
             "false_positives" => {
                 let mut s = Self::base(name, vec![at_bearing(1, 14.0, 10.0)]);
                 // A yellow buoy 6 m away, 35 deg left, taken for an arm the whole time.
-                let b = (-35.0_f64).to_radians();
                 s.false_parts.push(FalsePart {
                     class_id: 2,
-                    position_m: [6.0 * libm::cos(b), 6.0 * libm::sin(b)],
+                    position_m: relative(-35.0, 6.0),
                     confidence: 0.62,
                     during_s: [0.0, 1e9],
                 });
@@ -622,11 +623,12 @@ impl World {
                     detections.push(detection);
                 }
             }
+            let [bearing_deg, distance_m] = polar(relative_m);
             truth.push(TruthPerson {
                 id: person.id,
                 visible: in_view && !hidden,
-                bearing_deg: polar(relative_m)[0],
-                distance_m: polar(relative_m)[1],
+                bearing_deg,
+                distance_m,
                 relative_m,
                 detections: indices,
             });
@@ -645,13 +647,9 @@ impl World {
             let class_id = if self.rng.uniform() < 0.5 { 2 } else { 3 };
             let bearing = (self.rng.uniform() - 0.5) * self.scenario.fov_deg * 0.9;
             let range = 3.0 + 30.0 * self.rng.uniform();
-            let b = bearing.to_radians();
-            if let Some(bbox) = self.project(
-                [range * libm::cos(b), range * libm::sin(b)],
-                TABLE_I_CM[class_id].1,
-                0.0,
-                0.0,
-            ) {
+            if let Some(bbox) =
+                self.project(relative(bearing, range), TABLE_I_CM[class_id].1, 0.0, 0.0)
+            {
                 let confidence = 0.3 + 0.4 * self.rng.uniform();
                 detections.push(self.detect(class_id, bbox, confidence));
             }
