@@ -26,6 +26,11 @@ pub(crate) struct DarknetDiou {
 const APPROX_MAX_EXPONENT: f64 = 8.0;
 
 impl Criterion for DarknetDiou {
+    /// `IoU - term > t` with `term >= 0` needs `IoU > t` (the first test below).
+    fn min_iou(&self) -> f32 {
+        self.threshold
+    }
+
     #[inline]
     fn suppresses(&self, a: &Geom, b: &Geom) -> bool {
         let t = self.threshold;

@@ -21,6 +21,9 @@ pub(crate) enum Fate {
 /// A suppression rule: does kept box `a` remove later box `b`?
 pub(crate) trait Criterion {
     fn suppresses(&self, a: &Geom, b: &Geom) -> bool;
+
+    /// An IoU at or below which the rule never suppresses (0 when it can at any overlap).
+    fn min_iou(&self) -> f32;
 }
 
 /// `IoU(a, b) > t` (darknet `box_iou`, torchvision `nms`).
@@ -32,6 +35,10 @@ impl Criterion for Iou {
     #[inline]
     fn suppresses(&self, a: &Geom, b: &Geom) -> bool {
         a.iou(b) > self.threshold
+    }
+
+    fn min_iou(&self) -> f32 {
+        self.threshold
     }
 }
 
@@ -66,7 +73,7 @@ pub(crate) fn suppress<C: Criterion, S: Sink>(
         grid.remove(pos);
         sink.begin(pos);
         // The grid only yields pending boxes that overlap; a suppressed one leaves it.
-        grid.for_each_overlapping(g, |p, h| {
+        grid.for_each_overlapping(g, criterion.min_iou(), |p, h| {
             let gone = criterion.suppresses(g, h);
             if gone {
                 if let Some(f) = fate.get_mut(p) {

@@ -51,9 +51,12 @@ struct Level {
     /// Boxes in the level's region (alive or not) and boxes still alive.
     indexed: usize,
     live: usize,
-    /// Largest width / height of the level's boxes.
+    /// Largest and smallest width / height of the level's boxes (the single-cell grid
+    /// leaves them 0: its one cell is scanned whatever the query).
     max_w: f64,
     max_h: f64,
+    min_w: f64,
+    min_h: f64,
 }
 
 impl Level {
@@ -68,8 +71,54 @@ impl Level {
             live: 0,
             max_w: 0.0,
             max_h: 0.0,
+            min_w: 0.0,
+            min_h: 0.0,
         }
     }
+
+    /// Whether no box of this level can have an IoU above `min_iou` with a `w x h` box,
+    /// judged by the sides alone: `IoU > t` needs `t w < w_j < w / t` (the overlap is at
+    /// most `w_j` wide and must exceed `t w`, as `I > t U >= t w h` and the overlap's height
+    /// is at most `h`; symmetrically with the roles swapped), and the same for heights.
+    /// `tp` is the pruning threshold (see [`pruning_threshold`]).
+    #[inline]
+    fn too_different(&self, tp: f64, w: f64, h: f64) -> bool {
+        self.inv > 0.0
+            && (self.max_w <= tp * w
+                || self.max_h <= tp * h
+                || self.min_w * tp >= w
+                || self.min_h * tp >= h)
+    }
+}
+
+/// Below this IoU threshold the query does not prune by IoU (only by positive overlap).
+const PRUNE_MIN_IOU: f32 = 1e-2;
+
+/// The threshold the query prunes with, a little below the criterion's: the IoU a criterion
+/// computes in f32 may exceed the exact IoU of the same boxes by a few ulps, and the bounds
+/// are evaluated in f64. `1 - 2^-8` leaves a relative slack far above both errors (for the
+/// smallest box f32 can place at a coordinate, the f64 bound's error is ~1e-9 of `t`).
+#[inline]
+fn pruning_threshold(min_iou: f32) -> f64 {
+    if min_iou >= PRUNE_MIN_IOU {
+        f64::from(min_iou.min(1.0)) * (1.0 - 1.0 / 256.0)
+    } else {
+        0.0
+    }
+}
+
+/// `v` rounded to an f32 at or above it.
+#[inline]
+fn f32_at_or_above(v: f64) -> f32 {
+    let f = v as f32;
+    if f64::from(f) < v { f.next_up() } else { f }
+}
+
+/// `v` rounded to an f32 at or below it.
+#[inline]
+fn f32_at_or_below(v: f64) -> f32 {
+    let f = v as f32;
+    if f64::from(f) > v { f.next_down() } else { f }
 }
 
 /// A box in its cell: its geometry, inline, and its bucket position (`DEAD` once removed).
@@ -230,17 +279,25 @@ impl Grid {
         let mut count = [0usize; MAX_EXP + 1];
         let mut max_w = [0f64; MAX_EXP + 1];
         let mut max_h = [0f64; MAX_EXP + 1];
+        let mut min_w = [f64::INFINITY; MAX_EXP + 1];
+        let mut min_h = [f64::INFINITY; MAX_EXP + 1];
         self.level_of.clear();
         for g in geoms {
             let w = f64::from(g.x1) - f64::from(g.x0);
             let h = f64::from(g.y1) - f64::from(g.y0);
             let e = level_exponent(w.max(h) * inv_s0);
-            if let (Some(c), Some(mw), Some(mh)) =
-                (count.get_mut(e), max_w.get_mut(e), max_h.get_mut(e))
-            {
+            if let (Some(c), Some(mw), Some(mh), Some(nw), Some(nh)) = (
+                count.get_mut(e),
+                max_w.get_mut(e),
+                max_h.get_mut(e),
+                min_w.get_mut(e),
+                min_h.get_mut(e),
+            ) {
                 *c += 1;
                 *mw = mw.max(w);
                 *mh = mh.max(h);
+                *nw = nw.min(w);
+                *nh = nh.min(h);
             }
             self.level_of.push(e as u32);
         }
@@ -248,8 +305,13 @@ impl Grid {
         let mut level_at = [0u32; MAX_EXP + 1];
         self.levels.clear();
         for e in 0..=MAX_EXP {
-            let (Some(&c), Some(&mw), Some(&mh)) = (count.get(e), max_w.get(e), max_h.get(e))
-            else {
+            let (Some(&c), Some(&mw), Some(&mh), Some(&nw), Some(&nh)) = (
+                count.get(e),
+                max_w.get(e),
+                max_h.get(e),
+                min_w.get(e),
+                min_h.get(e),
+            ) else {
                 continue;
             };
             if c == 0 {
@@ -263,6 +325,8 @@ impl Grid {
             l.live = c;
             l.max_w = mw;
             l.max_h = mh;
+            l.min_w = nw;
+            l.min_h = nh;
             if let Some(a) = level_at.get_mut(e) {
                 *a = self.levels.len() as u32;
             }
@@ -352,12 +416,15 @@ impl Grid {
         }
     }
 
-    /// Calls `visit(pos, geom)` for every pending box that overlaps `g` with positive area;
-    /// `visit` returns `true` to remove it.
+    /// Calls `visit(pos, geom)` for the pending boxes that overlap `g` with positive area;
+    /// `visit` returns `true` to remove it. With `min_iou > 0` (the caller only needs boxes
+    /// whose IoU with `g` exceeds it), boxes that cannot reach it may be left out: every box
+    /// with `IoU > min_iou` is still visited, and nothing that does not overlap.
     #[inline]
     pub(crate) fn for_each_overlapping(
         &mut self,
         g: &Geom,
+        min_iou: f32,
         mut visit: impl FnMut(usize, &Geom) -> bool,
     ) {
         for li in 0..self.levels.len() {
@@ -371,6 +438,15 @@ impl Grid {
         }
         let (gx0, gy0) = (f64::from(g.x0), f64::from(g.y0));
         let (gx1, gy1) = (f64::from(g.x1), f64::from(g.y1));
+        // `IoU > t` needs an overlap wider than `t w` and taller than `t h` (see
+        // `Level::too_different`), so a box's min corner lies in `(x0 + t w - w_j, x1 - t w)`
+        // and its max corner beyond `x0 + t w` (likewise in y): the query and the slot test
+        // shrink by `tp w` on each side (`tp = 0`: plain positive overlap).
+        let tp = pruning_threshold(min_iou);
+        let (w, h) = (gx1 - gx0, gy1 - gy0);
+        let (sx, sy) = (tp * w, tp * h);
+        let (qx0, qx1) = (f32_at_or_below(gx0 + sx), f32_at_or_above(gx1 - sx));
+        let (qy0, qy1) = (f32_at_or_below(gy0 + sy), f32_at_or_above(gy1 - sy));
         let Grid {
             ox,
             oy,
@@ -381,18 +457,18 @@ impl Grid {
             ..
         } = self;
         for l in levels.iter_mut() {
-            if l.live == 0 {
+            if l.live == 0 || (tp > 0.0 && l.too_different(tp, w, h)) {
                 continue;
             }
-            // `xmin_j > xmin_i - w_j >= xmin_i - max_w`, with a margin for the rounding of this
-            // subtraction and of the f64 widths. (The single-cell grid maps everything to cell
-            // 0 whatever the bounds.)
-            let lo_x = gx0 - l.max_w * (1.0 + 1e-9) - (gx0.abs() + l.max_w) * 1e-12;
-            let lo_y = gy0 - l.max_h * (1.0 + 1e-9) - (gy0.abs() + l.max_h) * 1e-12;
+            // `xmin_j > xmin_i + tp w - w_j >= xmin_i + tp w - max_w`, with a margin for the
+            // rounding of this sum and of the f64 widths. (The single-cell grid maps
+            // everything to cell 0 whatever the bounds.)
+            let lo_x = gx0 + sx - l.max_w * (1.0 + 1e-9) - (gx0.abs() + l.max_w + w) * 1e-12;
+            let lo_y = gy0 + sy - l.max_h * (1.0 + 1e-9) - (gy0.abs() + l.max_h + h) * 1e-12;
             let cx0 = cell(lo_x, *ox, l.inv, l.ncx);
-            let cx1 = cell(gx1, *ox, l.inv, l.ncx);
+            let cx1 = cell(f64::from(qx1), *ox, l.inv, l.ncx);
             let cy0 = cell(lo_y, *oy, l.inv, l.ncy);
-            let cy1 = cell(gy1, *oy, l.inv, l.ncy);
+            let cy1 = cell(f64::from(qy1), *oy, l.inv, l.ncy);
             let mut removed = 0usize;
             for cy in cy0..=cy1 {
                 let row = l.base + cy * l.ncx;
@@ -408,17 +484,15 @@ impl Grid {
                     continue;
                 };
                 // Branch-free first pass: the positive-area overlap test (exactly the
-                // intersection test of `Geom::iou`) of the live slots, compacted into `hits`;
+                // intersection test of `Geom::iou` when `tp = 0`, the shrunk one otherwise)
+                // of the live slots, compacted into `hits`;
                 // only the hits reach `visit`. This keeps the mostly-unpredictable test out
                 // of the branch predictor.
                 let mut n = 0usize;
                 for (k, s) in row_slots.iter().enumerate() {
                     let o = &s.g;
-                    let hit = (o.x0 < g.x1)
-                        & (o.x1 > g.x0)
-                        & (o.y0 < g.y1)
-                        & (o.y1 > g.y0)
-                        & (s.pos != DEAD);
+                    let hit =
+                        (o.x0 < qx1) & (o.x1 > qx0) & (o.y0 < qy1) & (o.y1 > qy0) & (s.pos != DEAD);
                     if let Some(h) = hits.get_mut(n) {
                         *h = k as u32;
                     }
@@ -458,7 +532,7 @@ mod tests {
         }
         for (i, g) in geoms.iter().enumerate() {
             let mut seen = alloc::vec![false; geoms.len()];
-            grid.for_each_overlapping(g, |p, h| {
+            grid.for_each_overlapping(g, 0.0, |p, h| {
                 assert!(!seen[p], "box {p} visited twice");
                 assert_eq!(*h, geoms[p]);
                 seen[p] = true;
@@ -472,14 +546,14 @@ mod tests {
         // Removing during a query: each box is reported once, then gone.
         let mut count = 0;
         for g in geoms {
-            grid.for_each_overlapping(g, |_, _| {
+            grid.for_each_overlapping(g, 0.0, |_, _| {
                 count += 1;
                 true
             });
         }
         let mut again = 0;
         for g in geoms {
-            grid.for_each_overlapping(g, |_, _| {
+            grid.for_each_overlapping(g, 0.0, |_, _| {
                 again += 1;
                 true
             });
@@ -510,6 +584,90 @@ mod tests {
                 .collect();
             check(&geoms);
         }
+    }
+
+    /// With an IoU threshold the query may leave boxes out, but never one whose IoU (as the
+    /// criteria compute it) exceeds the threshold, and never visits a non-overlapping one.
+    fn check_pruned(geoms: &[Geom]) {
+        let mut grid = Grid::default();
+        for &t in &[
+            0.0f32, 0.005, 0.01, 0.1, 0.3, 0.45, 0.5, 0.7, 0.9, 0.99, 1.0,
+        ] {
+            grid.build(geoms);
+            for (i, g) in geoms.iter().enumerate() {
+                let mut seen = alloc::vec![false; geoms.len()];
+                grid.for_each_overlapping(g, t, |p, _| {
+                    seen[p] = true;
+                    false
+                });
+                for (j, h) in geoms.iter().enumerate() {
+                    if g.iou(h) > t {
+                        assert!(seen[j], "t {t}: query {i} {g:?} missed box {j} {h:?}");
+                    }
+                    if seen[j] {
+                        assert!(overlaps(g, h), "t {t}: query {i} visited disjoint box {j}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pruned_queries_keep_every_box_above_the_threshold() {
+        let mut s = crate::test_util::XorShift(0x2545_f491_4f6c_dd1d);
+        for &(n, extent, max_size) in &[
+            (40usize, 100.0f32, 30.0f32),
+            (300, 1000.0, 40.0),
+            (300, 1000.0, 900.0),
+            (400, 1.0, 0.05),
+            (200, 1e12, 1e11),
+            (200, 1e-6, 1e-7),
+        ] {
+            // Clusters of near-copies (IoU near every threshold) and independent boxes.
+            let mut geoms: Vec<Geom> = Vec::new();
+            while geoms.len() < n {
+                let (x, y) = (s.next_f32() * extent, s.next_f32() * extent * 0.5);
+                let (w, h) = (
+                    s.next_f32() * max_size,
+                    s.next_f32() * s.next_f32() * max_size,
+                );
+                for _ in 0..1 + (s.next_f32() * 8.0) as usize {
+                    let j = |s: &mut crate::test_util::XorShift| 1.0 + 0.3 * (s.next_f32() - 0.5);
+                    let (jx, jy) = (
+                        x + w * 0.2 * (s.next_f32() - 0.5),
+                        y + h * 0.2 * (s.next_f32() - 0.5),
+                    );
+                    let (jw, jh) = (w * j(&mut s), h * j(&mut s));
+                    geoms.push(Geom::new(&BBox::new(jx, jy, jx + jw, jy + jh)));
+                }
+            }
+            // Exact copies and boxes one ulp apart sit on the thresholds 1.0 and just below.
+            let g0 = geoms[0];
+            geoms.push(g0);
+            geoms.push(Geom::new(&BBox::new(g0.x0, g0.y0, g0.x1.next_up(), g0.y1)));
+            check_pruned(&geoms);
+        }
+        let m = BBox::<f32>::MAX_ABS_COORD;
+        let extreme: Vec<Geom> = (0..60)
+            .map(|i| {
+                let x = -m + (i as f32) * (m / 30.0);
+                Geom::new(&BBox::new(x, -m, (x + m / 20.0).min(m), m))
+            })
+            .collect();
+        check_pruned(&extreme);
+        // Tiny boxes far from the origin: the widths are a few ulps of the coordinates.
+        let far: Vec<Geom> = (0..80)
+            .map(|i| {
+                let x = 1e6f32 + (i / 4) as f32 * 0.0625;
+                Geom::new(&BBox::new(
+                    x,
+                    5e5,
+                    x + 0.0625 * (1 + i % 4) as f32,
+                    5e5 + 0.125,
+                ))
+            })
+            .collect();
+        check_pruned(&far);
     }
 
     #[test]
