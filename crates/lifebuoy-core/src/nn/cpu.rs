@@ -137,12 +137,18 @@ fn exp_poly(x: f32) -> f32 {
     f32::from_bits(n_int.wrapping_add(127) << 23) * y
 }
 
+/// `x + bias` when `B` (a kernel's input with the conv's bias added in the same pass), else `x`.
 #[inline(always)]
-fn mish_body(values: &mut [f32]) {
+fn input<const B: bool>(x: f32, bias: f32) -> f32 {
+    if B { x + bias } else { x }
+}
+
+#[inline(always)]
+fn mish_body<const B: bool>(values: &mut [f32], bias: f32) {
     for v in values {
         // x * tanh(softplus(x)) = x * n / (n + 2), n = e^x (e^x + 2); above 20 it is x in f32,
         // below -87 it is below 1e-35 in magnitude.
-        let x = v.max(-87.0);
+        let x = input::<B>(*v, bias).max(-87.0);
         let e = exp_poly(x.min(20.0));
         let n = e * (e + 2.0);
         *v = x * (n / (n + 2.0));
@@ -150,78 +156,104 @@ fn mish_body(values: &mut [f32]) {
 }
 
 #[inline(always)]
-fn logistic_body(values: &mut [f32]) {
+fn logistic_body<const B: bool>(values: &mut [f32], bias: f32) {
     for v in values {
-        let e = exp_poly((-*v).clamp(-87.0, 87.0));
+        let e = exp_poly((-input::<B>(*v, bias)).clamp(-87.0, 87.0));
         *v = 1.0 / (1.0 + e);
     }
 }
 
 #[inline(always)]
-fn swish_body(values: &mut [f32]) {
+fn swish_body<const B: bool>(values: &mut [f32], bias: f32) {
     for v in values {
-        let x = v.max(-87.0);
+        let x = input::<B>(*v, bias).max(-87.0);
         let e = exp_poly((-x).max(-87.0));
         *v = x / (1.0 + e);
     }
 }
 
 macro_rules! dispatch {
-    ($name:ident, $body:ident) => {
+    ($name:ident, $biased:ident, $body:ident) => {
         /// The kernel on a slice, with the widest SIMD this CPU has.
         pub fn $name(values: &mut [f32]) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f")]
-                fn wide(values: &mut [f32]) {
-                    $body(values)
-                }
-                #[target_feature(enable = "avx2,fma")]
-                fn narrow(values: &mut [f32]) {
-                    $body(values)
-                }
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU supports AVX-512F (checked just above).
-                    return unsafe { wide(values) };
-                }
-                if std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
-                    // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                    return unsafe { narrow(values) };
-                }
-            }
-            $body(values)
+            dispatch!(@run values, 0.0, false, $body)
+        }
+
+        /// The kernel on `values + bias` (a conv's bias added in the same pass), with the
+        /// widest SIMD this CPU has.
+        pub fn $biased(values: &mut [f32], bias: f32) {
+            dispatch!(@run values, bias, true, $body)
         }
     };
+    (@run $values:ident, $bias:expr, $b:literal, $body:ident) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            fn wide(values: &mut [f32], bias: f32) {
+                $body::<$b>(values, bias)
+            }
+            #[target_feature(enable = "avx2,fma")]
+            fn narrow(values: &mut [f32], bias: f32) {
+                $body::<$b>(values, bias)
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F (checked just above).
+                return unsafe { wide($values, $bias) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                return unsafe { narrow($values, $bias) };
+            }
+        }
+        $body::<$b>($values, $bias)
+    }};
 }
 
 #[inline(always)]
-fn leaky_body(values: &mut [f32]) {
+fn leaky_body<const B: bool>(values: &mut [f32], bias: f32) {
     // darknet: (x > 0) ? x : .1f * x, as x times 1 or 0.1 (the same values, bit for bit:
     // x * 1 is x). Written as the conditional, the compiler stores only the negative lanes,
     // with masked stores that AMD's Zen cores microcode (measured: 22% of a yolo-fastest-1.1
     // forward pass on an EPYC, in those stores).
     for v in values {
-        let x = *v;
+        let x = input::<B>(*v, bias);
         *v = x * if x > 0.0 { 1.0 } else { 0.1 };
     }
 }
 
 #[inline(always)]
-fn tanh_body(values: &mut [f32]) {
+fn tanh_body<const B: bool>(values: &mut [f32], bias: f32) {
     for v in values {
         // darknet: 2 / (1 + e^(-2x)) - 1
-        let e = exp_poly((-2.0 * *v).clamp(-87.0, 87.0));
+        let e = exp_poly((-2.0 * input::<B>(*v, bias)).clamp(-87.0, 87.0));
         *v = 2.0 / (1.0 + e) - 1.0;
     }
 }
 
-dispatch!(mish_slice, mish_body);
-dispatch!(leaky_slice, leaky_body);
-dispatch!(tanh_slice, tanh_body);
-dispatch!(logistic_slice, logistic_body);
-dispatch!(swish_slice, swish_body);
+dispatch!(mish_slice, mish_slice_biased, mish_body);
+dispatch!(leaky_slice, leaky_slice_biased, leaky_body);
+dispatch!(tanh_slice, tanh_slice_biased, tanh_body);
+dispatch!(logistic_slice, logistic_slice_biased, logistic_body);
+dispatch!(swish_slice, swish_slice_biased, swish_body);
+
+/// `values = activation(values + bias)` in place: the end of a conv tile whose GEMM wrote the
+/// bare sums (darknet's order: the sum, then the bias, then the activation).
+pub fn activate_slice_biased(values: &mut [f32], bias: f32, activation: Activation) {
+    match activation {
+        Activation::Linear => values.iter_mut().for_each(|v| *v += bias),
+        Activation::Leaky => leaky_slice_biased(values, bias),
+        Activation::Logistic => logistic_slice_biased(values, bias),
+        Activation::Mish => mish_slice_biased(values, bias),
+        Activation::Swish => swish_slice_biased(values, bias),
+        Activation::Tanh => tanh_slice_biased(values, bias),
+        _ => {
+            values.iter_mut().for_each(|v| *v += bias);
+            activate_slice(values, activation);
+        }
+    }
+}
 
 /// Applies `activation` to `values` in place (every darknet activation this crate supports).
 pub fn activate_slice(values: &mut [f32], activation: Activation) {
@@ -310,6 +342,27 @@ mod tests {
             worst = worst.max(rel);
         }
         assert!(worst < 2e-7, "{worst}");
+    }
+
+    /// The biased kernels equal adding the bias first and then the plain kernel, bit for bit,
+    /// for every activation.
+    #[test]
+    fn biased_kernels_equal_bias_then_activation() {
+        use crate::darknet::Activation::*;
+        let xs: Vec<f32> = (-2000..=2000).map(|i| i as f32 * 0.013).collect();
+        for activation in [
+            Linear, Leaky, Logistic, Mish, Swish, Tanh, Relu, Relu6, Elu, Selu, HardMish,
+        ] {
+            for bias in [0.0f32, 0.37, -1.5, 12.0] {
+                let mut fused = xs.clone();
+                activate_slice_biased(&mut fused, bias, activation);
+                let mut want: Vec<f32> = xs.iter().map(|x| x + bias).collect();
+                activate_slice(&mut want, activation);
+                for ((x, f), w) in xs.iter().zip(&fused).zip(&want) {
+                    assert_eq!(f.to_bits(), w.to_bits(), "{activation:?}({x} + {bias})");
+                }
+            }
+        }
     }
 
     #[test]

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 
 use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, recycle};
-use crate::nn::cpu::activate_slice;
+use crate::nn::cpu::{activate_slice, activate_slice_biased};
 
 /// A conv block's weights in reduced precision ([`crate::nn::Precision::Bf16`]); uninhabited
 /// where there is no AMX kernel.
@@ -310,7 +310,10 @@ unsafe fn tile(
         gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
-    match reduced.filter(|w| w.rows() == g.out_c && w.depth() == depth && reduced_available()) {
+    // Whether the GEMM wrote the bare sums, and the bias is added with the activation.
+    let bias_pending = match reduced
+        .filter(|w| w.rows() == g.out_c && w.depth() == depth && reduced_available())
+    {
         #[cfg(target_arch = "x86_64")]
         Some(w16) => {
             let rhs_len = (depth - 1) * rhs_rs as usize + t;
@@ -331,25 +334,15 @@ unsafe fn tile(
                     packed,
                 );
             }
+            false
         }
         _ => {
             let _ = &packed;
-            // The output may not be initialised yet (see `conv_into`): each row of the tile is
-            // first written through `MaybeUninit`, and only then viewed as floats.
-            for o in rows.clone() {
-                // SAFETY: (the caller guarantees) row o of this tile is out[o * n + p0 .. o * n + p0 + t],
-                // disjoint from every other job's, inside the allocation.
-                let uninit = unsafe {
-                    std::slice::from_raw_parts_mut(
-                        out.0.add(o * n + p0).cast::<MaybeUninit<f32>>(),
-                        t,
-                    )
-                };
-                uninit.fill(MaybeUninit::new(bias[o]));
-            }
             // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with
             // row stride rhs_rs, dst rows x t with row stride n; all in bounds by construction
-            // of the geometry; dst is initialised by the loop above.
+            // of the geometry. The output may not be initialised yet (see `conv_into`): with
+            // `read_dst = false` the GEMM only writes it (alpha is then 0, and every path of
+            // gemm 0.19 tests alpha for 0 before reading dst), so no bias fill comes first.
             unsafe {
                 gemm::gemm(
                     rows.len(),
@@ -358,14 +351,14 @@ unsafe fn tile(
                     out.0.add(rows.start * n + p0),
                     1,
                     n as isize,
-                    true,
+                    false,
                     weight[rows.start * depth..].as_ptr(),
                     1,
                     depth as isize,
                     rhs,
                     1,
                     rhs_rs,
-                    1.0,
+                    0.0,
                     1.0,
                     false,
                     false,
@@ -373,15 +366,18 @@ unsafe fn tile(
                     gemm::Parallelism::None,
                 );
             }
+            true
         }
-    }
-    if activation != Activation::Linear {
+    };
+    if bias_pending || activation != Activation::Linear {
         for o in rows {
             // SAFETY: (the caller guarantees) row o of the tile, written by the GEMM above.
-            activate_slice(
-                unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) },
-                activation,
-            );
+            let row = unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
+            if bias_pending {
+                activate_slice_biased(row, bias[o], activation);
+            } else {
+                activate_slice(row, activation);
+            }
         }
     }
 }
