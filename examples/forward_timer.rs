@@ -8,7 +8,9 @@
 //! With `--write-random-weights W` it first writes deterministic random weights for the cfg at
 //! that size to `W` (so both sides run the same model). Commands, one per line:
 //! `run` → `ok <seconds>` (one forward pass on a fixed random input, heads read back);
-//! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling); `quit`.
+//! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling); `layers` → one
+//! line per layer, `layer <index> <kind> <out c x h x w> <median ms> <GFLOP/s>` (20 timed
+//! passes, each layer's wall time, without the pool's spinning helpers), then `ok`; `quit`.
 
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
@@ -105,6 +107,41 @@ fn run(args: Args) -> Result<(), String> {
                 }
                 writeln!(out, "peak {:.1}", 2.0 * (n * n * n) as f64 / best / 1e9)
                     .map_err(|e| e.to_string())?;
+            }
+            "layers" => {
+                let x = || {
+                    Tensor::from_data(
+                        TensorData::new(input.clone(), [1, 3, args.size, args.size]),
+                        &device,
+                    )
+                };
+                let mut per_layer: Vec<Vec<f64>> = Vec::new();
+                for _ in 0..20 {
+                    let (_, times) = net.forward_timed(x()).map_err(|e| e.to_string())?;
+                    per_layer.resize(times.len(), Vec::new());
+                    for (all, t) in per_layer.iter_mut().zip(times) {
+                        all.push(t.as_secs_f64());
+                    }
+                }
+                for (layer, mut times) in net.spec().layers.iter().zip(per_layer) {
+                    times.sort_by(f64::total_cmp);
+                    let median = times[times.len() / 2];
+                    let kind = format!("{:?}", layer.kind);
+                    let kind = kind.split(['(', ' ', '{']).next().unwrap_or("?");
+                    let o = &layer.output;
+                    writeln!(
+                        out,
+                        "layer {} {kind} {}x{}x{} {:.3} {:.1}",
+                        layer.index,
+                        o.c,
+                        o.h,
+                        o.w,
+                        median * 1e3,
+                        layer.bflops() / median
+                    )
+                    .map_err(|e| e.to_string())?;
+                }
+                writeln!(out, "ok").map_err(|e| e.to_string())?;
             }
             "quit" | "" => break,
             other => writeln!(out, "error unknown command {other}").map_err(|e| e.to_string())?,

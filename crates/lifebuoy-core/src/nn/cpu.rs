@@ -47,9 +47,11 @@ pub fn map_in_place<const D: usize>(
 }
 
 /// darknet max-pooling (`forward_maxpool_layer`) on a flex tensor, separably: a max over the
-/// window's columns, then over its rows (max is separable, so this equals the 2-D window max).
-/// Window `size`, strides `[y, x]`, total padding `padding` per axis with `padding / 2` before;
-/// padded cells never win. Returns the tensor back when it is not an `f32` flex tensor.
+/// window's rows (whole input rows at a time, which vectorises), then over its columns (max is
+/// separable, so this equals the 2-D window max). Window `size`, strides `[y, x]`, total
+/// padding `padding` per axis with `padding / 2` before; padded cells never win, and neither
+/// does NaN (darknet keeps `-FLT_MAX` for a window of NaNs, as this does). Returns the tensor
+/// back when it is not an `f32` flex tensor.
 ///
 /// `[b, c, h, w]` → `[b, c, (h + padding - size) / stride_y + 1, (w + padding - size) / stride_x + 1]`.
 pub fn max_pool<const D: usize>(
@@ -58,11 +60,14 @@ pub fn max_pool<const D: usize>(
     stride: [usize; 2],
     padding: usize,
 ) -> Result<Tensor<D>, Tensor<D>> {
-    if D != 4 || !is_flex(&x) || x.dtype() != DType::F32 {
+    if D != 4 || !is_flex(&x) || x.dtype() != DType::F32 || size == 0 || stride.contains(&0) {
         return Err(x);
     }
     let dims = x.dims();
     let (planes, h, w) = (dims[0] * dims[1], dims[2], dims[3]);
+    if h == 0 || w == 0 {
+        return Err(x);
+    }
     let (Some(oh), Some(ow)) = (
         (h + padding).checked_sub(size),
         (w + padding).checked_sub(size),
@@ -70,7 +75,15 @@ pub fn max_pool<const D: usize>(
         return Err(x);
     };
     let (oh, ow) = (oh / stride[0] + 1, ow / stride[1] + 1);
-    let offset = (padding / 2) as isize;
+    let offset = padding / 2;
+    // The window of output index `i` along an axis of length `n`: input `lo..hi`.
+    let window = |i: usize, s: usize, n: usize| {
+        let start = i * s;
+        (
+            start.saturating_sub(offset).min(n),
+            (start + size).saturating_sub(offset).min(n),
+        )
+    };
     let device = x.device();
     let data = x.into_data();
     let Ok(input) = data.as_slice::<f32>() else {
@@ -80,28 +93,30 @@ pub fn max_pool<const D: usize>(
     out.resize(planes * oh * ow, 0.0);
     out.par_chunks_mut(oh * ow)
         .zip(input.par_chunks(h * w))
-        .for_each(|(out_plane, in_plane)| {
-            // Columns first: rows[y][j] = max of in[y][j * sx - offset + m] over valid m.
-            let mut rows = vec![f32::MIN; h * ow];
-            for y in 0..h {
-                let src = &in_plane[y * w..(y + 1) * w];
-                for j in 0..ow {
-                    let start = (j * stride[1]) as isize - offset;
-                    let lo = start.max(0) as usize;
-                    let hi = ((start + size as isize).min(w as isize)).max(0) as usize;
-                    rows[y * ow + j] = src[lo.min(hi)..hi].iter().copied().fold(f32::MIN, f32::max);
-                }
-            }
-            for i in 0..oh {
-                let start = (i * stride[0]) as isize - offset;
-                let lo = start.max(0) as usize;
-                let hi = ((start + size as isize).min(h as isize)).max(0) as usize;
-                let dst = &mut out_plane[i * ow..(i + 1) * ow];
-                dst.fill(f32::MIN);
-                for y in lo.min(hi)..hi {
-                    for (d, v) in dst.iter_mut().zip(&rows[y * ow..(y + 1) * ow]) {
-                        *d = d.max(*v);
+        .for_each_init(Vec::new, |acc: &mut Vec<f32>, (out_plane, in_plane)| {
+            acc.resize(w, 0.0);
+            for (i, dst) in out_plane.chunks_exact_mut(ow).enumerate() {
+                // Rows: acc[x] = max over the window's rows of in[y][x] (f32::MIN if none).
+                let (lo, hi) = window(i, stride[0], h);
+                acc.fill(f32::MIN);
+                for row in in_plane.chunks_exact(w).take(hi).skip(lo) {
+                    for (a, v) in acc.iter_mut().zip(row) {
+                        *a = a.max(*v);
                     }
+                }
+                // Columns: dst[j] = max of acc over the window's columns. The common 2 x 2,
+                // stride 2 window on an even width is pairs of acc.
+                if size == 2 && stride[1] == 2 && offset == 0 && 2 * ow <= w {
+                    for (d, pair) in dst.iter_mut().zip(acc.chunks_exact(2)) {
+                        *d = pair[0].max(pair[1]);
+                    }
+                    continue;
+                }
+                for (j, d) in dst.iter_mut().enumerate() {
+                    let (lo, hi) = window(j, stride[1], w);
+                    *d = acc
+                        .get(lo..hi)
+                        .map_or(f32::MIN, |win| win.iter().copied().fold(f32::MIN, f32::max));
                 }
             }
         });
@@ -305,6 +320,12 @@ mod tests {
             (10, 10, 2, 1, 1),
             (6, 5, 3, 2, 2),
             (4, 4, 1, 1, 0),
+            (8, 10, 2, 2, 1),
+            (9, 11, 2, 2, 1),
+            (8, 8, 2, 2, 0),
+            (8, 8, 2, 2, 2),
+            (5, 7, 3, 3, 0),
+            (6, 6, 4, 2, 3),
         ] {
             let values: Vec<f32> = crate::darknet::random::uniform_f32(9, 2 * 3 * h * w)
                 .iter()
