@@ -494,21 +494,27 @@ fn depthwise_plane(
     scratch: &mut DepthwiseScratch,
 ) {
     let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
+    run_rows(&rows, dst);
+}
+
+/// [`DepthwiseRows`] into `dst` (every element of its `out_h` rows written) with the widest
+/// SIMD this CPU has.
+fn run_rows(rows: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F (checked just above); `rows` is in bounds by
             // construction.
-            return unsafe { depthwise_rows_avx512(&rows, dst) };
+            return unsafe { depthwise_rows_avx512(rows, dst) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU supports AVX2 and FMA (checked just above); `rows` is in bounds
             // by construction.
-            return unsafe { depthwise_rows_avx2(&rows, dst) };
+            return unsafe { depthwise_rows_avx2(rows, dst) };
         }
     }
-    depthwise_rows(&rows, dst);
+    depthwise_rows(rows, dst);
 }
 
 /// Lays out one input plane for [`DepthwiseRows`] (see [`depthwise_plane`]).
@@ -820,6 +826,133 @@ pub(crate) fn flex_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor>
     })
 }
 
+/// Input channels up to which a convolution runs as sums of shifted rows ([`few_channels_into`]):
+/// a network's first layer on RGB or grayscale frames.
+const FEW_CHANNELS: usize = 4;
+/// Output rows per job of [`few_channels_into`].
+const FEW_CHANNELS_ROWS: usize = 8;
+
+/// Per-thread buffers of [`few_channels_into`]: a block's padded input rows of every channel,
+/// one padded input row, one output channel's taps.
+#[derive(Default)]
+struct FewChannelsScratch {
+    rows: Vec<f32>,
+    row: Vec<f32>,
+    taps: Vec<(usize, f32)>,
+}
+
+/// A convolution with few input channels (at most [`FEW_CHANNELS`]) as the depthwise kernel
+/// does it, summed over the channels: each job lays out the padded, phase-split input rows
+/// that [`FEW_CHANNELS_ROWS`] output rows read (all channels, one after the other), and every
+/// output channel's rows are then `bias + sum(weight * shifted input row)` over its
+/// `in_c * k * k` taps, accumulated in registers. A GEMM over such a layer has a reduction of
+/// only 27 (3 x 3 x 3) and spends its time packing columns: on the 2-core AMD VM YOLOv4's
+/// first layer at 416 took 7.9 ms that way. Same contract as [`conv_into`] (`None` before any
+/// work when the operands disagree with the geometry).
+pub fn few_channels_into(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Option<Vec<f32>> {
+    if !g.is_consistent() || g.in_c == 0 || g.in_c > FEW_CHANNELS {
+        return None;
+    }
+    let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
+    let out_len = g.out_c * n;
+    let total = batch.checked_mul(out_len)?;
+    if input.len() != batch.checked_mul(in_len)?
+        || weight.len() != g.out_c * g.depth()
+        || bias.len() != g.out_c
+    {
+        return None;
+    }
+    if total == 0 {
+        return Some(Vec::new());
+    }
+    let (k, p, [sy, sx]) = (g.k, g.pad, g.stride);
+    let pw = g.in_w + 2 * p;
+    let phase_len = pw.div_ceil(sx);
+    let row_len = sx * phase_len;
+    let blocks = g.out_h.div_ceil(FEW_CHANNELS_ROWS);
+    let mut out = buffer(total);
+    let base = OutPtr(out.as_mut_ptr());
+    (0..batch * blocks).into_par_iter().for_each_init(
+        FewChannelsScratch::default,
+        |scratch, job| {
+            let (b, block) = (job / blocks, job % blocks);
+            let r0 = block * FEW_CHANNELS_ROWS;
+            let rows = FEW_CHANNELS_ROWS.min(g.out_h - r0);
+            // Padded input rows r0 * sy .. (r0 + rows - 1) * sy + k of each channel.
+            let local = (rows - 1) * sy + k;
+            let region = local * row_len;
+            let FewChannelsScratch {
+                rows: buf,
+                row,
+                taps,
+            } = scratch;
+            buf.clear();
+            buf.resize(g.in_c * region + PLANE_SLACK, 0.0);
+            row.clear();
+            row.resize(pw, 0.0);
+            let x = &input[b * in_len..(b + 1) * in_len];
+            for c in 0..g.in_c {
+                for ly in 0..local {
+                    let Some(y) = (r0 * sy + ly).checked_sub(p).filter(|&y| y < g.in_h) else {
+                        continue; // a padding row: zeros
+                    };
+                    let line = &x[(c * g.in_h + y) * g.in_w..(c * g.in_h + y + 1) * g.in_w];
+                    let dst = &mut buf[c * region + ly * row_len..c * region + (ly + 1) * row_len];
+                    if sx == 1 {
+                        dst[p..p + g.in_w].copy_from_slice(line);
+                    } else {
+                        row[p..p + g.in_w].copy_from_slice(line);
+                        split_phases(row, sx, phase_len, dst);
+                    }
+                }
+            }
+            for o in 0..g.out_c {
+                let w = &weight[o * g.depth()..(o + 1) * g.depth()];
+                taps.clear();
+                taps.extend((0..g.depth()).map(|t| {
+                    let (c, ky, kx) = (t / (k * k), t / k % k, t % k);
+                    (
+                        c * region + ky * row_len + (kx % sx) * phase_len + kx / sx,
+                        w[t],
+                    )
+                }));
+                let spec = DepthwiseRows {
+                    plane: buf,
+                    taps,
+                    row_step: sy * row_len,
+                    out_w: g.out_w,
+                    out_h: rows,
+                    bias: bias[o],
+                };
+                // SAFETY: image b, channel o, rows r0..r0 + rows of the output: inside it
+                // (checked lengths above) and written by this job alone (jobs are distinct
+                // (image, row block) pairs).
+                let dst = unsafe {
+                    std::slice::from_raw_parts_mut(
+                        base.offset(b * out_len + o * n + r0 * g.out_w)
+                            .0
+                            .cast::<MaybeUninit<f32>>(),
+                        rows * g.out_w,
+                    )
+                };
+                run_rows(&spec, dst);
+                // SAFETY: `run_rows` wrote every element of `dst`.
+                activate_slice(unsafe { dst.assume_init_mut() }, activation);
+            }
+        },
+    );
+    // SAFETY: the jobs above initialised all `batch * out_len` floats.
+    unsafe { out.set_len(total) };
+    Some(out)
+}
+
 /// The fused conv block on flex: `x` `[b, in_c, h, w]`, `weight` `[out_c, in_c, k, k]`, `bias`
 /// `[out_c]`. Returns `Err(x)` (untouched) when a tensor is not an f32 flex tensor or the
 /// shapes do not match `geometry`, so the caller can fall back to Burn's convolution.
@@ -849,6 +982,9 @@ pub fn conv_block(
             // The buffers may be longer than the tensors (pooled storage): their heads serve.
             let input = values.get(..batch.checked_mul(in_c * in_h * in_w)?)?;
             let w = w.get(..out_c * in_c * k * k)?;
+            if in_c <= FEW_CHANNELS && k > 1 && reduced.is_none() {
+                return few_channels_into(input, batch, &g, w, b.get(..out_c)?, activation);
+            }
             conv_into(input, batch, &g, w, b.get(..out_c)?, activation, reduced)
         },
     )
@@ -1101,6 +1237,10 @@ mod tests {
             // Rows narrower than the stride (a fuzzer find: the phase length underflowed).
             (1, 3, 4, 3, 3, 1, 5, 1, Activation::Leaky),
             (1, 2, 3, 5, 4, 2, 3, 2, Activation::Linear),
+            // Few channels over several row blocks, strides 1 and 2, batch 2.
+            (2, 3, 32, 3, 1, 1, 41, 37, Activation::Mish),
+            (1, 3, 16, 3, 2, 1, 50, 33, Activation::Leaky),
+            (1, 1, 9, 3, 2, 0, 20, 20, Activation::Linear),
         ] {
             let x = rnd(1, [b, cin, h, w]);
             let weight = rnd(2, [cout, cin, k, k]);
