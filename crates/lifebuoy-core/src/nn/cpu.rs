@@ -129,26 +129,38 @@ pub fn max_pool<const D: usize>(
     Ok(Tensor::from_data(TensorData::new(out, shape), &device))
 }
 
-/// `e^x` for `x` in [-87.3, 88.7] (callers clamp), Cephes-style: `2^n * p(r)`.
+/// `a * b + c`, fused (one rounding) when `FMA`: the kernels' SIMD builds have FMA units,
+/// where the fused form is one instruction instead of two dependent ones; the portable build
+/// fuses only where the target always has FMA (`mul_add` is a slow library call otherwise).
 #[inline(always)]
-fn exp_poly(x: f32) -> f32 {
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// Whether the portable build of the kernels fuses multiply-adds (aarch64 always has FMA).
+const PORTABLE_FMA: bool = cfg!(any(target_arch = "aarch64", target_feature = "fma"));
+
+/// `e^x` for `x` in [-87.3, 88.7] (callers clamp), Cephes-style: `2^n * p(r)`, the polynomial
+/// in fused multiply-adds when `F` (see [`madd`]).
+#[inline(always)]
+fn exp_poly<const F: bool>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
     // Round to nearest with the 1.5 * 2^23 trick: `shifted`'s low mantissa bits hold n. Unlike
     // `f32::round` and the saturating `as i32`, this vectorises.
     const SHIFTER: f32 = 12_582_912.0;
-    let shifted = x * LOG2E + SHIFTER;
+    let shifted = madd::<F>(x, LOG2E, SHIFTER);
     let n = shifted - SHIFTER;
     let n_int = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
-    let r = x - n * LN2_HI - n * LN2_LO;
+    let r = madd::<F>(-n, LN2_LO, madd::<F>(-n, LN2_HI, x));
     let p = 1.987_569_1e-4_f32;
-    let p = p * r + 1.398_199_9e-3;
-    let p = p * r + 8.333_452e-3;
-    let p = p * r + 4.166_579_6e-2;
-    let p = p * r + 0.166_666_66;
-    let p = p * r + 0.5;
-    let y = p * r * r + r + 1.0;
+    let p = madd::<F>(p, r, 1.398_199_9e-3);
+    let p = madd::<F>(p, r, 8.333_452e-3);
+    let p = madd::<F>(p, r, 4.166_579_6e-2);
+    let p = madd::<F>(p, r, 0.166_666_66);
+    let p = madd::<F>(p, r, 0.5);
+    let y = madd::<F>(p * r, r, r) + 1.0;
     f32::from_bits(n_int.wrapping_add(127) << 23) * y
 }
 
@@ -159,30 +171,30 @@ fn input<const B: bool>(x: f32, bias: f32) -> f32 {
 }
 
 #[inline(always)]
-fn mish_body<const B: bool>(values: &mut [f32], bias: f32) {
+fn mish_body<const B: bool, const F: bool>(values: &mut [f32], bias: f32) {
     for v in values {
         // x * tanh(softplus(x)) = x * n / (n + 2), n = e^x (e^x + 2); above 20 it is x in f32,
         // below -87 it is below 1e-35 in magnitude.
         let x = input::<B>(*v, bias).max(-87.0);
-        let e = exp_poly(x.min(20.0));
+        let e = exp_poly::<F>(x.min(20.0));
         let n = e * (e + 2.0);
         *v = x * (n / (n + 2.0));
     }
 }
 
 #[inline(always)]
-fn logistic_body<const B: bool>(values: &mut [f32], bias: f32) {
+fn logistic_body<const B: bool, const F: bool>(values: &mut [f32], bias: f32) {
     for v in values {
-        let e = exp_poly((-input::<B>(*v, bias)).clamp(-87.0, 87.0));
+        let e = exp_poly::<F>((-input::<B>(*v, bias)).clamp(-87.0, 87.0));
         *v = 1.0 / (1.0 + e);
     }
 }
 
 #[inline(always)]
-fn swish_body<const B: bool>(values: &mut [f32], bias: f32) {
+fn swish_body<const B: bool, const F: bool>(values: &mut [f32], bias: f32) {
     for v in values {
         let x = input::<B>(*v, bias).max(-87.0);
-        let e = exp_poly((-x).max(-87.0));
+        let e = exp_poly::<F>((-x).max(-87.0));
         *v = x / (1.0 + e);
     }
 }
@@ -205,11 +217,11 @@ macro_rules! dispatch {
         {
             #[target_feature(enable = "avx512f")]
             fn wide(values: &mut [f32], bias: f32) {
-                $body::<$b>(values, bias)
+                $body::<$b, true>(values, bias)
             }
             #[target_feature(enable = "avx2,fma")]
             fn narrow(values: &mut [f32], bias: f32) {
-                $body::<$b>(values, bias)
+                $body::<$b, true>(values, bias)
             }
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F (checked just above).
@@ -222,12 +234,12 @@ macro_rules! dispatch {
                 return unsafe { narrow($values, $bias) };
             }
         }
-        $body::<$b>($values, $bias)
+        $body::<$b, PORTABLE_FMA>($values, $bias)
     }};
 }
 
 #[inline(always)]
-fn leaky_body<const B: bool>(values: &mut [f32], bias: f32) {
+fn leaky_body<const B: bool, const F: bool>(values: &mut [f32], bias: f32) {
     // darknet: (x > 0) ? x : .1f * x, as x times 1 or 0.1 (the same values, bit for bit:
     // x * 1 is x). Written as the conditional, the compiler stores only the negative lanes,
     // with masked stores that AMD's Zen cores microcode (measured: 22% of a yolo-fastest-1.1
@@ -239,10 +251,10 @@ fn leaky_body<const B: bool>(values: &mut [f32], bias: f32) {
 }
 
 #[inline(always)]
-fn tanh_body<const B: bool>(values: &mut [f32], bias: f32) {
+fn tanh_body<const B: bool, const F: bool>(values: &mut [f32], bias: f32) {
     for v in values {
         // darknet: 2 / (1 + e^(-2x)) - 1
-        let e = exp_poly((-2.0 * input::<B>(*v, bias)).clamp(-87.0, 87.0));
+        let e = exp_poly::<F>((-2.0 * input::<B>(*v, bias)).clamp(-87.0, 87.0));
         *v = 2.0 / (1.0 + e) - 1.0;
     }
 }
@@ -356,13 +368,16 @@ mod tests {
 
     #[test]
     fn polynomial_exp_is_accurate() {
-        let mut worst = 0f64;
-        for i in -8700..=8800 {
-            let x = i as f32 * 0.01;
-            let rel = (f64::from(exp_poly(x)) - f64::from(x).exp()).abs() / f64::from(x).exp();
-            worst = worst.max(rel);
+        // Both forms: separate multiplies and adds, and fused multiply-adds.
+        for exp in [exp_poly::<false> as fn(f32) -> f32, exp_poly::<true>] {
+            let mut worst = 0f64;
+            for i in -8700..=8800 {
+                let x = i as f32 * 0.01;
+                let rel = (f64::from(exp(x)) - f64::from(x).exp()).abs() / f64::from(x).exp();
+                worst = worst.max(rel);
+            }
+            assert!(worst < 2e-7, "{worst}");
         }
-        assert!(worst < 2e-7, "{worst}");
     }
 
     /// The biased kernels equal adding the bias first and then the plain kernel, bit for bit,
