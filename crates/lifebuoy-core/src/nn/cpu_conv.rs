@@ -382,6 +382,29 @@ unsafe fn tile(
     }
 }
 
+/// The sizes of a convolution's operands, checked: `(out_h * out_w, floats per input image,
+/// floats per output image, output floats)`, or `None` when the geometry is not one
+/// [`ConvGeometry::new`] gives or a slice's length disagrees with it. Every pointer the conv
+/// kernels form is derived from these lengths.
+fn checked_sizes(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+) -> Option<(usize, usize, usize, usize)> {
+    if !g.is_consistent() {
+        return None;
+    }
+    let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
+    let out_len = g.out_c * n;
+    let total = batch.checked_mul(out_len)?;
+    let fits = input.len() == batch.checked_mul(in_len)?
+        && weight.len() == g.out_c * g.depth()
+        && bias.len() == g.out_c;
+    fits.then_some((n, in_len, out_len, total))
+}
+
 /// `batch` images of `input` (NCHW, `batch x in_c x in_h x in_w`) through the convolution of
 /// `weight` (`out_c x in_c x k x k`) and `bias` (`out_c`); returns the NCHW output floats.
 ///
@@ -398,22 +421,11 @@ pub fn conv_into(
     activation: Activation,
     reduced: Option<&ReducedWeights>,
 ) -> Option<Vec<f32>> {
-    if !g.is_consistent() {
-        return None;
-    }
-    let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
-    let out_len = g.out_c * n;
-    let total = batch.checked_mul(out_len)?;
-    if input.len() != batch.checked_mul(in_len)?
-        || weight.len() != g.out_c * g.depth()
-        || bias.len() != g.out_c
-    {
-        return None;
-    }
+    let (n, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
     if total == 0 {
         return Some(Vec::new());
     }
-    // Not zeroed: every element is written by exactly one job's bias fill (the jobs' rows and
+    // Not zeroed: every element is written by exactly one job's GEMM (the jobs' rows and
     // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
     // network's time, single-threaded.
     let mut out = buffer(total);
@@ -857,18 +869,10 @@ pub fn few_channels_into(
     bias: &[f32],
     activation: Activation,
 ) -> Option<Vec<f32>> {
-    if !g.is_consistent() || g.in_c == 0 || g.in_c > FEW_CHANNELS {
+    if g.in_c == 0 || g.in_c > FEW_CHANNELS {
         return None;
     }
-    let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
-    let out_len = g.out_c * n;
-    let total = batch.checked_mul(out_len)?;
-    if input.len() != batch.checked_mul(in_len)?
-        || weight.len() != g.out_c * g.depth()
-        || bias.len() != g.out_c
-    {
-        return None;
-    }
+    let (n, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
     if total == 0 {
         return Some(Vec::new());
     }

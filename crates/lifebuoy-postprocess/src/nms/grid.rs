@@ -562,17 +562,31 @@ mod tests {
         assert!(count <= geoms.len());
     }
 
+    /// Tall boxes side by side across the whole coordinate range.
+    fn extreme_layout() -> Vec<Geom> {
+        let m = BBox::<f32>::MAX_ABS_COORD;
+        (0..60)
+            .map(|i| {
+                let x = -m + (i as f32) * (m / 30.0);
+                Geom::new(&BBox::new(x, -m, (x + m / 20.0).min(m), m))
+            })
+            .collect()
+    }
+
+    /// Random layouts across scales: (boxes, extent, largest side).
+    const LAYOUTS: [(usize, f32, f32); 6] = [
+        (40, 100.0, 30.0),
+        (300, 1000.0, 40.0),
+        (300, 1000.0, 900.0),
+        (500, 1.0, 0.05),
+        (200, 1e12, 1e11),
+        (200, 1e-6, 1e-7),
+    ];
+
     #[test]
     fn finds_every_overlap_across_scales() {
         let mut s = crate::test_util::XorShift(0x9e37_79b9_7f4a_7c15);
-        for &(n, extent, max_size) in &[
-            (40usize, 100.0f32, 30.0f32),
-            (300, 1000.0, 40.0),
-            (300, 1000.0, 900.0),
-            (500, 1.0, 0.05),
-            (200, 1e12, 1e11),
-            (200, 1e-6, 1e-7),
-        ] {
+        for &(n, extent, max_size) in &LAYOUTS {
             let geoms: Vec<Geom> = (0..n)
                 .map(|_| {
                     let x = s.next_f32() * extent;
@@ -615,14 +629,7 @@ mod tests {
     #[test]
     fn pruned_queries_keep_every_box_above_the_threshold() {
         let mut s = crate::test_util::XorShift(0x2545_f491_4f6c_dd1d);
-        for &(n, extent, max_size) in &[
-            (40usize, 100.0f32, 30.0f32),
-            (300, 1000.0, 40.0),
-            (300, 1000.0, 900.0),
-            (400, 1.0, 0.05),
-            (200, 1e12, 1e11),
-            (200, 1e-6, 1e-7),
-        ] {
+        for &(n, extent, max_size) in &LAYOUTS {
             // Clusters of near-copies (IoU near every threshold) and independent boxes.
             let mut geoms: Vec<Geom> = Vec::new();
             while geoms.len() < n {
@@ -647,14 +654,7 @@ mod tests {
             geoms.push(Geom::new(&BBox::new(g0.x0, g0.y0, g0.x1.next_up(), g0.y1)));
             check_pruned(&geoms);
         }
-        let m = BBox::<f32>::MAX_ABS_COORD;
-        let extreme: Vec<Geom> = (0..60)
-            .map(|i| {
-                let x = -m + (i as f32) * (m / 30.0);
-                Geom::new(&BBox::new(x, -m, (x + m / 20.0).min(m), m))
-            })
-            .collect();
-        check_pruned(&extreme);
+        check_pruned(&extreme_layout());
         // Tiny boxes far from the origin: the widths are a few ulps of the coordinates.
         let far: Vec<Geom> = (0..80)
             .map(|i| {
@@ -694,13 +694,6 @@ mod tests {
             .map(|i| Geom::new(&BBox::new(i as f32 * 3.0, 0.0, i as f32 * 3.0 + 5.0, 1.0)))
             .collect();
         check(&line);
-        let m = BBox::<f32>::MAX_ABS_COORD;
-        let extreme: Vec<Geom> = (0..60)
-            .map(|i| {
-                let x = -m + (i as f32) * (m / 30.0);
-                Geom::new(&BBox::new(x, -m, (x + m / 20.0).min(m), m))
-            })
-            .collect();
-        check(&extreme);
+        check(&extreme_layout());
     }
 }
