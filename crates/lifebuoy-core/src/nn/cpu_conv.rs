@@ -267,15 +267,39 @@ fn gather(
     }
 }
 
-/// Output positions per tile: the tile's columns should stay in L2 (~1 MiB), at least 64.
-/// A 1x1 conv reads its input in place, 2048 positions per tile (measured against 1024, 4096
-/// and 8192 on the 4-head YOLOv4 at 608: its 1x1 layers took 150 ms at 2048, 160 ms at 4096).
+/// The per-core L2 size that sizes the conv tiles: Linux's sysfs entry for cpu0's level-2
+/// cache, 1 MiB where there is none (read once).
+fn l2_bytes() -> usize {
+    static L2: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *L2.get_or_init(|| {
+        let dir = std::path::Path::new("/sys/devices/system/cpu/cpu0/cache/index2");
+        let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+        let size = read("size");
+        let kib = size
+            .trim()
+            .strip_suffix('K')
+            .and_then(|k| k.parse::<usize>().ok());
+        match (read("level").trim(), kib) {
+            ("2", Some(kib)) if kib > 0 => kib.saturating_mul(1024),
+            _ => 1 << 20,
+        }
+    })
+}
+
+/// Output positions per tile: the tile's columns should stay in L2 (the per-core L2 size,
+/// clamped to 256 KiB-1 MiB), at least 64. A 1x1 conv reads its input in place, 2048
+/// positions per tile where L2 holds 1 MiB or more (measured against 1024, 4096 and 8192 on the
+/// 4-head YOLOv4 at 608 on the Intel VM with 2 MiB: its 1x1 layers took 150 ms at 2048, 160 ms
+/// at 4096), 1024 below that. On the AMD VM (512 KiB L2), 512 KiB of columns and 1024
+/// positions took yolov4 at 416 from 493 to 459 ms and yolov4-tiny from 82 to 79 ms against
+/// 1 MiB and 2048 (alternating passes); 256 KiB and 512 were slower again.
 fn tile_positions(g: &ConvGeometry) -> usize {
     let n = g.out_h * g.out_w;
+    let l2 = l2_bytes().clamp(1 << 18, 1 << 20);
     if g.is_pointwise() {
-        return n.clamp(1, 2048);
+        return n.clamp(1, if l2 >= 1 << 20 { 2048 } else { 1024 });
     }
-    let budget = (1 << 18) / g.depth().max(1); // 1 MiB of f32
+    let budget = l2 / 4 / g.depth().max(1);
     let t = budget.clamp(64, 8192) / 16 * 16;
     t.min(n).max(1)
 }
