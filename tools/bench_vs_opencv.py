@@ -76,19 +76,30 @@ class Timer:
         self.p.wait()
 
 
-def main():
+def common_arguments():
+    """The options every side-by-side script takes (this one and bench_vs_openvino.py)."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--only", default="")
+    ap.add_argument("--only", default="", help="comma-separated model names")
+    return ap
+
+
+def prepare(a, timer):
+    """Checks that the timer is built, sets OpenCV's threads; returns the --only set."""
+    if not os.path.exists(timer):
+        sys.exit("build it first: cargo build --release --example forward_timer")
+    cv2.setNumThreads(a.threads)
+    return set(filter(None, a.only.split(",")))
+
+
+def main():
+    ap = common_arguments()
     ap.add_argument("--bf16", action="store_true",
                     help="time lifebuoy with the opt-in bf16 (AMX) convolutions")
     a = ap.parse_args()
-    if not os.path.exists(TIMER):
-        sys.exit("build it first: cargo build --release --example forward_timer")
-    cv2.setNumThreads(a.threads)
-    only = set(filter(None, a.only.split(",")))
+    only = prepare(a, TIMER)
     rows = []
     peak = None
     with tempfile.TemporaryDirectory() as tmp:

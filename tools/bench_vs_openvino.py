@@ -30,7 +30,6 @@ and bf16 (`forward_timer --bf16`) where the CPU has AMX. GEMM peak: a 2048^3 f32
 lifebuoy's backend (`forward_timer`'s `peak`). Tooling only: nothing here is a dependency of the
 Rust build or tests.
 """
-import argparse
 import os
 import platform
 import statistics
@@ -45,7 +44,7 @@ import onnxruntime as ort
 import openvino as ov
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_vs_opencv import MODELS, ROOT, SHARED, Timer, sized_cfg  # noqa: E402
+from bench_vs_opencv import MODELS, ROOT, SHARED, Timer, common_arguments, prepare, sized_cfg  # noqa: E402
 
 sys.path.insert(0, os.path.join(SHARED, "tools"))
 from darknet2onnx import convert  # noqa: E402
@@ -143,23 +142,16 @@ class Engines:
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=7)
+    ap = common_arguments()
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--only", default="")
     ap.add_argument("--gap-ms", type=float, default=20.0,
                     help="idle time before each pass, so that no engine's spinning pool "
                          "competes with the next engine for the cores")
     ap.add_argument("--no-bf16", action="store_true", help="skip lifebuoy's bf16 (AMX) timer")
     a = ap.parse_args()
-    if not os.path.exists(TIMER):
-        sys.exit("build it first: cargo build --release --example forward_timer")
+    only = prepare(a, TIMER)
     import bench_vs_opencv
     bench_vs_opencv.TIMER = TIMER
-    cv2.setNumThreads(a.threads)
-    only = set(filter(None, a.only.split(",")))
     rows, peak = [], None
     with tempfile.TemporaryDirectory() as tmp:
         for name, cfg_path, size, weights in MODELS:
