@@ -94,6 +94,15 @@ def prepare(a, timer):
     return set(filter(None, a.only.split(",")))
 
 
+def selected(only, tmp):
+    """(name, cfg sized for the model, size, weights or None, weights file to use) for each model
+    in MODELS that `--only` selects."""
+    for name, cfg_path, size, weights in MODELS:
+        if only and name not in only:
+            continue
+        yield name, sized_cfg(cfg_path, size, tmp), size, weights, weights or os.path.join(tmp, name + ".weights")
+
+
 def main():
     ap = common_arguments()
     ap.add_argument("--bf16", action="store_true",
@@ -103,11 +112,7 @@ def main():
     rows = []
     peak = None
     with tempfile.TemporaryDirectory() as tmp:
-        for name, cfg_path, size, weights in MODELS:
-            if only and name not in only:
-                continue
-            cfg = sized_cfg(cfg_path, size, tmp)
-            wfile = weights or os.path.join(tmp, name + ".weights")
+        for name, cfg, size, weights, wfile in selected(only, tmp):
             ours = Timer(cfg, size, weights, wfile, a.bf16)
             if peak is None:
                 peak = float(ours.ask("peak")[1])

@@ -44,7 +44,7 @@ import onnxruntime as ort
 import openvino as ov
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_vs_opencv import MODELS, ROOT, SHARED, Timer, common_arguments, prepare, sized_cfg  # noqa: E402
+from bench_vs_opencv import ROOT, SHARED, Timer, common_arguments, prepare, selected  # noqa: E402
 
 sys.path.insert(0, os.path.join(SHARED, "tools"))
 from darknet2onnx import convert  # noqa: E402
@@ -154,11 +154,7 @@ def main():
     bench_vs_opencv.TIMER = TIMER
     rows, peak = [], None
     with tempfile.TemporaryDirectory() as tmp:
-        for name, cfg_path, size, weights in MODELS:
-            if only and name not in only:
-                continue
-            cfg = sized_cfg(cfg_path, size, tmp)
-            wfile = weights or os.path.join(tmp, name + ".weights")
+        for name, cfg, size, weights, wfile in selected(only, tmp):
             x = np.random.default_rng(2).random((1, 3, size, size), dtype=np.float32)
             e = Engines(name, cfg, size, weights, wfile, x, a.threads, tmp, not a.no_bf16)
             if peak is None:
