@@ -629,95 +629,76 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
     }
 }
 
-/// [`DepthwiseRows`] with AVX-512: four 16-column register blocks accumulate all taps at once
-/// (four independent FMA chains), and only the valid columns are stored.
-///
-/// # Safety
-/// The CPU must support AVX-512F, and `r` must satisfy its bounds invariant.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn depthwise_rows_avx512(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
-    use std::arch::x86_64::*;
-    const GROUP: usize = 4;
-    let blocks = r.out_w.div_ceil(16);
-    let plane = r.plane.as_ptr();
-    for (oy, out) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
-        let row = oy * r.row_step;
-        for first in (0..blocks).step_by(GROUP) {
-            let mut acc = [_mm512_set1_ps(r.bias); GROUP];
-            for &(offset, weight) in r.taps {
-                let wv = _mm512_set1_ps(weight);
-                // SAFETY: the last lane read is at most row + offset + (out_w - 1) rounded up
-                // to the group, which the plane's PLANE_SLACK floats of slack cover.
-                let from = unsafe { plane.add(row + offset + first * 16) };
-                for (j, a) in acc.iter_mut().enumerate() {
-                    // SAFETY: lane group j < GROUP of the same row, covered as above.
-                    *a = _mm512_fmadd_ps(wv, unsafe { _mm512_loadu_ps(from.add(16 * j)) }, *a);
-                }
-            }
-            for (j, a) in acc.iter().enumerate() {
-                let ox = (first + j) * 16;
-                if ox >= r.out_w {
-                    break;
-                }
-                let n = (r.out_w - ox).min(16);
-                let mask: __mmask16 = if n == 16 { 0xffff } else { (1 << n) - 1 };
-                // SAFETY: columns ox..ox + n of this output row exist.
-                unsafe { _mm512_mask_storeu_ps(out.as_mut_ptr().add(ox).cast(), mask, *a) };
-            }
-        }
-    }
-}
-
-/// [`DepthwiseRows`] with AVX2 and FMA (CPUs without AVX-512: AMD Zen 1-3, Intel before
-/// Skylake-SP and its client chips): the AVX-512 kernel's scheme on 8-column registers, four
-/// independent FMA chains of 8 columns, the same sum in the same order (so the same results
-/// as the AVX-512 kernel, bit for bit); a partial last block goes through a stack buffer.
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA, and `r` must satisfy its bounds invariant.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn depthwise_rows_avx2(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
-    use std::arch::x86_64::*;
-    const GROUP: usize = 4;
-    let blocks = r.out_w.div_ceil(8);
-    let plane = r.plane.as_ptr();
-    for (oy, out) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
-        let row = oy * r.row_step;
-        for first in (0..blocks).step_by(GROUP) {
-            let mut acc = [_mm256_set1_ps(r.bias); GROUP];
-            for &(offset, weight) in r.taps {
-                let wv = _mm256_set1_ps(weight);
-                // SAFETY: the last lane read is at most row + offset + (out_w - 1) rounded up
-                // to the group (32 columns), which the plane's PLANE_SLACK floats cover.
-                let from = unsafe { plane.add(row + offset + first * 8) };
-                for (j, a) in acc.iter_mut().enumerate() {
-                    // SAFETY: lane group j < GROUP of the same row, covered as above.
-                    *a = _mm256_fmadd_ps(wv, unsafe { _mm256_loadu_ps(from.add(8 * j)) }, *a);
-                }
-            }
-            for (j, a) in acc.iter().enumerate() {
-                let ox = (first + j) * 8;
-                if ox >= r.out_w {
-                    break;
-                }
-                let n = (r.out_w - ox).min(8);
-                if n == 8 {
-                    // SAFETY: columns ox..ox + 8 of this output row exist.
-                    unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(ox).cast(), *a) };
-                } else {
-                    let mut lanes = [0.0f32; 8];
-                    // SAFETY: `lanes` holds 8 floats.
-                    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), *a) };
-                    for (o, v) in out[ox..ox + n].iter_mut().zip(lanes) {
-                        *o = MaybeUninit::new(v);
+/// A [`DepthwiseRows`] kernel for one x86 vector width: `GROUP = 4` register blocks of `$lanes`
+/// columns accumulate all taps at once (four independent FMA chains), `bias` first and the
+/// taps in order, so every width gives the same sums bit for bit; full blocks are stored
+/// directly, a partial last block through a stack buffer.
+macro_rules! depthwise_rows_simd {
+    ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:literal,
+     $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident) => {
+        $(#[$doc])*
+        ///
+        /// # Safety
+        #[doc = concat!("The CPU must support ", $feature, ", and `r` must satisfy its bounds invariant.")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        unsafe fn $name(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
+            use std::arch::x86_64::*;
+            const GROUP: usize = 4;
+            const LANES: usize = $lanes;
+            let blocks = r.out_w.div_ceil(LANES);
+            let plane = r.plane.as_ptr();
+            for (oy, out) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
+                let row = oy * r.row_step;
+                for first in (0..blocks).step_by(GROUP) {
+                    let mut acc = [$set1(r.bias); GROUP];
+                    for &(offset, weight) in r.taps {
+                        let wv = $set1(weight);
+                        // SAFETY: the last lane read is at most row + offset + (out_w - 1)
+                        // rounded up to the group (at most 64 columns), which the plane's
+                        // PLANE_SLACK floats cover.
+                        let from = unsafe { plane.add(row + offset + first * LANES) };
+                        for (j, a) in acc.iter_mut().enumerate() {
+                            // SAFETY: lane group j < GROUP of the same row, covered as above.
+                            *a = $fmadd(wv, unsafe { $loadu(from.add(LANES * j)) }, *a);
+                        }
+                    }
+                    for (j, a) in acc.iter().enumerate() {
+                        let ox = (first + j) * LANES;
+                        if ox >= r.out_w {
+                            break;
+                        }
+                        let n = (r.out_w - ox).min(LANES);
+                        if n == LANES {
+                            // SAFETY: columns ox..ox + LANES of this output row exist.
+                            unsafe { $storeu(out.as_mut_ptr().add(ox).cast(), *a) };
+                        } else {
+                            let mut lanes = [0.0f32; LANES];
+                            // SAFETY: `lanes` holds LANES floats.
+                            unsafe { $storeu(lanes.as_mut_ptr(), *a) };
+                            for (o, v) in out[ox..ox + n].iter_mut().zip(lanes) {
+                                *o = MaybeUninit::new(v);
+                            }
+                        }
                     }
                 }
             }
         }
-    }
+    };
 }
+
+depthwise_rows_simd!(
+    /// [`DepthwiseRows`] with AVX-512: 16-column registers.
+    depthwise_rows_avx512, "avx512f", 16,
+    _mm512_set1_ps, _mm512_loadu_ps, _mm512_fmadd_ps, _mm512_storeu_ps
+);
+
+depthwise_rows_simd!(
+    /// [`DepthwiseRows`] with AVX2 and FMA (CPUs without AVX-512: AMD Zen 1-3, Intel before
+    /// Skylake-SP and its client chips): 8-column registers.
+    depthwise_rows_avx2, "avx2,fma", 8,
+    _mm256_set1_ps, _mm256_loadu_ps, _mm256_fmadd_ps, _mm256_storeu_ps
+);
 
 /// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
 /// activation fused. `geometry` describes one plane (`in_c = out_c = 1`); `input` is
