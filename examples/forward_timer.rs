@@ -10,7 +10,7 @@
 //! `run` → `ok <seconds>` (one forward pass on a fixed random input, heads read back);
 //! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling); `layers` → one
 //! line per layer, `layer <index> <kind> <out c x h x w> <median ms> <GFLOP/s>` (20 timed
-//! passes, each layer's wall time, without the pool's spinning helpers), then `ok`; `quit`.
+//! passes, each layer's wall time, run as a normal pass runs), then `ok`; `quit`.
 
 use std::io::{BufRead, Write};
 use std::path::PathBuf;

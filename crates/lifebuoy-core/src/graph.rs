@@ -301,8 +301,7 @@ impl DarknetNetwork {
     /// `[batch, anchors * (5 + classes), h_i, w_i]` (the output of the layer feeding it, before
     /// any sigmoid).
     pub fn forward(&self, input: Tensor<4>) -> Result<Vec<Tensor<4>>, InputError> {
-        let outputs = self.run(input, &[])?;
-        Ok(outputs)
+        self.run(input, &[], None)
     }
 
     /// Runs the network and returns the outputs of the `extra` layers after the heads
@@ -312,20 +311,19 @@ impl DarknetNetwork {
         input: Tensor<4>,
         extra: &[usize],
     ) -> Result<Vec<Tensor<4>>, InputError> {
-        self.run(input, extra)
+        self.run(input, extra, None)
     }
 
     /// Runs the network and measures each layer's wall time (meaningful on CPU backends,
-    /// which execute eagerly; GPU backends queue work asynchronously).
+    /// which execute eagerly; GPU backends queue work asynchronously). The pass runs as
+    /// [`Self::forward`] runs it (on the policy's pool, spinning between layers if it says so),
+    /// so the times add up to a normal pass's.
     pub fn forward_timed(
         &self,
         input: Tensor<4>,
     ) -> Result<(Vec<Tensor<4>>, Vec<std::time::Duration>), InputError> {
         let mut times = Vec::with_capacity(self.plan.spec.layers.len());
-        let heads = self.on_pool(|| {
-            self.buffers
-                .install(|| self.run_inner(input, &[], Some(&mut times)))
-        })?;
+        let heads = self.run(input, &[], Some(&mut times))?;
         Ok((heads, times))
     }
 
@@ -337,7 +335,14 @@ impl DarknetNetwork {
         }
     }
 
-    fn run(&self, input: Tensor<4>, extra: &[usize]) -> Result<Vec<Tensor<4>>, InputError> {
+    /// A pass as [`Self::run_inner`] runs it, on one of the pool's workers with the others
+    /// spinning (per the policy); `times`, when given, receives each layer's wall time.
+    fn run(
+        &self,
+        input: Tensor<4>,
+        extra: &[usize],
+        times: Option<&mut Vec<std::time::Duration>>,
+    ) -> Result<Vec<Tensor<4>>, InputError> {
         // The whole pass runs on one of rayon's worker threads: every parallel kernel inside
         // is then started from within the pool, instead of injecting a job from the caller's
         // thread and blocking it on a latch once per layer (two cross-thread wake-ups per
@@ -355,7 +360,7 @@ impl DarknetNetwork {
                 }
                 // Set even if the pass panics, or the scope would wait for the helpers forever.
                 let _finish = SetOnDrop(done);
-                self.buffers.install(|| self.run_inner(input, extra, None))
+                self.buffers.install(|| self.run_inner(input, extra, times))
             })
         })
     }
