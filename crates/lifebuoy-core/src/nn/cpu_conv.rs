@@ -304,6 +304,44 @@ fn tile_positions(g: &ConvGeometry) -> usize {
     t.min(n).max(1)
 }
 
+/// How [`conv_into`] divides a convolution into jobs: tiles of `t` output positions
+/// (`tiles` of them per image) and `splits` blocks of output channels per tile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Partition {
+    t: usize,
+    tiles: usize,
+    splits: usize,
+}
+
+/// The jobs of a convolution over `n` output positions and `out_c` channels, `batch` images,
+/// on `threads` threads, with tiles of at most `max_t` positions. The tiles are of equal size
+/// (a 40 x 40 map in tiles of at most 1024 is two tiles of 800, not 1024 and 576, which left
+/// one thread idle for a fifth of the layer). When there are fewer tiles than two per thread,
+/// each tile's channels are split into blocks (of at least 16) too: the split whose slowest
+/// thread has the least work, counted in rows rounded up to the GEMM's 8-row register blocks,
+/// among those giving two jobs per thread if any does (48 channels on two threads: two blocks
+/// of 24, where three blocks of 16 took two rounds on one thread).
+fn partition(n: usize, out_c: usize, batch: usize, threads: usize, max_t: usize) -> Partition {
+    let n = n.max(1);
+    let images = batch.max(1);
+    let threads = threads.max(1);
+    let tiles = n.div_ceil(max_t.max(1));
+    let t = n.div_ceil(tiles).next_multiple_of(16).min(n);
+    let tiles = n.div_ceil(t);
+    let mut splits = 1;
+    if images * tiles < 2 * threads {
+        let jobs = |s: usize| images * tiles * s;
+        let most = out_c.div_ceil(16).max(1);
+        let enough = jobs(most) >= 2 * threads;
+        let slowest = |s: usize| jobs(s).div_ceil(threads) * out_c.div_ceil(s).next_multiple_of(8);
+        splits = (1..=most)
+            .filter(|&s| !enough || jobs(s) >= 2 * threads)
+            .min_by_key(|&s| (slowest(s), s))
+            .unwrap_or(1);
+    }
+    Partition { t, tiles, splits }
+}
+
 /// One tile: `out[rows, p0..p0+t] = act(bias + weight · cols)` for image `x`, output channels
 /// `rows`.
 ///
@@ -453,15 +491,9 @@ pub fn conv_into(
     // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
     // network's time, single-threaded.
     let mut out = buffer(total);
-    let t = tile_positions(g);
-    let tiles = n.div_ceil(t);
     let threads = rayon::current_num_threads().max(1);
+    let Partition { t, tiles, splits } = partition(n, g.out_c, batch, threads, tile_positions(g));
     let base = OutPtr(out.as_mut_ptr());
-    // Enough independent jobs for every thread: (image, tile) pairs, and when there are few of
-    // them, output-channel blocks too (each job then gathers its tile's columns itself).
-    let splits = (2 * threads)
-        .div_ceil(batch * tiles)
-        .clamp(1, g.out_c.div_ceil(16).max(1));
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
     (0..jobs)
@@ -513,7 +545,7 @@ struct DepthwiseScratch {
 }
 
 /// Floats of slack after the padded plane: a register block of [`depthwise_rows_avx512`]
-/// reads up to this far past the end of the last row.
+/// reads fewer than one vector (16 floats) past the end of the last row's outputs.
 const PLANE_SLACK: usize = 64;
 
 /// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written). The
@@ -629,10 +661,14 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
     }
 }
 
-/// A [`DepthwiseRows`] kernel for one x86 vector width: `GROUP = 4` register blocks of `$lanes`
-/// columns accumulate all taps at once (four independent FMA chains), `bias` first and the
-/// taps in order, so every width gives the same sums bit for bit; full blocks are stored
-/// directly, a partial last block through a stack buffer.
+/// A [`DepthwiseRows`] kernel for one x86 vector width. A register block is `R` output rows
+/// by `G` vectors of `$lanes` columns, all taps accumulated at once (`R * G` independent FMA
+/// chains, up to 10, enough to cover the FMA latency of AVX2 and AVX-512 cores), `bias` first
+/// and the taps in order, so every width and every block shape gives the same sums bit for
+/// bit. Rows of at least 8 vectors take blocks of 1 x 8 (and one narrower block for the rest
+/// of the row); narrower rows stack several rows in a block (1 vector wide: 8 rows; 2: 4;
+/// 3-5: 2), so a 10- or 20-column map keeps as many chains busy as a wide one. Full vectors
+/// are stored directly, a partial last one through a stack buffer.
 macro_rules! depthwise_rows_simd {
     ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:literal,
      $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident) => {
@@ -644,30 +680,41 @@ macro_rules! depthwise_rows_simd {
         #[target_feature(enable = $feature)]
         unsafe fn $name(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
             use std::arch::x86_64::*;
-            const GROUP: usize = 4;
             const LANES: usize = $lanes;
-            let blocks = r.out_w.div_ceil(LANES);
-            let plane = r.plane.as_ptr();
-            for (oy, out) in dst.chunks_exact_mut(r.out_w).take(r.out_h).enumerate() {
-                let row = oy * r.row_step;
-                for first in (0..blocks).step_by(GROUP) {
-                    let mut acc = [$set1(r.bias); GROUP];
-                    for &(offset, weight) in r.taps {
-                        let wv = $set1(weight);
-                        // SAFETY: the last lane read is at most row + offset + (out_w - 1)
-                        // rounded up to the group (at most 64 columns), which the plane's
-                        // PLANE_SLACK floats cover.
-                        let from = unsafe { plane.add(row + offset + first * LANES) };
-                        for (j, a) in acc.iter_mut().enumerate() {
-                            // SAFETY: lane group j < GROUP of the same row, covered as above.
+
+            /// Output rows `oy..oy + R`, vectors `first..first + G` of each.
+            ///
+            /// # Safety
+            /// As the kernel's, with `oy + R <= r.out_h`, `first + G` at most the row's
+            /// vectors and `dst` holding `r.out_h` rows of `r.out_w`.
+            #[target_feature(enable = $feature)]
+            #[inline]
+            unsafe fn block<const R: usize, const G: usize>(
+                r: &DepthwiseRows,
+                dst: &mut [MaybeUninit<f32>],
+                oy: usize,
+                first: usize,
+            ) {
+                let plane = r.plane.as_ptr();
+                let mut acc = [[$set1(r.bias); G]; R];
+                for &(offset, weight) in r.taps {
+                    let wv = $set1(weight);
+                    for (i, row) in acc.iter_mut().enumerate() {
+                        // SAFETY: row oy + i < out_h; the last lane read is at most
+                        // (oy + i) * row_step + offset + out_w - 1 rounded up to a whole
+                        // vector, i.e. fewer than LANES floats past an in-bounds index, which
+                        // the plane's PLANE_SLACK floats cover.
+                        let from = unsafe { plane.add((oy + i) * r.row_step + offset + first * LANES) };
+                        for (j, a) in row.iter_mut().enumerate() {
+                            // SAFETY: vector first + j of the same row, covered as above.
                             *a = $fmadd(wv, unsafe { $loadu(from.add(LANES * j)) }, *a);
                         }
                     }
-                    for (j, a) in acc.iter().enumerate() {
+                }
+                for (i, row) in acc.iter().enumerate() {
+                    let out = &mut dst[(oy + i) * r.out_w..(oy + i + 1) * r.out_w];
+                    for (j, a) in row.iter().enumerate() {
                         let ox = (first + j) * LANES;
-                        if ox >= r.out_w {
-                            break;
-                        }
                         let n = (r.out_w - ox).min(LANES);
                         if n == LANES {
                             // SAFETY: columns ox..ox + LANES of this output row exist.
@@ -678,6 +725,63 @@ macro_rules! depthwise_rows_simd {
                             unsafe { $storeu(lanes.as_mut_ptr(), *a) };
                             for (o, v) in out[ox..ox + n].iter_mut().zip(lanes) {
                                 *o = MaybeUninit::new(v);
+                            }
+                        }
+                    }
+                }
+            }
+
+            /// Every row in blocks of `R` rows by all `G` vectors of a row (`G` = the row's
+            /// vectors), the rows left over one at a time.
+            ///
+            /// # Safety
+            /// As the kernel's, with `G` the number of vectors of a row.
+            #[target_feature(enable = $feature)]
+            #[inline]
+            unsafe fn stacked<const R: usize, const G: usize>(
+                r: &DepthwiseRows,
+                dst: &mut [MaybeUninit<f32>],
+            ) {
+                let full = r.out_h - r.out_h % R;
+                for oy in (0..full).step_by(R) {
+                    // SAFETY: oy + R <= full <= out_h; G vectors are the whole row.
+                    unsafe { block::<R, G>(r, dst, oy, 0) };
+                }
+                for oy in full..r.out_h {
+                    // SAFETY: as above, one row.
+                    unsafe { block::<1, G>(r, dst, oy, 0) };
+                }
+            }
+
+            let vectors = r.out_w.div_ceil(LANES);
+            if r.out_w == 0 {
+                return;
+            }
+            // SAFETY (all calls): the block shapes stay inside the rows and their vectors, as
+            // each function requires.
+            unsafe {
+                match vectors {
+                    1 => stacked::<8, 1>(r, dst),
+                    2 => stacked::<4, 2>(r, dst),
+                    3 => stacked::<2, 3>(r, dst),
+                    4 => stacked::<2, 4>(r, dst),
+                    5 => stacked::<2, 5>(r, dst),
+                    _ => {
+                        for oy in 0..r.out_h {
+                            let mut first = 0;
+                            while vectors - first >= 8 {
+                                block::<1, 8>(r, dst, oy, first);
+                                first += 8;
+                            }
+                            match vectors - first {
+                                1 => block::<1, 1>(r, dst, oy, first),
+                                2 => block::<1, 2>(r, dst, oy, first),
+                                3 => block::<1, 3>(r, dst, oy, first),
+                                4 => block::<1, 4>(r, dst, oy, first),
+                                5 => block::<1, 5>(r, dst, oy, first),
+                                6 => block::<1, 6>(r, dst, oy, first),
+                                7 => block::<1, 7>(r, dst, oy, first),
+                                _ => {}
                             }
                         }
                     }
@@ -1123,12 +1227,57 @@ mod tests {
     }
 
     #[test]
+    fn partition_covers_the_positions_in_equal_tiles_and_balances_small_layers() {
+        for n in [1, 7, 16, 100, 400, 1600, 6400, 25600, 25601] {
+            for out_c in [1, 8, 24, 48, 96, 255, 1024] {
+                for (batch, threads) in [(1, 1), (1, 2), (1, 4), (2, 2), (1, 16)] {
+                    for max_t in [64, 1024, 4096] {
+                        let p = partition(n, out_c, batch, threads, max_t);
+                        let case = format!(
+                            "n {n} c {out_c} b {batch} threads {threads} max {max_t}: {p:?}"
+                        );
+                        // Every position in exactly one tile, none empty, none above max_t
+                        // (save where the rounding to 16 needs it).
+                        assert!(p.tiles * p.t >= n && (p.tiles - 1) * p.t < n, "{case}");
+                        assert!(p.t <= max_t.max(16).next_multiple_of(16), "{case}");
+                        // Tiles within 16 positions of each other, except the last.
+                        let last = n - (p.tiles - 1) * p.t;
+                        assert!(p.tiles == 1 || last + 16 * p.tiles >= p.t, "{case}");
+                        assert!(
+                            p.splits >= 1 && p.splits <= out_c.div_ceil(16).max(1),
+                            "{case}"
+                        );
+                    }
+                }
+            }
+        }
+        // The cases that motivated it, on two threads.
+        let p = partition(1600, 16, 1, 2, 1024);
+        assert_eq!((p.t, p.tiles, p.splits), (800, 2, 1));
+        assert_eq!(partition(100, 48, 1, 2, 1024).splits, 2);
+        // Plenty of tiles: no channel blocks.
+        assert_eq!(partition(25600, 24, 1, 2, 1024).splits, 1);
+        // Two jobs per thread where the channels allow it.
+        let p = partition(400, 136, 1, 2, 1024);
+        assert!(p.splits >= 4, "{p:?}");
+    }
+
+    #[test]
     fn depthwise_portable_rows_equal_the_simd_rows() {
-        for (k, s, pad, h, w) in [
+        // Every block shape of both widths: rows of 1-10 and more vectors of 8 and 16
+        // columns, partial vectors, and row counts that leave rows over after the stacked
+        // blocks of 8, 4 and 2 rows.
+        let mut shapes = vec![
             (3, [1, 1], 1, 6, 150),
             (5, [2, 1], 2, 9, 33),
             (3, [1, 3], 0, 4, 7),
+        ];
+        for w in [
+            1, 5, 8, 9, 16, 17, 24, 31, 33, 40, 47, 48, 63, 64, 65, 72, 80, 87, 160, 161,
         ] {
+            shapes.push((3, [1, 1], 1, 11, w));
+        }
+        for (k, s, pad, h, w) in shapes {
             let g = ConvGeometry::new(1, h, w, 1, k, s, pad).unwrap_or_else(|| unreachable!());
             let src = crate::darknet::random::uniform_f32(3, h * w);
             let weight = crate::darknet::random::uniform_f32(4, k * k);
