@@ -316,7 +316,8 @@ struct Partition {
 /// The jobs of a convolution over `n` output positions and `out_c` channels, `batch` images,
 /// on `threads` threads, with tiles of at most `max_t` positions. The tiles are of equal size
 /// (a 40 x 40 map in tiles of at most 1024 is two tiles of 800, not 1024 and 576, which left
-/// one thread idle for a fifth of the layer). When there are fewer tiles than two per thread,
+/// one thread idle for a fifth of the layer), and as many for every thread where up to twice
+/// as many tiles allow it. When there are fewer tiles than two per thread,
 /// each tile's channels are split into blocks (of at least 16) too: the split whose slowest
 /// thread has the least work, counted in rows rounded up to the GEMM's 8-row register blocks,
 /// among those giving two jobs per thread if any does (48 channels on two threads: two blocks
@@ -325,9 +326,20 @@ fn partition(n: usize, out_c: usize, batch: usize, threads: usize, max_t: usize)
     let n = n.max(1);
     let images = batch.max(1);
     let threads = threads.max(1);
-    let tiles = n.div_ceil(max_t.max(1));
-    let t = n.div_ceil(tiles).next_multiple_of(16).min(n);
-    let tiles = n.div_ceil(t);
+    let equal = |tiles: usize| n.div_ceil(tiles).next_multiple_of(16).min(n);
+    let mut t = equal(n.div_ceil(max_t.max(1)));
+    let mut tiles = n.div_ceil(t);
+    // A few more, smaller tiles when that lets every thread take as many (7 tiles of an 80 x 80
+    // map on two threads: 8 of 800 positions).
+    if images * tiles >= 2 * threads && images * tiles < 16 * threads {
+        if let Some(even) = (tiles..2 * tiles)
+            .map(equal)
+            .find(|&e| (images * n.div_ceil(e)).is_multiple_of(threads))
+        {
+            t = even;
+            tiles = n.div_ceil(t);
+        }
+    }
     let mut splits = 1;
     if images * tiles < 2 * threads {
         let jobs = |s: usize| images * tiles * s;
@@ -1255,8 +1267,17 @@ mod tests {
         let p = partition(1600, 16, 1, 2, 1024);
         assert_eq!((p.t, p.tiles, p.splits), (800, 2, 1));
         assert_eq!(partition(100, 48, 1, 2, 1024).splits, 2);
-        // Plenty of tiles: no channel blocks.
+        // Plenty of tiles: no channel blocks, and a tile count the threads share evenly.
         assert_eq!(partition(25600, 24, 1, 2, 1024).splits, 1);
+        assert_eq!(partition(25600, 24, 1, 2, 1024).tiles % 2, 0);
+        assert_eq!(
+            partition(6400, 32, 1, 2, 1024),
+            Partition {
+                t: 800,
+                tiles: 8,
+                splits: 1
+            }
+        );
         // Two jobs per thread where the channels allow it.
         let p = partition(400, 136, 1, 2, 1024);
         assert!(p.splits >= 4, "{p:?}");
