@@ -8,9 +8,11 @@
 //! With `--write-random-weights W` it first writes deterministic random weights for the cfg at
 //! that size to `W` (so both sides run the same model). Commands, one per line:
 //! `run` → `ok <seconds>` (one forward pass on a fixed random input, heads read back);
-//! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling); `layers` → one
-//! line per layer, `layer <index> <kind> <out c x h x w> <median ms> <GFLOP/s>` (20 timed
-//! passes, each layer's wall time, run as a normal pass runs), then `ok`; `quit`.
+//! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling);
+//! `layers [passes] [gap_ms]` → one line per layer,
+//! `layer <index> <kind> <out c x h x w> <median ms> <GFLOP/s>` (each layer's wall time over
+//! `passes` timed passes, 20 by default, run as a normal pass runs; with `gap_ms` the server
+//! sleeps that long before each pass, as between camera frames), then `ok`; `quit`.
 
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
@@ -78,7 +80,8 @@ fn run(args: Args) -> Result<(), String> {
     let mut out = std::io::stdout();
     for line in stdin.lock().lines() {
         let line = line.map_err(|e| e.to_string())?;
-        match line.trim() {
+        let mut words = line.split_whitespace();
+        match words.next().unwrap_or("") {
             "run" => {
                 let started = Instant::now();
                 let x = Tensor::from_data(
@@ -109,6 +112,13 @@ fn run(args: Args) -> Result<(), String> {
                     .map_err(|e| e.to_string())?;
             }
             "layers" => {
+                let number = |w: Option<&str>, default: u64| {
+                    w.map_or(Ok(default), |w| {
+                        w.parse::<u64>().map_err(|e| format!("layers: {w}: {e}"))
+                    })
+                };
+                let passes = number(words.next(), 20)?.max(1);
+                let gap = std::time::Duration::from_millis(number(words.next(), 0)?);
                 let x = || {
                     Tensor::from_data(
                         TensorData::new(input.clone(), [1, 3, args.size, args.size]),
@@ -116,7 +126,8 @@ fn run(args: Args) -> Result<(), String> {
                     )
                 };
                 let mut per_layer: Vec<Vec<f64>> = Vec::new();
-                for _ in 0..20 {
+                for _ in 0..passes {
+                    std::thread::sleep(gap);
                     let (_, times) = net.forward_timed(x()).map_err(|e| e.to_string())?;
                     per_layer.resize(times.len(), Vec::new());
                     for (all, t) in per_layer.iter_mut().zip(times) {
