@@ -331,14 +331,14 @@ fn partition(n: usize, out_c: usize, batch: usize, threads: usize, max_t: usize)
     let mut tiles = n.div_ceil(t);
     // A few more, smaller tiles when that lets every thread take as many (7 tiles of an 80 x 80
     // map on two threads: 8 of 800 positions).
-    if images * tiles >= 2 * threads && images * tiles < 16 * threads {
-        if let Some(even) = (tiles..2 * tiles)
+    if images * tiles >= 2 * threads
+        && images * tiles < 16 * threads
+        && let Some(even) = (tiles..2 * tiles)
             .map(equal)
             .find(|&e| (images * n.div_ceil(e)).is_multiple_of(threads))
-        {
-            t = even;
-            tiles = n.div_ceil(t);
-        }
+    {
+        t = even;
+        tiles = n.div_ceil(t);
     }
     let mut splits = 1;
     if images * tiles < 2 * threads {
@@ -639,6 +639,9 @@ fn prepare_depthwise_plane<'a>(
     DepthwiseRows {
         plane,
         taps,
+        k,
+        row_len,
+        stride_y: sy,
         row_step: sy * row_len,
         out_w: g.out_w,
         out_h: g.out_h,
@@ -649,9 +652,18 @@ fn prepare_depthwise_plane<'a>(
 /// A prepared depthwise plane: output row `oy`, column `ox` is
 /// `bias + sum(weight * plane[oy * row_step + offset + ox])` over `taps`. Every such index is
 /// below `plane.len() - PLANE_SLACK`.
+///
+/// The taps are `channels x k x k` in that order (`channels = taps.len() / (k * k)`), and tap
+/// `(c, ky, kx)`'s offset is tap `(c, 0, kx)`'s plus `ky * row_len`; `row_step` is
+/// `stride_y * row_len`. So output rows `oy + i` and `oy + j` read the same plane row through
+/// taps `ky` and `ky'` when `i * stride_y + ky = j * stride_y + ky'`, which the SIMD kernels
+/// load once for both.
 struct DepthwiseRows<'a> {
     plane: &'a [f32],
     taps: &'a [(usize, f32)],
+    k: usize,
+    row_len: usize,
+    stride_y: usize,
     row_step: usize,
     out_w: usize,
     out_h: usize,
@@ -676,11 +688,14 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
 /// A [`DepthwiseRows`] kernel for one x86 vector width. A register block is `R` output rows
 /// by `G` vectors of `$lanes` columns, all taps accumulated at once (`R * G` independent FMA
 /// chains, up to 10, enough to cover the FMA latency of AVX2 and AVX-512 cores), `bias` first
-/// and the taps in order, so every width and every block shape gives the same sums bit for
-/// bit. Rows of at least 8 vectors take blocks of 1 x 8 (and one narrower block for the rest
-/// of the row); narrower rows stack several rows in a block (1 vector wide: 8 rows; 2: 4;
-/// 3-5: 2), so a 10- or 20-column map keeps as many chains busy as a wide one. Full vectors
-/// are stored directly, a partial last one through a stack buffer.
+/// and the taps in `(c, kx, ky)` order, so every width and every block shape gives the same
+/// sums bit for bit. A block loads each plane row it reads once for all its output rows (a stride-1 3 x 3
+/// block of `R` rows: `3 (R + 2)` vector loads per column instead of `9 R`; on Zen 1, whose
+/// 256-bit loads take both load ports, the FMAs had waited on them). Rows of 6 vectors or
+/// more go in strips of two rows, blocks of 2 x 4 vectors (an odd last row in blocks of
+/// 1 x 8); narrower rows stack several rows in a block (1 vector wide: 8 rows; 2: 4; 3-5: 2),
+/// so a 10- or 20-column map keeps as many chains busy as a wide one. Full vectors are stored
+/// directly, a partial last one through a stack buffer.
 macro_rules! depthwise_rows_simd {
     ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:literal,
      $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident) => {
@@ -694,32 +709,65 @@ macro_rules! depthwise_rows_simd {
             use std::arch::x86_64::*;
             const LANES: usize = $lanes;
 
-            /// Output rows `oy..oy + R`, vectors `first..first + G` of each.
+            /// Output rows `oy..oy + R`, vectors `first..first + G` of each. The plane rows
+            /// are walked once per kernel column: for each channel and kernel column `kx`
+            /// (its `k` weights broadcast once), input row `d` of the block (plane row
+            /// `oy * stride_y + d`) is loaded once, a vector at a time, and multiplied into
+            /// every output row `i` that reads it (kernel row `ky = d - i * stride_y`). So
+            /// each output takes its taps in `(c, kx, ky)` order, whatever the block.
             ///
             /// # Safety
             /// As the kernel's, with `oy + R <= r.out_h`, `first + G` at most the row's
             /// vectors and `dst` holding `r.out_h` rows of `r.out_w`.
             #[target_feature(enable = $feature)]
             #[inline]
-            unsafe fn block<const R: usize, const G: usize>(
+            unsafe fn block<const R: usize, const G: usize, const K: usize, const SY: usize>(
                 r: &DepthwiseRows,
                 dst: &mut [MaybeUninit<f32>],
                 oy: usize,
                 first: usize,
             ) {
                 let plane = r.plane.as_ptr();
+                // Compile-time kernel size and row stride where given (0: read them from `r`).
+                let k = if K > 0 { K } else { r.k };
+                let sy = if SY > 0 { SY } else { r.stride_y };
                 let mut acc = [[$set1(r.bias); G]; R];
-                for &(offset, weight) in r.taps {
-                    let wv = $set1(weight);
-                    for (i, row) in acc.iter_mut().enumerate() {
-                        // SAFETY: row oy + i < out_h; the last lane read is at most
-                        // (oy + i) * row_step + offset + out_w - 1 rounded up to a whole
-                        // vector, i.e. fewer than LANES floats past an in-bounds index, which
-                        // the plane's PLANE_SLACK floats cover.
-                        let from = unsafe { plane.add((oy + i) * r.row_step + offset + first * LANES) };
-                        for (j, a) in row.iter_mut().enumerate() {
-                            // SAFETY: vector first + j of the same row, covered as above.
-                            *a = $fmadd(wv, unsafe { $loadu(from.add(LANES * j)) }, *a);
+                let start = oy * r.row_step + first * LANES;
+                for group in r.taps.chunks_exact((k * k).max(1)) {
+                    for kx in 0..k {
+                        // This column's weights, broadcast once (K = 0: at each use).
+                        let mut weights = [$set1(0.0); K];
+                        for (ky, w) in weights.iter_mut().enumerate() {
+                            *w = $set1(group[ky * k + kx].1);
+                        }
+                        for d in 0..(R - 1) * sy + k {
+                            // The rows reading input row d: i * sy <= d < i * sy + k.
+                            let lo = (d + 1).saturating_sub(k).div_ceil(sy);
+                            if lo >= R || lo * sy > d {
+                                continue;
+                            }
+                            // SAFETY: with i = lo (it reads this row, see above) and
+                            // ky = d - lo * sy < k, this is the address block row i's tap
+                            // (c, ky, kx) reads, (oy + i) * row_step + offset + first * LANES
+                            // (see `DepthwiseRows`), and the G vectors from it are the ones
+                            // it reads: within the plane and its PLANE_SLACK.
+                            let from = unsafe { plane.add(start + group[kx].0 + d * r.row_len) };
+                            for j in 0..G {
+                                // SAFETY: vector j of the same row, covered as above.
+                                let x = unsafe { $loadu(from.add(LANES * j)) };
+                                for (i, row) in acc.iter_mut().enumerate() {
+                                    if i * sy > d || d - i * sy >= k {
+                                        continue;
+                                    }
+                                    let ky = d - i * sy;
+                                    let w = if K > 0 {
+                                        weights[ky]
+                                    } else {
+                                        $set1(group[ky * k + kx].1)
+                                    };
+                                    row[j] = $fmadd(w, x, row[j]);
+                                }
+                            }
                         }
                     }
                 }
@@ -750,53 +798,103 @@ macro_rules! depthwise_rows_simd {
             /// As the kernel's, with `G` the number of vectors of a row.
             #[target_feature(enable = $feature)]
             #[inline]
-            unsafe fn stacked<const R: usize, const G: usize>(
+            unsafe fn stacked<const R: usize, const G: usize, const K: usize, const SY: usize>(
                 r: &DepthwiseRows,
                 dst: &mut [MaybeUninit<f32>],
             ) {
                 let full = r.out_h - r.out_h % R;
                 for oy in (0..full).step_by(R) {
                     // SAFETY: oy + R <= full <= out_h; G vectors are the whole row.
-                    unsafe { block::<R, G>(r, dst, oy, 0) };
+                    unsafe { block::<R, G, K, SY>(r, dst, oy, 0) };
                 }
                 for oy in full..r.out_h {
                     // SAFETY: as above, one row.
-                    unsafe { block::<1, G>(r, dst, oy, 0) };
+                    unsafe { block::<1, G, K, SY>(r, dst, oy, 0) };
                 }
             }
 
-            let vectors = r.out_w.div_ceil(LANES);
-            if r.out_w == 0 {
-                return;
+            /// Rows `oy..oy + R` across their `vectors` vectors: blocks of `R x W`, then one
+            /// block of the 1-7 vectors left (`W <= 8`).
+            ///
+            /// # Safety
+            /// As the kernel's, with `oy + R <= r.out_h` and `vectors` the vectors of a row.
+            #[target_feature(enable = $feature)]
+            #[inline]
+            unsafe fn strip<const R: usize, const W: usize, const K: usize, const SY: usize>(
+                r: &DepthwiseRows,
+                dst: &mut [MaybeUninit<f32>],
+                oy: usize,
+                vectors: usize,
+            ) {
+                let mut first = 0;
+                while vectors - first >= W {
+                    // SAFETY: vectors first..first + W exist; rows as the caller's.
+                    unsafe { block::<R, W, K, SY>(r, dst, oy, first) };
+                    first += W;
+                }
+                // SAFETY: (all arms) the remaining vectors, as above.
+                unsafe {
+                    match vectors - first {
+                        1 => block::<R, 1, K, SY>(r, dst, oy, first),
+                        2 => block::<R, 2, K, SY>(r, dst, oy, first),
+                        3 => block::<R, 3, K, SY>(r, dst, oy, first),
+                        4 => block::<R, 4, K, SY>(r, dst, oy, first),
+                        5 => block::<R, 5, K, SY>(r, dst, oy, first),
+                        6 => block::<R, 6, K, SY>(r, dst, oy, first),
+                        7 => block::<R, 7, K, SY>(r, dst, oy, first),
+                        _ => {}
+                    }
+                }
             }
-            // SAFETY (all calls): the block shapes stay inside the rows and their vectors, as
-            // each function requires.
-            unsafe {
-                match vectors {
-                    1 => stacked::<8, 1>(r, dst),
-                    2 => stacked::<4, 2>(r, dst),
-                    3 => stacked::<2, 3>(r, dst),
-                    4 => stacked::<2, 4>(r, dst),
-                    5 => stacked::<2, 5>(r, dst),
-                    _ => {
-                        for oy in 0..r.out_h {
-                            let mut first = 0;
-                            while vectors - first >= 8 {
-                                block::<1, 8>(r, dst, oy, first);
-                                first += 8;
+
+            /// Every row of `r` in the block shapes for its width, with kernel size `K` and
+            /// row stride `SY` known at compile time (0: read from `r`).
+            ///
+            /// # Safety
+            /// As the kernel's, with `K` and `SY` each 0 or `r`'s.
+            #[target_feature(enable = $feature)]
+            #[inline]
+            unsafe fn rows<const K: usize, const SY: usize>(
+                r: &DepthwiseRows,
+                dst: &mut [MaybeUninit<f32>],
+            ) {
+                let vectors = r.out_w.div_ceil(LANES);
+                if r.out_w == 0 {
+                    return;
+                }
+                // SAFETY: (all calls) the block shapes stay inside the rows and their vectors,
+                // as each function requires.
+                unsafe {
+                    match vectors {
+                        1 => stacked::<8, 1, K, SY>(r, dst),
+                        2 => stacked::<4, 2, K, SY>(r, dst),
+                        3 => stacked::<2, 3, K, SY>(r, dst),
+                        4 => stacked::<2, 4, K, SY>(r, dst),
+                        5 => stacked::<2, 5, K, SY>(r, dst),
+                        _ => {
+                            // Wide rows in strips of two rows (blocks of 2 x 4 vectors, which
+                            // load each input row once for both), an odd last row alone
+                            // (1 x 8).
+                            let full = r.out_h - r.out_h % 2;
+                            for oy in (0..full).step_by(2) {
+                                strip::<2, 4, K, SY>(r, dst, oy, vectors);
                             }
-                            match vectors - first {
-                                1 => block::<1, 1>(r, dst, oy, first),
-                                2 => block::<1, 2>(r, dst, oy, first),
-                                3 => block::<1, 3>(r, dst, oy, first),
-                                4 => block::<1, 4>(r, dst, oy, first),
-                                5 => block::<1, 5>(r, dst, oy, first),
-                                6 => block::<1, 6>(r, dst, oy, first),
-                                7 => block::<1, 7>(r, dst, oy, first),
-                                _ => {}
+                            for oy in full..r.out_h {
+                                strip::<1, 8, K, SY>(r, dst, oy, vectors);
                             }
                         }
                     }
+                }
+            }
+
+            // SAFETY: K and SY are r's where given.
+            unsafe {
+                match (r.k, r.stride_y) {
+                    (3, 1) => rows::<3, 1>(r, dst),
+                    (3, 2) => rows::<3, 2>(r, dst),
+                    (5, 1) => rows::<5, 1>(r, dst),
+                    (5, 2) => rows::<5, 2>(r, dst),
+                    _ => rows::<0, 0>(r, dst),
                 }
             }
         }
@@ -1051,6 +1149,9 @@ pub fn few_channels_into(
                 let spec = DepthwiseRows {
                     plane: buf,
                     taps,
+                    k,
+                    row_len,
+                    stride_y: sy,
                     row_step: sy * row_len,
                     out_w: g.out_w,
                     out_h: rows,
@@ -1292,11 +1393,16 @@ mod tests {
             (3, [1, 1], 1, 6, 150),
             (5, [2, 1], 2, 9, 33),
             (3, [1, 3], 0, 4, 7),
+            // Row strides above the kernel (block rows that share no input row).
+            (1, [2, 2], 0, 17, 70),
+            (1, [3, 1], 0, 25, 9),
+            (5, [1, 1], 2, 13, 100),
         ];
         for w in [
             1, 5, 8, 9, 16, 17, 24, 31, 33, 40, 47, 48, 63, 64, 65, 72, 80, 87, 160, 161,
         ] {
             shapes.push((3, [1, 1], 1, 11, w));
+            shapes.push((3, [2, 2], 1, 2 * 11 + 1, 2 * w));
         }
         for (k, s, pad, h, w) in shapes {
             let g = ConvGeometry::new(1, h, w, 1, k, s, pad).unwrap_or_else(|| unreachable!());
@@ -1313,6 +1419,18 @@ mod tests {
             let mut portable = vec![MaybeUninit::new(f32::NAN); n];
             depthwise_rows(&rows, &mut portable);
             let portable = values(portable);
+            // What the SIMD kernels compute, one output at a time: bias, then the taps
+            // column by column (kx, then ky), fused.
+            let fused: Vec<u32> = (0..n)
+                .map(|i| {
+                    let (oy, ox) = (i / g.out_w, i % g.out_w);
+                    let at = |offset: usize| rows.plane[oy * rows.row_step + offset + ox];
+                    (0..k * k)
+                        .map(|t| rows.taps[(t % k) * k + t / k])
+                        .fold(rows.bias, |a, (offset, w)| w.mul_add(at(offset), a))
+                        .to_bits()
+                })
+                .collect();
             let mut simd = vec![MaybeUninit::new(f32::NAN); n];
             depthwise_plane(
                 &src,
@@ -1338,7 +1456,15 @@ mod tests {
                 let avx2 = values(avx2);
                 let worst = lifebuoy_test_support::max_rel_diff(&avx2, &portable);
                 assert!(worst <= 1e-6, "avx2 k{k} s{s:?}: {worst}");
+                assert!(
+                    avx2.iter().map(|v| v.to_bits()).eq(fused.iter().copied()),
+                    "k{k} s{s:?} {h}x{w}: AVX2 differs from the fused sums in (kx, ky) order"
+                );
                 if std::arch::is_x86_feature_detected!("avx512f") {
+                    assert!(
+                        out.iter().map(|v| v.to_bits()).eq(fused.iter().copied()),
+                        "k{k} s{s:?} {h}x{w}: AVX-512 differs from the fused sums"
+                    );
                     assert_eq!(
                         avx2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                         out.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
