@@ -658,6 +658,8 @@ fn prepare_depthwise_plane<'a>(
 /// `stride_y * row_len`. So output rows `oy + i` and `oy + j` read the same plane row through
 /// taps `ky` and `ky'` when `i * stride_y + ky = j * stride_y + ky'`, which the SIMD kernels
 /// load once for both.
+// The sizes are read by the x86 kernels only (the portable one follows `taps`).
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct DepthwiseRows<'a> {
     plane: &'a [f32],
     taps: &'a [(usize, f32)],
@@ -714,7 +716,8 @@ macro_rules! depthwise_rows_simd {
             /// (its `k` weights broadcast once), input row `d` of the block (plane row
             /// `oy * stride_y + d`) is loaded once, a vector at a time, and multiplied into
             /// every output row `i` that reads it (kernel row `ky = d - i * stride_y`). So
-            /// each output takes its taps in `(c, kx, ky)` order, whatever the block.
+            /// each output takes its taps in `(c, kx, ky)` order, whatever the block. With the
+            /// sizes only known at run time (`K = 0`) it goes tap by tap in the same order.
             ///
             /// # Safety
             /// As the kernel's, with `oy + R <= r.out_h`, `first + G` at most the row's
@@ -735,7 +738,30 @@ macro_rules! depthwise_rows_simd {
                 let start = oy * r.row_step + first * LANES;
                 for group in r.taps.chunks_exact((k * k).max(1)) {
                     for kx in 0..k {
-                        // This column's weights, broadcast once (K = 0: at each use).
+                        if K == 0 {
+                            // Sizes known only at run time: tap by tap, each row loading its
+                            // own vectors (the loops below need the sizes to stay in
+                            // registers), in the same order.
+                            for ky in 0..k {
+                                let (offset, weight) = group[ky * k + kx];
+                                let wv = $set1(weight);
+                                for (i, row) in acc.iter_mut().enumerate() {
+                                    // SAFETY: row oy + i < out_h; the last lane read is at
+                                    // most (oy + i) * row_step + offset + out_w - 1 rounded up
+                                    // to a whole vector, i.e. fewer than LANES floats past an
+                                    // in-bounds index, which PLANE_SLACK covers.
+                                    let from = unsafe {
+                                        plane.add((oy + i) * r.row_step + offset + first * LANES)
+                                    };
+                                    for (j, a) in row.iter_mut().enumerate() {
+                                        // SAFETY: vector first + j of the same row, as above.
+                                        *a = $fmadd(wv, unsafe { $loadu(from.add(LANES * j)) }, *a);
+                                    }
+                                }
+                            }
+                            continue;
+                        }
+                        // This column's weights, broadcast once.
                         let mut weights = [$set1(0.0); K];
                         for (ky, w) in weights.iter_mut().enumerate() {
                             *w = $set1(group[ky * k + kx].1);
@@ -759,13 +785,7 @@ macro_rules! depthwise_rows_simd {
                                     if i * sy > d || d - i * sy >= k {
                                         continue;
                                     }
-                                    let ky = d - i * sy;
-                                    let w = if K > 0 {
-                                        weights[ky]
-                                    } else {
-                                        $set1(group[ky * k + kx].1)
-                                    };
-                                    row[j] = $fmadd(w, x, row[j]);
+                                    row[j] = $fmadd(weights[d - i * sy], x, row[j]);
                                 }
                             }
                         }
@@ -1397,6 +1417,9 @@ mod tests {
             (1, [2, 2], 0, 17, 70),
             (1, [3, 1], 0, 25, 9),
             (5, [1, 1], 2, 13, 100),
+            // Sizes only known at run time (the generic path).
+            (7, [1, 1], 3, 12, 45),
+            (3, [3, 1], 1, 20, 21),
         ];
         for w in [
             1, 5, 8, 9, 16, 17, 24, 31, 33, 40, 47, 48, 63, 64, 65, 72, 80, 87, 160, 161,
@@ -1421,6 +1444,7 @@ mod tests {
             let portable = values(portable);
             // What the SIMD kernels compute, one output at a time: bias, then the taps
             // column by column (kx, then ky), fused.
+            #[cfg(target_arch = "x86_64")]
             let fused: Vec<u32> = (0..n)
                 .map(|i| {
                     let (oy, ox) = (i / g.out_w, i % g.out_w);
