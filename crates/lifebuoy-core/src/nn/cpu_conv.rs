@@ -410,6 +410,28 @@ unsafe fn tile(
             }
             false
         }
+        #[cfg(target_arch = "x86_64")]
+        _ if g.is_pointwise() && pointwise_direct(depth) => {
+            let _ = &packed;
+            // SAFETY: `pointwise_direct` checked AVX2 and FMA; rhs is x from p0, depth rows of
+            // n floats (x holds in_c * n), of which the kernel reads columns 0..t; the caller
+            // owns rows `rows`, columns p0..p0 + t of `out` (row stride n), all of which the
+            // kernel writes; weight holds out_c rows of depth and bias out_c.
+            unsafe {
+                pointwise_avx2(
+                    std::slice::from_raw_parts(rhs, (depth - 1) * n + t),
+                    n,
+                    (depth, t),
+                    weight,
+                    bias,
+                    activation,
+                    out.0.add(p0),
+                    n,
+                    rows.clone(),
+                );
+            }
+            return;
+        }
         _ => {
             let _ = &packed;
             // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with
@@ -453,6 +475,162 @@ unsafe fn tile(
                 activate_slice(row, activation);
             }
         }
+    }
+}
+
+/// Reductions up to this depth run [`pointwise_avx2`] instead of the GEMM (on AVX2 CPUs
+/// without AVX-512, whose wider GEMM kernel is kept). On the Zen 1 VM yolo-fastest-1.1's
+/// expansions from 8 channels took 6-28% less time that way (three alternating runs), while
+/// those from 16-48 channels to 96-224 took 12-50% more: past a few channels the GEMM's packed,
+/// L1-blocked panels win over re-reading the input rows for every 4 output channels.
+const POINTWISE_DIRECT_MAX_DEPTH: usize = 8;
+
+/// Whether a 1x1 convolution over `depth` input channels takes [`pointwise_avx2`].
+#[cfg(target_arch = "x86_64")]
+fn pointwise_direct(depth: usize) -> bool {
+    (1..=POINTWISE_DIRECT_MAX_DEPTH).contains(&depth)
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+        && !std::arch::is_x86_feature_detected!("avx512f")
+}
+
+/// A 1x1 convolution tile with a short reduction (MobileNet-style expand and project layers):
+/// `out[o, 0..t] = act(bias[o] + sum_c weight[o, c] * x[c, 0..t])` for `o` in `rows`, in
+/// register blocks of 4 channels by 3 vectors (each input vector loaded once for the 4
+/// channels, each weight broadcast once for the 3 vectors), the sums in channel order; each
+/// block of 4 rows gets its bias and activation while it is still in L1, instead of a pass over
+/// the whole tile after a GEMM (which also packs both operands, for a reduction of only a few).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA. `x` holds `depth` rows at stride `x_stride` of which
+/// columns `0..t` are read (`x.len() >= (depth - 1) * x_stride + t`, `depth >= 1`; slicing
+/// checks it), `weight` at least `rows.end * depth` floats, `bias` at least `rows.end`, and `out` points to rows
+/// `rows` (at stride `out_stride`) of `t` writable floats that no other thread writes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pointwise_avx2(
+    x: &[f32],
+    x_stride: usize,
+    (depth, t): (usize, usize),
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+    out: *mut f32,
+    out_stride: usize,
+    rows: std::ops::Range<usize>,
+) {
+    use std::arch::x86_64::*;
+
+    /// Channels `o0..o0 + R`, columns `p..p + 8 G` (the last vector masked to `t`).
+    ///
+    /// # Safety
+    /// As the kernel's, with `o0 + R <= rows.end` and `p + 8 (G - 1) < t`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn block<const R: usize, const G: usize>(
+        x: &[f32],
+        x_stride: usize,
+        t: usize,
+        w: &[f32],
+        depth: usize,
+        out: *mut f32,
+        out_stride: usize,
+        (o0, p): (usize, usize),
+    ) {
+        let tail = (t - p).min(8 * G) - 8 * (G - 1);
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), lanes);
+        let mut acc = [[_mm256_setzero_ps(); G]; R];
+        for c in 0..depth {
+            let from = x[c * x_stride + p..].as_ptr();
+            let mut v = [_mm256_setzero_ps(); G];
+            for (j, v) in v.iter_mut().enumerate() {
+                // SAFETY: columns p + 8 j .. of row c: a whole vector below t, or the masked
+                // last one (lanes at or past t are not read).
+                *v = unsafe {
+                    if j + 1 < G || tail == 8 {
+                        _mm256_loadu_ps(from.add(8 * j))
+                    } else {
+                        _mm256_maskload_ps(from.add(8 * j), mask)
+                    }
+                };
+            }
+            for (i, row) in acc.iter_mut().enumerate() {
+                let wv = _mm256_set1_ps(w[(o0 + i) * depth + c]);
+                for (a, v) in row.iter_mut().zip(&v) {
+                    *a = _mm256_fmadd_ps(wv, *v, *a);
+                }
+            }
+        }
+        for (i, row) in acc.iter().enumerate() {
+            // SAFETY: row o0 + i of the caller's rows, columns p..p + 8 G clipped to t.
+            let dst = unsafe { out.add((o0 + i) * out_stride + p) };
+            for (j, a) in row.iter().enumerate() {
+                if j + 1 < G || tail == 8 {
+                    // SAFETY: a whole vector below t.
+                    unsafe { _mm256_storeu_ps(dst.add(8 * j), *a) };
+                } else {
+                    let mut lanes = [0.0f32; 8];
+                    // SAFETY: `lanes` holds 8 floats; `tail` of them are below t.
+                    unsafe {
+                        _mm256_storeu_ps(lanes.as_mut_ptr(), *a);
+                        std::ptr::copy_nonoverlapping(lanes.as_ptr(), dst.add(8 * j), tail);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Channels `o0..o0 + R` over all `t` columns.
+    ///
+    /// # Safety
+    /// As the kernel's, with `o0 + R <= rows.end`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn band<const R: usize>(
+        x: &[f32],
+        x_stride: usize,
+        t: usize,
+        w: &[f32],
+        depth: usize,
+        out: *mut f32,
+        out_stride: usize,
+        o0: usize,
+    ) {
+        let mut p = 0;
+        // SAFETY: (all calls) the blocks' columns start below t, as `block` requires.
+        unsafe {
+            while p + 24 <= t {
+                block::<R, 3>(x, x_stride, t, w, depth, out, out_stride, (o0, p));
+                p += 24;
+            }
+            while p < t {
+                block::<R, 1>(x, x_stride, t, w, depth, out, out_stride, (o0, p));
+                p += 8;
+            }
+        }
+    }
+
+    let mut o0 = rows.start;
+    while o0 < rows.end {
+        let r = (rows.end - o0).min(4);
+        // SAFETY: o0 + r <= rows.end, the caller's guarantees otherwise.
+        unsafe {
+            match r {
+                4 => band::<4>(x, x_stride, t, weight, depth, out, out_stride, o0),
+                _ => band::<1>(x, x_stride, t, weight, depth, out, out_stride, o0),
+            }
+        }
+        let done = if r == 4 { 4 } else { 1 };
+        for (o, &b) in bias.iter().enumerate().skip(o0).take(done) {
+            // SAFETY: row o of the caller's rows, just written over columns 0..t.
+            let row = unsafe { std::slice::from_raw_parts_mut(out.add(o * out_stride), t) };
+            activate_slice_biased(row, b, activation);
+        }
+        o0 += done;
     }
 }
 
@@ -1494,6 +1672,70 @@ mod tests {
                         out.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                         "k{k} s{s:?}: AVX2 and AVX-512 differ"
                     );
+                }
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn pointwise_kernel_equals_fused_sums() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            return;
+        }
+        let v = |seed, n: usize| -> Vec<f32> {
+            crate::darknet::random::uniform_f32(seed, n)
+                .iter()
+                .map(|x| x - 0.5)
+                .collect()
+        };
+        let out_c = 9;
+        for depth in [1, 3, 16, 24, 64] {
+            for t in [1, 7, 8, 9, 23, 24, 25, 47, 100, 800] {
+                for (p0, rows, activation) in [
+                    (0, 0..9, Activation::Leaky),
+                    (3, 2..7, Activation::Linear),
+                    (5, 1..6, Activation::Logistic),
+                ] {
+                    let n = p0 + t + 5;
+                    let (x, w, bias) = (v(1, depth * n), v(2, out_c * depth), v(3, out_c));
+                    let mut out = vec![f32::NAN; out_c * n];
+                    // SAFETY: AVX2 and FMA were detected; x from p0 holds depth rows of n
+                    // (the last one to p0 + t); out has out_c rows of n from column p0.
+                    unsafe {
+                        pointwise_avx2(
+                            &x[p0..p0 + (depth - 1) * n + t],
+                            n,
+                            (depth, t),
+                            &w,
+                            &bias,
+                            activation,
+                            out.as_mut_ptr().add(p0),
+                            n,
+                            rows.clone(),
+                        );
+                    }
+                    for o in 0..out_c {
+                        for q in 0..n {
+                            let got = out[o * n + q];
+                            if !(rows.contains(&o) && (p0..p0 + t).contains(&q)) {
+                                assert!(got.is_nan(), "d{depth} t{t}: ({o}, {q}) written");
+                                continue;
+                            }
+                            let sum = (0..depth)
+                                .fold(0.0f32, |a, c| w[o * depth + c].mul_add(x[c * n + q], a));
+                            let mut want = [sum];
+                            activate_slice_biased(&mut want, bias[o], activation);
+                            assert_eq!(
+                                got.to_bits(),
+                                want[0].to_bits(),
+                                "d{depth} t{t} {activation:?}: ({o}, {q}) {got} vs {}",
+                                want[0]
+                            );
+                        }
+                    }
                 }
             }
         }
