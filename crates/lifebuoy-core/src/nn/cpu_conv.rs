@@ -483,6 +483,7 @@ unsafe fn tile(
 /// expansions from 8 channels took 6-28% less time that way (three alternating runs), while
 /// those from 16-48 channels to 96-224 took 12-50% more: past a few channels the GEMM's packed,
 /// L1-blocked panels win over re-reading the input rows for every 4 output channels.
+#[cfg(target_arch = "x86_64")]
 const POINTWISE_DIRECT_MAX_DEPTH: usize = 8;
 
 /// Whether a 1x1 convolution over `depth` input channels takes [`pointwise_avx2`].
