@@ -523,23 +523,33 @@ unsafe fn pointwise_avx2(
 ) {
     use std::arch::x86_64::*;
 
+    /// The operands every block reads (see the kernel's arguments).
+    struct Operands<'a> {
+        x: &'a [f32],
+        x_stride: usize,
+        depth: usize,
+        t: usize,
+        w: &'a [f32],
+        out: *mut f32,
+        out_stride: usize,
+    }
+
     /// Channels `o0..o0 + R`, columns `p..p + 8 G` (the last vector masked to `t`).
     ///
     /// # Safety
     /// As the kernel's, with `o0 + R <= rows.end` and `p + 8 (G - 1) < t`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn block<const R: usize, const G: usize>(
-        x: &[f32],
-        x_stride: usize,
-        t: usize,
-        w: &[f32],
-        depth: usize,
-        out: *mut f32,
-        out_stride: usize,
-        (o0, p): (usize, usize),
-    ) {
+    unsafe fn block<const R: usize, const G: usize>(op: &Operands, o0: usize, p: usize) {
+        let Operands {
+            x,
+            x_stride,
+            depth,
+            t,
+            w,
+            out,
+            out_stride,
+        } = *op;
         let tail = (t - p).min(8 * G) - 8 * (G - 1);
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), lanes);
@@ -590,39 +600,38 @@ unsafe fn pointwise_avx2(
     /// As the kernel's, with `o0 + R <= rows.end`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn band<const R: usize>(
-        x: &[f32],
-        x_stride: usize,
-        t: usize,
-        w: &[f32],
-        depth: usize,
-        out: *mut f32,
-        out_stride: usize,
-        o0: usize,
-    ) {
+    unsafe fn band<const R: usize>(op: &Operands, o0: usize) {
         let mut p = 0;
         // SAFETY: (all calls) the blocks' columns start below t, as `block` requires.
         unsafe {
-            while p + 24 <= t {
-                block::<R, 3>(x, x_stride, t, w, depth, out, out_stride, (o0, p));
+            while p + 24 <= op.t {
+                block::<R, 3>(op, o0, p);
                 p += 24;
             }
-            while p < t {
-                block::<R, 1>(x, x_stride, t, w, depth, out, out_stride, (o0, p));
+            while p < op.t {
+                block::<R, 1>(op, o0, p);
                 p += 8;
             }
         }
     }
 
+    let op = Operands {
+        x,
+        x_stride,
+        depth,
+        t,
+        w: weight,
+        out,
+        out_stride,
+    };
     let mut o0 = rows.start;
     while o0 < rows.end {
         let r = (rows.end - o0).min(4);
         // SAFETY: o0 + r <= rows.end, the caller's guarantees otherwise.
         unsafe {
             match r {
-                4 => band::<4>(x, x_stride, t, weight, depth, out, out_stride, o0),
-                _ => band::<1>(x, x_stride, t, weight, depth, out, out_stride, o0),
+                4 => band::<4>(&op, o0),
+                _ => band::<1>(&op, o0),
             }
         }
         let done = if r == 4 { 4 } else { 1 };
