@@ -117,8 +117,15 @@ fn run(args: Args) -> Result<(), String> {
                         w.parse::<u64>().map_err(|e| format!("layers: {w}: {e}"))
                     })
                 };
-                let passes = number(words.next(), 20)?.max(1);
-                let gap = std::time::Duration::from_millis(number(words.next(), 0)?);
+                let (passes, gap) = match (number(words.next(), 20), number(words.next(), 0)) {
+                    (Ok(passes), Ok(gap)) => (passes.max(1), std::time::Duration::from_millis(gap)),
+                    (Err(e), _) | (_, Err(e)) => {
+                        // Like an unknown command: say so and wait for the next one.
+                        writeln!(out, "error {e}").map_err(|e| e.to_string())?;
+                        out.flush().map_err(|e| e.to_string())?;
+                        continue;
+                    }
+                };
                 let x = || {
                     Tensor::from_data(
                         TensorData::new(input.clone(), [1, 3, args.size, args.size]),

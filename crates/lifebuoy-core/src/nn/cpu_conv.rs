@@ -626,15 +626,14 @@ unsafe fn pointwise_avx2(
     };
     let mut o0 = rows.start;
     while o0 < rows.end {
-        let r = (rows.end - o0).min(4);
-        // SAFETY: o0 + r <= rows.end, the caller's guarantees otherwise.
+        let done = if rows.end - o0 >= 4 { 4 } else { 1 };
+        // SAFETY: o0 + done <= rows.end, the caller's guarantees otherwise.
         unsafe {
-            match r {
+            match done {
                 4 => band::<4>(&op, o0),
                 _ => band::<1>(&op, o0),
             }
         }
-        let done = if r == 4 { 4 } else { 1 };
         for (o, &b) in bias.iter().enumerate().skip(o0).take(done) {
             // SAFETY: row o of the caller's rows, just written over columns 0..t.
             let row = unsafe { std::slice::from_raw_parts_mut(out.add(o * out_stride), t) };
