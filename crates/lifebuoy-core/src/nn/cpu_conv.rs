@@ -5,7 +5,9 @@
 //! is the column matrix), one GEMM (the `gemm` crate, AVX-512/AVX2 kernels chosen at run time)
 //! writes `bias + W · cols` straight into the NCHW output, and the activation is applied to the
 //! tile while it is still in cache. Tiles run in parallel; when there are too few of them (small
-//! feature maps with many channels), the GEMM itself is parallelised instead. This avoids the
+//! feature maps with many channels), their output channels are split into blocks too. Where the weights
+//! outweigh the columns (more output channels than output positions), the image's columns are
+//! gathered once and the convolution runs as the 1x1 convolution they form. This avoids the
 //! NHWC round trip, the small per-tile GEMMs and the separate bias and activation passes of a
 //! generic convolution, which dominate darknet networks' time on CPU.
 
@@ -227,42 +229,55 @@ fn gather(
     cols: &mut [f32],
     phases: &mut Vec<f32>,
 ) {
+    let rows = g.k * g.k * t;
+    for (c, block) in cols.chunks_exact_mut(rows).enumerate().take(g.in_c) {
+        let plane = &input[c * g.in_h * g.in_w..(c + 1) * g.in_h * g.in_w];
+        gather_channel(plane, g, p0, t, block, phases);
+    }
+}
+
+/// [`gather`] for one input channel: its `k * k` rows of columns (`block`, `k * k x t`).
+fn gather_channel(
+    plane: &[f32],
+    g: &ConvGeometry,
+    p0: usize,
+    t: usize,
+    block: &mut [f32],
+    phases: &mut Vec<f32>,
+) {
     let (k, pad, sx) = (g.k, g.pad as isize, g.stride[1]);
     let phase_len = g.in_w.div_ceil(sx);
     phases.resize(sx * phase_len, 0.0);
-    for c in 0..g.in_c {
-        let plane = &input[c * g.in_h * g.in_w..(c + 1) * g.in_h * g.in_w];
-        for ky in 0..k {
-            let mut j = 0;
-            while j < t {
-                let p = p0 + j;
-                let (oy, ox0) = (p / g.out_w, p % g.out_w);
-                let run = (g.out_w - ox0).min(t - j);
-                let iy = (oy * g.stride[0] + ky)
-                    .checked_sub(g.pad)
-                    .filter(|&iy| iy < g.in_h);
-                let src = iy.map(|iy| &plane[iy * g.in_w..(iy + 1) * g.in_w]);
-                if let (true, Some(src)) = (sx > 1, src) {
-                    split_phases(src, sx, phase_len, phases);
-                }
-                for kx in 0..k {
-                    let r = (c * k + ky) * k + kx;
-                    let dst = &mut cols[r * t + j..r * t + j + run];
-                    let Some(src) = src else {
-                        dst.fill(0.0);
-                        continue;
-                    };
-                    // Input column of output column ox: ox * sx + kx - pad.
-                    let shift = kx as isize - pad;
-                    if sx == 1 {
-                        shifted_copy(dst, src, ox0 as isize + shift);
-                    } else {
-                        let (from, offset) = tap_phase(phases, phase_len, g.in_w, sx, shift);
-                        shifted_copy(dst, from, ox0 as isize + offset);
-                    }
-                }
-                j += run;
+    for ky in 0..k {
+        let mut j = 0;
+        while j < t {
+            let p = p0 + j;
+            let (oy, ox0) = (p / g.out_w, p % g.out_w);
+            let run = (g.out_w - ox0).min(t - j);
+            let iy = (oy * g.stride[0] + ky)
+                .checked_sub(g.pad)
+                .filter(|&iy| iy < g.in_h);
+            let src = iy.map(|iy| &plane[iy * g.in_w..(iy + 1) * g.in_w]);
+            if let (true, Some(src)) = (sx > 1, src) {
+                split_phases(src, sx, phase_len, phases);
             }
+            for kx in 0..k {
+                let r = ky * k + kx;
+                let dst = &mut block[r * t + j..r * t + j + run];
+                let Some(src) = src else {
+                    dst.fill(0.0);
+                    continue;
+                };
+                // Input column of output column ox: ox * sx + kx - pad.
+                let shift = kx as isize - pad;
+                if sx == 1 {
+                    shifted_copy(dst, src, ox0 as isize + shift);
+                } else {
+                    let (from, offset) = tap_phase(phases, phase_len, g.in_w, sx, shift);
+                    shifted_copy(dst, from, ox0 as isize + offset);
+                }
+            }
+            j += run;
         }
     }
 }
@@ -682,10 +697,27 @@ pub fn conv_into(
     activation: Activation,
     reduced: Option<&ReducedWeights>,
 ) -> Option<Vec<f32>> {
-    let (n, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
-    if total == 0 {
+    let sizes = checked_sizes(input, batch, g, weight, bias)?;
+    if sizes.3 == 0 {
         return Some(Vec::new());
     }
+    let operands = (weight, bias, activation, reduced);
+    via_image_columns(input, batch, g, operands)
+        .or_else(|| Some(conv_tiles(input, batch, g, operands, sizes)))
+}
+
+/// A convolution's weights, bias, activation and reduced-precision weights.
+type ConvOperands<'a> = (&'a [f32], &'a [f32], Activation, Option<&'a ReducedWeights>);
+
+/// [`conv_into`] in tiles of output positions (see the module doc), for operands whose
+/// `sizes` [`checked_sizes`] gave (at least one output float).
+fn conv_tiles(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    (weight, bias, activation, reduced): ConvOperands,
+    (n, in_len, out_len, total): (usize, usize, usize, usize),
+) -> Vec<f32> {
     // Not zeroed: every element is written by exactly one job's GEMM (the jobs' rows and
     // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
     // network's time, single-threaded.
@@ -726,7 +758,47 @@ pub fn conv_into(
         });
     // SAFETY: the jobs above initialised all `batch * out_len` floats (see the allocation).
     unsafe { out.set_len(total) };
-    Some(out)
+    out
+}
+
+/// Largest column matrix [`via_image_columns`] gathers (floats; 8 MiB).
+const IMAGE_COLUMNS_MAX: usize = 2 << 20;
+
+/// Convolutions whose weights outweigh their columns (`out_c >= out_h * out_w`: the deep
+/// layers of small maps, e.g. yolov4-tiny's 512-channel 3x3 convs at 13 x 13, 9.4 MB of
+/// weights): the image's whole column matrix, gathered once (channels in parallel), then run
+/// as the 1x1 convolution over `in_c * k * k` channels that it is (for an `input` and operands
+/// [`conv_into`] checked). The tiled path would stream all the weights once per tile of
+/// positions and, with fewer tiles than threads, gather each tile's columns once per block of
+/// channels. On the Zen 1 VM this took yolov4-tiny's two
+/// 512 x 13 x 13 layers from 51-52 to 36-39 ms summed over 15 passes (slow phase, alternating
+/// runs); the 4-head YOLOv4's 1024 x 19 x 19 layers changed by less than the noise. `None`
+/// (nothing done) where it does not apply: 1x1 convs, batches, larger maps, columns over
+/// [`IMAGE_COLUMNS_MAX`].
+fn via_image_columns(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    (weight, bias, activation, reduced): ConvOperands,
+) -> Option<Vec<f32>> {
+    let (n, depth) = (g.out_h * g.out_w, g.depth());
+    let len = depth.checked_mul(n)?;
+    let plane = g.in_h * g.in_w;
+    if g.is_pointwise() || batch != 1 || plane == 0 || g.out_c < n || len > IMAGE_COLUMNS_MAX {
+        return None;
+    }
+    let flat = ConvGeometry::new(depth, g.out_h, g.out_w, g.out_c, 1, [1, 1], 0)?;
+    let mut cols = buffer(len);
+    cols.resize(len, 0.0);
+    cols.par_chunks_mut(g.k * g.k * n)
+        .zip(input.par_chunks(plane))
+        .with_min_len(8)
+        .for_each_init(Vec::new, |phases, (block, plane)| {
+            gather_channel(plane, g, 0, n, block, phases);
+        });
+    let out = conv_into(&cols, 1, &flat, weight, bias, activation, reduced);
+    crate::nn::buffers::give_back(cols);
+    out
 }
 
 /// Per-thread buffers of the depthwise kernel.
@@ -1546,6 +1618,44 @@ mod tests {
         }
     }
 
+    /// The image-columns path serves exactly the convolutions it is for, and agrees with the
+    /// tiled path to f32 rounding (the GEMM may sum in another order: 1e-5 relative, as
+    /// against Burn's convolution).
+    #[test]
+    fn image_columns_equal_the_tiles() {
+        let v = |seed, n: usize| -> Vec<f32> {
+            crate::darknet::random::uniform_f32(seed, n)
+                .iter()
+                .map(|x| x - 0.5)
+                .collect()
+        };
+        // (batch, in_c, out_c, k, stride, pad, h, w, applies)
+        for (b, cin, cout, k, s, pad, h, w, applies) in [
+            (1, 256, 40, 3, 1, 1, 6, 6, true),
+            (1, 40, 64, 3, 2, 1, 13, 11, true),
+            (1, 7, 9, 5, 3, 2, 7, 5, true),
+            (1, 64, 35, 3, 1, 1, 6, 6, false), // 35 channels < 36 positions
+            (2, 256, 40, 3, 1, 1, 6, 6, false), // a batch
+            (1, 256, 40, 1, 1, 0, 6, 6, false), // 1x1: the input is the column matrix
+        ] {
+            let g = ConvGeometry::new(cin, h, w, cout, k, [s, s], pad)
+                .unwrap_or_else(|| unreachable!());
+            let (input, weight, bias) = (v(1, b * cin * h * w), v(2, cout * g.depth()), v(3, cout));
+            let sizes =
+                checked_sizes(&input, b, &g, &weight, &bias).unwrap_or_else(|| unreachable!());
+            let operands = (weight.as_slice(), bias.as_slice(), Activation::Leaky, None);
+            let case = format!("{b} x {cin}->{cout} k{k} s{s} {h}x{w}");
+            let Some(columns) = via_image_columns(&input, b, &g, operands) else {
+                assert!(!applies, "{case}: not taken");
+                continue;
+            };
+            assert!(applies, "{case}: taken");
+            let tiles = conv_tiles(&input, b, &g, operands, sizes);
+            let worst = lifebuoy_test_support::max_rel_diff(&columns, &tiles);
+            assert!(worst < 1e-5, "{case}: {worst}");
+        }
+    }
+
     #[test]
     fn partition_covers_the_positions_in_equal_tiles_and_balances_small_layers() {
         for n in [1, 7, 16, 100, 400, 1600, 6400, 25600, 25601] {
@@ -1821,6 +1931,9 @@ mod tests {
             (2, 3, 32, 3, 1, 1, 41, 37, Activation::Mish),
             (1, 3, 16, 3, 2, 1, 50, 33, Activation::Leaky),
             (1, 1, 9, 3, 2, 0, 20, 20, Activation::Linear),
+            // More output channels than positions: the image's columns at once.
+            (1, 256, 40, 3, 1, 1, 6, 6, Activation::Leaky),
+            (1, 40, 64, 3, 2, 1, 13, 11, Activation::Mish),
         ] {
             let x = rnd(1, [b, cin, h, w]);
             let weight = rnd(2, [cout, cin, k, k]);
