@@ -5,11 +5,11 @@
 //! is the column matrix), one GEMM (the `gemm` crate, AVX-512/AVX2 kernels chosen at run time)
 //! writes `bias + W · cols` straight into the NCHW output, and the activation is applied to the
 //! tile while it is still in cache. Tiles run in parallel; when there are too few of them (small
-//! feature maps with many channels), their output channels are split into blocks too. Where the weights
-//! outweigh the columns (more output channels than output positions), the image's columns are
-//! gathered once and the convolution runs as the 1x1 convolution they form. This avoids the
-//! NHWC round trip, the small per-tile GEMMs and the separate bias and activation passes of a
-//! generic convolution, which dominate darknet networks' time on CPU.
+//! feature maps with many channels), their output channels are split into blocks too. Where the
+//! weights outweigh the columns (more output channels than output positions), the image's
+//! columns are gathered once and the convolution runs as the 1x1 convolution they form. This
+//! avoids the NHWC round trip, the small per-tile GEMMs and the separate bias and activation
+//! passes of a generic convolution, which dominate darknet networks' time on CPU.
 
 use std::mem::MaybeUninit;
 
