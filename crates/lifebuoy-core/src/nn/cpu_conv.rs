@@ -770,10 +770,11 @@ const IMAGE_COLUMNS_MAX: usize = 2 << 20;
 /// as the 1x1 convolution over `in_c * k * k` channels that it is (for an `input` and operands
 /// [`conv_into`] checked). The tiled path would stream all the weights once per tile of
 /// positions and, with fewer tiles than threads, gather each tile's columns once per block of
-/// channels. On the Zen 1 VM this took yolov4-tiny's two
-/// 512 x 13 x 13 layers from 51-52 to 36-39 ms summed over 15 passes (slow phase, alternating
-/// runs); the 4-head YOLOv4's 1024 x 19 x 19 layers changed by less than the noise. `None`
-/// (nothing done) where it does not apply: 1x1 convs, batches, larger maps, columns over
+/// channels. On the Zen 1 VM this took yolov4-tiny's two 512 x 13 x 13 layers from 51-52 to
+/// 36-39 ms (their per-pass medians, in a slow phase where a pass took ~240 ms; alternating
+/// runs) and whole passes from 131.7 to 128.6 ms (medians of 30 alternating, faster phase);
+/// the 4-head YOLOv4's 1024 x 19 x 19 layers changed by less than the noise. `None` (nothing
+/// done) where it does not apply: 1x1 convs, batches, larger maps, columns over
 /// [`IMAGE_COLUMNS_MAX`].
 fn via_image_columns(
     input: &[f32],
