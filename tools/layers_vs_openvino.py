@@ -61,8 +61,8 @@ def ours_pass(timer):
 
 def conv_kinds(cfg, size):
     """{layer: "Conv KxK/S" (+ " dw" for grouped)} from the cfg."""
-    _, layers = parse_cfg(cfg)
-    infer(layers, 3, size, size)
+    net, layers = parse_cfg(cfg)
+    infer(layers, int(net.get("channels", 3)), size, size)
     return {i: f"Conv {L['_k']}x{L['_k']}/{L['_s']}" + (" dw" if L.get("_g", 1) > 1 else "")
             for i, L in enumerate(layers) if L["type"] == "convolutional"}
 
