@@ -388,15 +388,24 @@ impl<T: Coord> Geom<T> {
     /// Darknet `src/box.c` `box_iou`: `I / U`, 0 when `I == 0 || U == 0`.
     #[inline]
     pub(crate) fn iou(&self, o: &Self) -> T {
+        match self.intersection_and_union(o) {
+            Some((i, u)) => i / u,
+            None => T::ZERO,
+        }
+    }
+
+    /// `(I, U)` of [`Geom::iou`], both positive; `None` where the IoU is 0 without a division.
+    #[inline]
+    pub(crate) fn intersection_and_union(&self, o: &Self) -> Option<(T, T)> {
         let i = self.intersection(o);
         if !(i > T::ZERO) {
-            return T::ZERO;
+            return None;
         }
         let u = self.area + o.area - i;
         if !(u > T::ZERO) {
-            return T::ZERO;
+            return None;
         }
-        i / u
+        Some((i, u))
     }
 
     /// `(d, c)`: squared centre distance and squared diagonal of the enclosing box (darknet

@@ -93,7 +93,7 @@
 //! configuration has passed its `validate`: an unknown key or an out-of-range value is an
 //! error naming the key. See [`NmsConfig`] for the TOML form.
 #![no_std]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 // Library code returns typed errors instead of panicking; tests may unwrap.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 // `!(x > t)` is deliberate throughout: it sends NaN to the "no" branch.

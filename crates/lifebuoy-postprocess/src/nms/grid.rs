@@ -34,7 +34,7 @@ const SCAN_MAX: usize = 48;
 /// A level is compacted when fewer than half of its indexed boxes are alive, once it has this
 /// many.
 const COMPACT_MIN: usize = 16;
-/// `Slot::pos` of a removed box.
+/// Slot position of a removed box.
 const DEAD: u32 = u32::MAX;
 
 #[derive(Clone, Copy, Debug)]
@@ -91,6 +91,47 @@ impl Level {
     }
 }
 
+/// Count and extreme sides of the boxes of one level exponent.
+#[derive(Clone, Copy)]
+struct Extremes {
+    count: usize,
+    max_w: f64,
+    max_h: f64,
+    min_w: f64,
+    min_h: f64,
+}
+
+impl Extremes {
+    const NONE: Self = Self {
+        count: 0,
+        max_w: 0.0,
+        max_h: 0.0,
+        min_w: f64::INFINITY,
+        min_h: f64::INFINITY,
+    };
+
+    /// Plain comparisons (one `maxsd` / `minsd` each) instead of `f64::max`'s NaN handling;
+    /// they ignore a NaN side just as `f64::max` does (and sides are never NaN here).
+    #[inline]
+    fn add(&mut self, w: f64, h: f64) {
+        self.count += 1;
+        self.max_w = if w > self.max_w { w } else { self.max_w };
+        self.max_h = if h > self.max_h { h } else { self.max_h };
+        self.min_w = if w < self.min_w { w } else { self.min_w };
+        self.min_h = if h < self.min_h { h } else { self.min_h };
+    }
+
+    fn merge(self, o: &Self) -> Self {
+        Self {
+            count: self.count + o.count,
+            max_w: self.max_w.max(o.max_w),
+            max_h: self.max_h.max(o.max_h),
+            min_w: self.min_w.min(o.min_w),
+            min_h: self.min_h.min(o.min_h),
+        }
+    }
+}
+
 /// Below this IoU threshold the query does not prune by IoU (only by positive overlap).
 const PRUNE_MIN_IOU: f32 = 1e-2;
 
@@ -121,11 +162,89 @@ fn f32_at_or_below(v: f64) -> f32 {
     if f64::from(f) > v { f.next_down() } else { f }
 }
 
-/// A box in its cell: its geometry, inline, and its bucket position (`DEAD` once removed).
+/// The query rectangle of [`Grid::for_each_overlapping`]: a box overlaps it with positive area
+/// iff `x0 < qx1`, `y0 < qy1`, `x1 > qx0` and `y1 > qy0` (false for NaN, as in `Geom::iou`).
+#[derive(Clone, Copy)]
+struct Window {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    upper: core::arch::x86_64::__m128,
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    lower: core::arch::x86_64::__m128,
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    q: [f32; 4],
+}
+
+#[allow(unsafe_code)]
+impl Window {
+    #[inline]
+    fn new(qx0: f32, qy0: f32, qx1: f32, qy1: f32) -> Self {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        {
+            use core::arch::x86_64::_mm_setr_ps;
+            // Lanes `x0, y0, x1, y1` of a box are compared with `upper` (lanes 0-1) and
+            // `lower` (lanes 2-3); the other lanes' results are masked off.
+            // SAFETY: SSE2 is enabled for this build (the cfg above); no memory is accessed.
+            unsafe {
+                Self {
+                    upper: _mm_setr_ps(qx1, qy1, 0.0, 0.0),
+                    lower: _mm_setr_ps(0.0, 0.0, qx0, qy0),
+                }
+            }
+        }
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+        {
+            Self {
+                q: [qx0, qy0, qx1, qy1],
+            }
+        }
+    }
+
+    /// Whether `o` overlaps the window with positive area (SSE2, part of every x86-64 CPU:
+    /// one load and two comparisons instead of four scalar ones).
+    #[inline(always)]
+    fn overlaps(&self, o: &Slot) -> bool {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+        {
+            use core::arch::x86_64::{_mm_cmpgt_ps, _mm_cmplt_ps, _mm_movemask_ps, _mm_setr_ps};
+            // SAFETY: SSE2 is enabled for this build (the cfg above); the box is read by
+            // value, no memory is accessed through a pointer.
+            unsafe {
+                let v = _mm_setr_ps(o.x0, o.y0, o.x1, o.y1);
+                let below = _mm_movemask_ps(_mm_cmplt_ps(v, self.upper)) & 0b0011;
+                let above = _mm_movemask_ps(_mm_cmpgt_ps(v, self.lower)) & 0b1100;
+                (below | above) == 0b1111
+            }
+        }
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+        {
+            let [qx0, qy0, qx1, qy1] = self.q;
+            (o.x0 < qx1) & (o.x1 > qx0) & (o.y0 < qy1) & (o.y1 > qy0)
+        }
+    }
+}
+
+/// A box in its cell: its corners, inline, so that a query's scan reads 16 bytes per box (one
+/// aligned vector). A removed box's `x0` is NaN, which fails every overlap test, so the scan
+/// needs no liveness check; its bucket position is in [`Grid::slot_pos`].
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(16))]
 struct Slot {
-    g: Geom,
-    pos: u32,
+    x0: f32,
+    y0: f32,
+    x1: f32,
+    y1: f32,
+}
+
+impl Slot {
+    #[inline]
+    fn new(g: &Geom) -> Self {
+        Self {
+            x0: g.x0,
+            y0: g.y0,
+            x1: g.x1,
+            y1: g.y1,
+        }
+    }
 }
 
 /// Reusable spatial index of the pending boxes; all buffers are kept between builds.
@@ -137,11 +256,13 @@ pub(crate) struct Grid {
     /// CSR: cell `k` holds `slots[offsets[k]..offsets[k + 1]]`.
     offsets: Vec<u32>,
     slots: Vec<Slot>,
+    /// Per slot: the bucket position of its box (`DEAD` once removed).
+    slot_pos: Vec<u32>,
     /// Per position: its slot, its level, its cell (index in `offsets`).
     slot_of: Vec<u32>,
     level_of: Vec<u32>,
     cell_of: Vec<usize>,
-    tmp: Vec<Slot>,
+    tmp: Vec<(Slot, u32)>,
     /// Per-row scratch of [`Grid::for_each_overlapping`] (as long as the largest bucket).
     hits: Vec<u32>,
 }
@@ -151,12 +272,10 @@ pub(crate) struct Grid {
 #[inline]
 fn cell(v: f64, origin: f64, inv: f64, n: usize) -> usize {
     let c = (v - origin) * inv;
-    if c >= 0.0 {
-        // Truncation is floor for c >= 0; `as` saturates; `min` keeps it on the grid.
-        (c as usize).min(n.saturating_sub(1))
-    } else {
-        0
-    }
+    // Truncation is floor for c >= 0; `as u32` saturates (negatives and NaN to 0, and it is
+    // cheaper than a conversion to u64); `min` keeps it on the grid (grids have fewer than
+    // `u32::MAX` cells, see `plan_levels`).
+    (c as u32 as usize).min(n.saturating_sub(1))
 }
 
 /// `2^e` for `e` in the normal range (clamped to it).
@@ -212,6 +331,8 @@ impl Grid {
         }
         self.slots.clear();
         self.slots.resize(m, Slot::default());
+        self.slot_pos.clear();
+        self.slot_pos.resize(m, DEAD);
         self.slot_of.clear();
         self.slot_of.resize(m, 0);
         if self.hits.len() < m {
@@ -222,11 +343,12 @@ impl Grid {
                 continue;
             };
             *end -= 1;
-            if let Some(s) = self.slots.get_mut(*end as usize) {
-                *s = Slot {
-                    g: *g,
-                    pos: pos as u32,
-                };
+            if let (Some(s), Some(p)) = (
+                self.slots.get_mut(*end as usize),
+                self.slot_pos.get_mut(*end as usize),
+            ) {
+                *s = Slot::new(g);
+                *p = pos as u32;
             }
             if let Some(so) = self.slot_of.get_mut(pos) {
                 *so = *end;
@@ -276,28 +398,16 @@ impl Grid {
         // Level exponent of every box (clamped to `MAX_EXP`: the level's margins use its
         // actual largest box, so a clamped box is still found), and per-exponent extremes.
         let inv_s0 = 1.0 / s0;
-        let mut count = [0usize; MAX_EXP + 1];
-        let mut max_w = [0f64; MAX_EXP + 1];
-        let mut max_h = [0f64; MAX_EXP + 1];
-        let mut min_w = [f64::INFINITY; MAX_EXP + 1];
-        let mut min_h = [f64::INFINITY; MAX_EXP + 1];
+        // Four independent sets of accumulators (box `k` updates set `k % 4`), so that runs of
+        // boxes on one level do not chain each update on the previous one's store.
+        let mut lanes = [[Extremes::NONE; MAX_EXP + 1]; 4];
         self.level_of.clear();
-        for g in geoms {
+        for (k, g) in geoms.iter().enumerate() {
             let w = f64::from(g.x1) - f64::from(g.x0);
             let h = f64::from(g.y1) - f64::from(g.y0);
             let e = level_exponent(w.max(h) * inv_s0);
-            if let (Some(c), Some(mw), Some(mh), Some(nw), Some(nh)) = (
-                count.get_mut(e),
-                max_w.get_mut(e),
-                max_h.get_mut(e),
-                min_w.get_mut(e),
-                min_h.get_mut(e),
-            ) {
-                *c += 1;
-                *mw = mw.max(w);
-                *mh = mh.max(h);
-                *nw = nw.min(w);
-                *nh = nh.min(h);
+            if let Some(x) = lanes.get_mut(k % 4).and_then(|lane| lane.get_mut(e)) {
+                x.add(w, h);
             }
             self.level_of.push(e as u32);
         }
@@ -305,28 +415,23 @@ impl Grid {
         let mut level_at = [0u32; MAX_EXP + 1];
         self.levels.clear();
         for e in 0..=MAX_EXP {
-            let (Some(&c), Some(&mw), Some(&mh), Some(&nw), Some(&nh)) = (
-                count.get(e),
-                max_w.get(e),
-                max_h.get(e),
-                min_w.get(e),
-                min_h.get(e),
-            ) else {
-                continue;
-            };
-            if c == 0 {
+            let x = lanes
+                .iter()
+                .filter_map(|lane| lane.get(e))
+                .fold(Extremes::NONE, |a, b| a.merge(b));
+            if x.count == 0 {
                 continue;
             }
             let inv = 1.0 / (s0 * pow2(2 * e as i32));
             let ncx = cell(x1, x0, inv, usize::MAX).saturating_add(1);
             let ncy = cell(y1, y0, inv, usize::MAX).saturating_add(1);
             let mut l = Level::new(inv, ncx, ncy);
-            l.indexed = c;
-            l.live = c;
-            l.max_w = mw;
-            l.max_h = mh;
-            l.min_w = nw;
-            l.min_h = nh;
+            l.indexed = x.count;
+            l.live = x.count;
+            l.max_w = x.max_w;
+            l.max_h = x.max_h;
+            l.min_w = x.min_w;
+            l.min_h = x.min_h;
             if let Some(a) = level_at.get_mut(e) {
                 *a = self.levels.len() as u32;
             }
@@ -358,18 +463,26 @@ impl Grid {
         };
         let cells = l.ncx * l.ncy;
         self.tmp.clear();
-        if let Some(region) = self.slots.get(l.slot_base..l.slot_base + l.indexed) {
-            self.tmp
-                .extend(region.iter().copied().filter(|s| s.pos != DEAD));
+        let region = l.slot_base..l.slot_base + l.indexed;
+        if let (Some(slots), Some(pos)) =
+            (self.slots.get(region.clone()), self.slot_pos.get(region))
+        {
+            self.tmp.extend(
+                slots
+                    .iter()
+                    .copied()
+                    .zip(pos.iter().copied())
+                    .filter(|&(_, p)| p != DEAD),
+            );
         }
         let Some(offsets) = self.offsets.get_mut(l.base..=l.base + cells) else {
             return;
         };
         offsets.fill(0);
         let cell_of = &self.cell_of;
-        let local = |s: &Slot| cell_of.get(s.pos as usize).map(|&id| id - l.base);
-        for s in &self.tmp {
-            if let Some(c) = local(s).and_then(|k| offsets.get_mut(k)) {
+        let local = |p: u32| cell_of.get(p as usize).map(|&id| id - l.base);
+        for &(_, p) in &self.tmp {
+            if let Some(c) = local(p).and_then(|k| offsets.get_mut(k)) {
                 *c += 1;
             }
         }
@@ -381,15 +494,19 @@ impl Grid {
             acc += *c;
             *c = acc;
         }
-        for s in self.tmp.iter().rev() {
-            let Some(end) = local(s).and_then(|k| offsets.get_mut(k)) else {
+        for &(s, p) in self.tmp.iter().rev() {
+            let Some(end) = local(p).and_then(|k| offsets.get_mut(k)) else {
                 continue;
             };
             *end -= 1;
-            if let Some(slot) = self.slots.get_mut(*end as usize) {
-                *slot = *s;
+            if let (Some(slot), Some(sp)) = (
+                self.slots.get_mut(*end as usize),
+                self.slot_pos.get_mut(*end as usize),
+            ) {
+                *slot = s;
+                *sp = p;
             }
-            if let Some(so) = self.slot_of.get_mut(s.pos as usize) {
+            if let Some(so) = self.slot_of.get_mut(p as usize) {
                 *so = *end;
             }
         }
@@ -405,10 +522,13 @@ impl Grid {
         let Some(&k) = self.slot_of.get(pos) else {
             return;
         };
-        if let Some(s) = self.slots.get_mut(k as usize)
-            && s.pos as usize == pos
+        if let (Some(s), Some(p)) = (
+            self.slots.get_mut(k as usize),
+            self.slot_pos.get_mut(k as usize),
+        ) && *p as usize == pos
         {
-            s.pos = DEAD;
+            *p = DEAD;
+            s.x0 = f32::NAN;
             let li = self.level_of.get(pos).copied().unwrap_or(u32::MAX) as usize;
             if let Some(l) = self.levels.get_mut(li) {
                 l.live -= 1;
@@ -416,13 +536,15 @@ impl Grid {
         }
     }
 
-    /// Calls `visit(pos, geom)` for the pending boxes that overlap `g` with positive area;
+    /// Calls `visit(pos, &geoms[pos])` for the pending boxes that overlap `g` with positive area
+    /// (`geoms`: the boxes the grid was built from);
     /// `visit` returns `true` to remove it. With `min_iou > 0` (the caller only needs boxes
     /// whose IoU with `g` exceeds it), boxes that cannot reach it may be left out: every box
     /// with `IoU > min_iou` is still visited, and nothing that does not overlap.
     #[inline]
     pub(crate) fn for_each_overlapping(
         &mut self,
+        geoms: &[Geom],
         g: &Geom,
         min_iou: f32,
         mut visit: impl FnMut(usize, &Geom) -> bool,
@@ -431,7 +553,7 @@ impl Grid {
             if self
                 .levels
                 .get(li)
-                .is_some_and(|l| l.indexed >= COMPACT_MIN && 2 * l.live < l.indexed)
+                .is_some_and(|l| l.indexed >= COMPACT_MIN && 3 * l.live < l.indexed)
             {
                 self.rebuild(li);
             }
@@ -447,12 +569,14 @@ impl Grid {
         let (sx, sy) = (tp * w, tp * h);
         let (qx0, qx1) = (f32_at_or_below(gx0 + sx), f32_at_or_above(gx1 - sx));
         let (qy0, qy1) = (f32_at_or_below(gy0 + sy), f32_at_or_above(gy1 - sy));
+        let window = Window::new(qx0, qy0, qx1, qy1);
         let Grid {
             ox,
             oy,
             levels,
             offsets,
             slots,
+            slot_pos,
             hits,
             ..
         } = self;
@@ -490,19 +614,24 @@ impl Grid {
                 // of the branch predictor.
                 let mut n = 0usize;
                 for (k, s) in row_slots.iter().enumerate() {
-                    let o = &s.g;
-                    let hit =
-                        (o.x0 < qx1) & (o.x1 > qx0) & (o.y0 < qy1) & (o.y1 > qy0) & (s.pos != DEAD);
+                    let hit = window.overlaps(s);
                     if let Some(h) = hits.get_mut(n) {
                         *h = k as u32;
                     }
                     n += usize::from(hit);
                 }
                 for &k in hits.iter().take(n) {
-                    if let Some(s) = slots.get_mut(start + k as usize)
-                        && visit(s.pos as usize, &s.g)
+                    let at = start + k as usize;
+                    let Some(p) = slot_pos.get_mut(at) else {
+                        continue;
+                    };
+                    if let Some(o) = geoms.get(*p as usize)
+                        && visit(*p as usize, o)
                     {
-                        s.pos = DEAD;
+                        *p = DEAD;
+                        if let Some(s) = slots.get_mut(at) {
+                            s.x0 = f32::NAN;
+                        }
                         removed += 1;
                     }
                 }
@@ -521,6 +650,40 @@ mod tests {
         a.x1.min(b.x1) > a.x0.max(b.x0) && a.y1.min(b.y1) > a.y0.max(b.y0)
     }
 
+    /// The window test (SSE2 on x86-64) equals the four scalar comparisons, for touching,
+    /// equal, signed-zero, infinite and NaN coordinates too.
+    #[test]
+    fn window_test_equals_the_scalar_comparisons() {
+        let values = [
+            f32::NEG_INFINITY,
+            -1.5,
+            -0.0,
+            0.0,
+            1e-40,
+            0.5,
+            1.0,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        let mut rng = crate::test_util::XorShift(0x1234_5678_9abc_def1);
+        let mut pick = || values[(rng.next_u64() % values.len() as u64) as usize];
+        for _ in 0..50_000 {
+            let (qx0, qy0, qx1, qy1) = (pick(), pick(), pick(), pick());
+            let o = Slot {
+                x0: pick(),
+                y0: pick(),
+                x1: pick(),
+                y1: pick(),
+            };
+            let want = (o.x0 < qx1) & (o.y0 < qy1) & (o.x1 > qx0) & (o.y1 > qy0);
+            assert_eq!(
+                Window::new(qx0, qy0, qx1, qy1).overlaps(&o),
+                want,
+                "{o:?} window {qx0} {qy0} {qx1} {qy1}"
+            );
+        }
+    }
+
     fn check(geoms: &[Geom]) {
         let mut grid = Grid::default();
         grid.build(geoms);
@@ -532,7 +695,7 @@ mod tests {
         }
         for (i, g) in geoms.iter().enumerate() {
             let mut seen = alloc::vec![false; geoms.len()];
-            grid.for_each_overlapping(g, 0.0, |p, h| {
+            grid.for_each_overlapping(geoms, g, 0.0, |p, h| {
                 assert!(!seen[p], "box {p} visited twice");
                 assert_eq!(*h, geoms[p]);
                 seen[p] = true;
@@ -546,14 +709,14 @@ mod tests {
         // Removing during a query: each box is reported once, then gone.
         let mut count = 0;
         for g in geoms {
-            grid.for_each_overlapping(g, 0.0, |_, _| {
+            grid.for_each_overlapping(geoms, g, 0.0, |_, _| {
                 count += 1;
                 true
             });
         }
         let mut again = 0;
         for g in geoms {
-            grid.for_each_overlapping(g, 0.0, |_, _| {
+            grid.for_each_overlapping(geoms, g, 0.0, |_, _| {
                 again += 1;
                 true
             });
@@ -610,7 +773,7 @@ mod tests {
             grid.build(geoms);
             for (i, g) in geoms.iter().enumerate() {
                 let mut seen = alloc::vec![false; geoms.len()];
-                grid.for_each_overlapping(g, t, |p, _| {
+                grid.for_each_overlapping(geoms, g, t, |p, _| {
                     seen[p] = true;
                     false
                 });

@@ -120,7 +120,7 @@ pub fn nms_into(
         let at = Positions { candidates, index };
         let t = config.iou_threshold;
         match config.method {
-            NmsMethod::Greedy => hard(geoms, grid, fate, &Iou { threshold: t }, limit, at, out),
+            NmsMethod::Greedy => hard(geoms, grid, fate, &Iou::new(t), limit, at, out),
             NmsMethod::Diou { beta } => {
                 let c = DarknetDiou {
                     threshold: t,

@@ -51,44 +51,79 @@ fn usable(c: &Candidate) -> bool {
         & (b.ymin <= b.ymax)
 }
 
+/// Digits of [`radix_by_high32`]: three of 11 bits cover the 32 score bits.
+const DIGIT_BITS: usize = 11;
+const DIGITS: usize = 1 << DIGIT_BITS;
+
 /// Stable LSD radix sort of `keys` by their high 32 bits, three 11-bit digits (all histograms
 /// from one pass; a pass is skipped when every key has the same digit).
-pub(crate) fn radix_by_high32(keys: &mut Vec<u64>, tmp: &mut Vec<u64>) {
+///
+/// With `class = Some(table)`, the last pass sorts by `(table[index_of(key)], top digit)`
+/// instead (ids below `classes`): the keys come out grouped by class, each class in key order,
+/// without a separate grouping pass. `top` holds that pass's `classes * 2048` counters.
+pub(crate) fn radix_by_high32(
+    keys: &mut Vec<u64>,
+    tmp: &mut Vec<u64>,
+    top: &mut Vec<u32>,
+    class: Option<&[u32]>,
+    classes: usize,
+) {
     let n = keys.len();
     if n < 2 {
         return;
     }
-    let mut hist = [[0u32; 2048]; 3];
+    let digit = |k: u64, d: usize| ((k >> (32 + DIGIT_BITS * d)) as usize) & (DIGITS - 1);
+    let top_digit = |k: u64| {
+        let c = class.map_or(0, |t| t.get(index_of(k)).map_or(0, |&c| c as usize));
+        c * DIGITS + digit(k, 2)
+    };
+    let mut hist = [[0u32; DIGITS]; 2];
+    top.clear();
+    top.resize(classes.max(1) * DIGITS, 0);
     for &k in keys.iter() {
         for (d, h) in hist.iter_mut().enumerate() {
-            if let Some(c) = h.get_mut(((k >> (32 + 11 * d)) & 0x7ff) as usize) {
+            if let Some(c) = h.get_mut(digit(k, d)) {
                 *c += 1;
             }
+        }
+        if let Some(c) = top.get_mut(top_digit(k)) {
+            *c += 1;
         }
     }
     tmp.clear();
     tmp.resize(n, 0);
     for (d, h) in hist.iter_mut().enumerate() {
-        if h.iter().any(|&c| c as usize == n) {
-            continue; // every key has this digit: the pass would not move anything
-        }
-        let mut acc = 0u32;
-        for c in h.iter_mut() {
-            let v = *c;
-            *c = acc;
-            acc += v;
-        }
-        let shift = 32 + 11 * d;
-        for &k in keys.iter() {
-            if let Some(c) = h.get_mut(((k >> shift) & 0x7ff) as usize) {
-                if let Some(t) = tmp.get_mut(*c as usize) {
-                    *t = k;
-                }
-                *c += 1;
-            }
-        }
-        core::mem::swap(keys, tmp);
+        scatter_pass(keys, tmp, h, |k| digit(k, d));
     }
+    scatter_pass(keys, tmp, top, top_digit);
+}
+
+/// One counting-sort pass of [`radix_by_high32`] by `digit` from its histogram `h`, leaving
+/// the result in `keys`; skipped when every key has the same digit (it would not move any).
+fn scatter_pass(
+    keys: &mut Vec<u64>,
+    tmp: &mut Vec<u64>,
+    h: &mut [u32],
+    digit: impl Fn(u64) -> usize,
+) {
+    if h.iter().any(|&c| c as usize == keys.len()) {
+        return;
+    }
+    let mut acc = 0u32;
+    for c in h.iter_mut() {
+        let v = *c;
+        *c = acc;
+        acc += v;
+    }
+    for &k in keys.iter() {
+        if let Some(c) = h.get_mut(digit(k)) {
+            if let Some(t) = tmp.get_mut(*c as usize) {
+                *t = k;
+            }
+            *c += 1;
+        }
+    }
+    core::mem::swap(keys, tmp);
 }
 
 impl Order {
@@ -126,9 +161,24 @@ impl Order {
             self.keys
                 .push((u64::from(!c.score.to_bits()) << 32) | index as u64);
         }
-        radix_by_high32(&mut self.keys, &mut self.tmp);
-        if !config.class_agnostic && max_class > 0 {
-            self.group_by_class(candidates, max_class);
+        let grouped = !config.class_agnostic && max_class > 0;
+        let classes = max_class.saturating_add(1);
+        if grouped && classes.saturating_mul(DIGITS) <= 2 * self.keys.len() {
+            // Few classes for the keys: the last radix pass groups them (its counters at most
+            // twice the keys, so their prefix sum costs less than a grouping pass).
+            let table = Some(self.class.as_slice());
+            radix_by_high32(
+                &mut self.keys,
+                &mut self.tmp,
+                &mut self.counts,
+                table,
+                classes,
+            );
+        } else {
+            radix_by_high32(&mut self.keys, &mut self.tmp, &mut self.counts, None, 1);
+            if grouped {
+                self.group_by_class(candidates, max_class);
+            }
         }
         Ok(())
     }
@@ -141,31 +191,38 @@ impl Order {
             return;
         }
         // Dense ids: every class fits in u32, so the table holds them all.
-        let class = |k: u64| self.class.get(index_of(k)).map_or(0, |&c| c as usize);
         self.counts.clear();
         self.counts.resize(max_class + 1, 0);
-        for &k in &self.keys {
-            if let Some(c) = self.counts.get_mut(class(k)) {
-                *c += 1;
-            }
-        }
-        let mut acc = 0u32;
-        for c in &mut self.counts {
-            let v = *c;
-            *c = acc;
-            acc += v;
-        }
         self.tmp.clear();
         self.tmp.resize(self.keys.len(), 0);
-        for &k in &self.keys {
-            if let Some(c) = self.counts.get_mut(class(k)) {
-                if let Some(t) = self.tmp.get_mut(*c as usize) {
-                    *t = k;
-                }
-                *c += 1;
-            }
-        }
+        scatter_by_class(&self.keys, &self.class, &mut self.counts, &mut self.tmp);
         core::mem::swap(&mut self.keys, &mut self.tmp);
+    }
+}
+
+/// Stable counting sort of `keys` into `out` (as long) by `class[index_of(key)]` (ids below
+/// `counts.len()`, which must be zero). Slices, not `Order`'s vectors, so that the compiler
+/// knows a store to `out` does not change a counter or a length.
+fn scatter_by_class(keys: &[u64], class: &[u32], counts: &mut [u32], out: &mut [u64]) {
+    let class_of = |k: u64| class.get(index_of(k)).map_or(0, |&c| c as usize);
+    for &k in keys {
+        if let Some(c) = counts.get_mut(class_of(k)) {
+            *c += 1;
+        }
+    }
+    let mut acc = 0u32;
+    for c in counts.iter_mut() {
+        let v = *c;
+        *c = acc;
+        acc += v;
+    }
+    for &k in keys {
+        if let Some(c) = counts.get_mut(class_of(k)) {
+            if let Some(t) = out.get_mut(*c as usize) {
+                *t = k;
+            }
+            *c += 1;
+        }
     }
 }
 
@@ -184,7 +241,7 @@ impl Order {
                 .enumerate()
                 .map(|(i, d)| (u64::from(!d.score.to_bits()) << 32) | i as u64),
         );
-        radix_by_high32(&mut self.keys, &mut self.tmp);
+        radix_by_high32(&mut self.keys, &mut self.tmp, &mut self.counts, None, 1);
         merged.clear();
         merged.extend(
             self.keys
@@ -250,6 +307,12 @@ mod tests {
             (500, 3, 7),
             (2000, 80, 100_000),
             (300, 1, 1 << 30),
+            // Enough keys for the last radix pass to group the classes (classes * 2048 at
+            // most twice the keys), with few score levels (skipped digits), equal scores,
+            // and many.
+            (5000, 4, 7),
+            (4096, 2, 1),
+            (20_000, 6, 1 << 30),
         ] {
             for sparse in [false, true] {
                 let cands: Vec<Candidate> = (0..n)

@@ -137,7 +137,7 @@ pub(crate) fn soft_nms(
         // The grid only yields pending boxes that overlap; one dropped below the threshold
         // leaves it. Decayed boxes keep their (now stale, higher) heap entry.
         // Every positive overlap decays a score.
-        grid.for_each_overlapping(g, 0.0, |q, h| {
+        grid.for_each_overlapping(geoms, g, 0.0, |q, h| {
             let (Some(fq), Some(sq)) = (fate.get_mut(q), current.get_mut(q)) else {
                 return true;
             };
