@@ -163,15 +163,15 @@ fn f32_at_or_below(v: f64) -> f32 {
 }
 
 /// The query rectangle of [`Grid::for_each_overlapping`]: a box overlaps it with positive area
-/// iff `x0 < qx1`, `y0 < qy1`, `x1 > qx0` and `y1 > qy0` (false for NaN, as in `Geom::iou`).
+/// iff `x0 < qx1`, `y0 < qy1`, `x1 > qx0` and `y1 > qy0` (false for NaN, as in `Geom::iou`),
+/// i.e. iff the lanes `[x0, y0, -x1, -y1]` of its [`Slot`] are all below
+/// `[qx1, qy1, -qx0, -qy0]` (negation is exact, and keeps NaN NaN).
 #[derive(Clone, Copy)]
 struct Window {
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
-    upper: core::arch::x86_64::__m128,
-    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
-    lower: core::arch::x86_64::__m128,
+    bound: core::arch::x86_64::__m128,
     #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
-    q: [f32; 4],
+    bound: [f32; 4],
 }
 
 #[allow(unsafe_code)]
@@ -180,59 +180,54 @@ impl Window {
     fn new(qx0: f32, qy0: f32, qx1: f32, qy1: f32) -> Self {
         #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
         {
-            use core::arch::x86_64::_mm_setr_ps;
-            // Lanes `x0, y0, x1, y1` of a box are compared with `upper` (lanes 0-1) and
-            // `lower` (lanes 2-3); the other lanes' results are masked off.
             // SAFETY: SSE2 is enabled for this build (the cfg above); no memory is accessed.
             unsafe {
                 Self {
-                    upper: _mm_setr_ps(qx1, qy1, 0.0, 0.0),
-                    lower: _mm_setr_ps(0.0, 0.0, qx0, qy0),
+                    bound: core::arch::x86_64::_mm_setr_ps(qx1, qy1, -qx0, -qy0),
                 }
             }
         }
         #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
         {
             Self {
-                q: [qx0, qy0, qx1, qy1],
+                bound: [qx1, qy1, -qx0, -qy0],
             }
         }
     }
 
     /// Whether `o` overlaps the window with positive area (SSE2, part of every x86-64 CPU:
-    /// one load and two comparisons instead of four scalar ones).
+    /// one load and one comparison instead of four scalar ones).
     #[inline(always)]
     fn overlaps(&self, o: &Slot) -> bool {
         #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
         {
-            use core::arch::x86_64::{_mm_cmpgt_ps, _mm_cmplt_ps, _mm_movemask_ps, _mm_setr_ps};
+            use core::arch::x86_64::{_mm_cmplt_ps, _mm_movemask_ps, _mm_setr_ps};
             // SAFETY: SSE2 is enabled for this build (the cfg above); the box is read by
             // value, no memory is accessed through a pointer.
             unsafe {
-                let v = _mm_setr_ps(o.x0, o.y0, o.x1, o.y1);
-                let below = _mm_movemask_ps(_mm_cmplt_ps(v, self.upper)) & 0b0011;
-                let above = _mm_movemask_ps(_mm_cmpgt_ps(v, self.lower)) & 0b1100;
-                (below | above) == 0b1111
+                let v = _mm_setr_ps(o.x0, o.y0, o.neg_x1, o.neg_y1);
+                _mm_movemask_ps(_mm_cmplt_ps(v, self.bound)) == 0b1111
             }
         }
         #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
         {
-            let [qx0, qy0, qx1, qy1] = self.q;
-            (o.x0 < qx1) & (o.x1 > qx0) & (o.y0 < qy1) & (o.y1 > qy0)
+            let [bx0, by0, bx1, by1] = self.bound;
+            (o.x0 < bx0) & (o.y0 < by0) & (o.neg_x1 < bx1) & (o.neg_y1 < by1)
         }
     }
 }
 
-/// A box in its cell: its corners, inline, so that a query's scan reads 16 bytes per box (one
-/// aligned vector). A removed box's `x0` is NaN, which fails every overlap test, so the scan
-/// needs no liveness check; its bucket position is in [`Grid::slot_pos`].
+/// A box in its cell: its min corner and its negated max corner, inline, so that a query's scan
+/// reads 16 bytes per box (one aligned vector) and compares them in one instruction (see
+/// [`Window`]). A removed box's `x0` is NaN, which fails every overlap test, so the scan needs
+/// no liveness check; its bucket position is in [`Grid::slot_pos`].
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C, align(16))]
 struct Slot {
     x0: f32,
     y0: f32,
-    x1: f32,
-    y1: f32,
+    neg_x1: f32,
+    neg_y1: f32,
 }
 
 impl Slot {
@@ -241,8 +236,8 @@ impl Slot {
         Self {
             x0: g.x0,
             y0: g.y0,
-            x1: g.x1,
-            y1: g.y1,
+            neg_x1: -g.x1,
+            neg_y1: -g.y1,
         }
     }
 }
@@ -309,21 +304,9 @@ impl Grid {
             self.single_cell(m);
         }
         // One counting sort by cell id over all levels (each level's cells are contiguous and
-        // end with an empty sentinel cell, so level regions follow each other): inclusive
-        // prefix sums, then a reverse fill that leaves every offset at its cell's start and
-        // positions ascending within a cell.
-        self.cell_of.clear();
-        for (g, &li) in geoms.iter().zip(&self.level_of) {
-            let id = self.levels.get(li as usize).map_or(0, |l| {
-                let cx = cell(f64::from(g.x0), self.ox, l.inv, l.ncx);
-                let cy = cell(f64::from(g.y0), self.oy, l.inv, l.ncy);
-                l.base + cy * l.ncx + cx
-            });
-            if let Some(c) = self.offsets.get_mut(id) {
-                *c += 1;
-            }
-            self.cell_of.push(id);
-        }
+        // end with an empty sentinel cell, so level regions follow each other; the planning
+        // counted the boxes per cell): inclusive prefix sums, then a reverse fill that leaves
+        // every offset at its cell's start and positions ascending within a cell.
         let mut acc = 0u32;
         for c in &mut self.offsets {
             acc += *c;
@@ -370,11 +353,18 @@ impl Grid {
         self.levels.push(l);
         self.level_of.clear();
         self.level_of.resize(m, 0);
+        self.cell_of.clear();
+        self.cell_of.resize(m, 0);
         self.offsets.clear();
         self.offsets.resize(2, 0);
+        if let Some(c) = self.offsets.first_mut() {
+            *c = m as u32;
+        }
     }
 
-    /// Chooses the levels; `false` when the grid would be too large (then: one cell).
+    /// Chooses the levels, files every box in its level and cell (`level_of`, `cell_of`) and
+    /// counts the boxes per cell (`offsets`); `false` when the grid would be too large (then:
+    /// one cell).
     fn plan_levels(&mut self, geoms: &[Geom]) -> bool {
         let m = geoms.len();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
@@ -398,10 +388,20 @@ impl Grid {
         // Level exponent of every box (clamped to `MAX_EXP`: the level's margins use its
         // actual largest box, so a clamped box is still found), and per-exponent extremes.
         let inv_s0 = 1.0 / s0;
+        // Every exponent's cell size and grid shape (those of the levels to be: a box's cell
+        // within its level is found in the same pass as its level).
+        let mut shape = [(0f64, 1usize, 1usize); MAX_EXP + 1];
+        for (e, sh) in shape.iter_mut().enumerate() {
+            let inv = 1.0 / (s0 * pow2(2 * e as i32));
+            let ncx = cell(x1, x0, inv, usize::MAX).saturating_add(1);
+            let ncy = cell(y1, y0, inv, usize::MAX).saturating_add(1);
+            *sh = (inv, ncx, ncy);
+        }
         // Four independent sets of accumulators (box `k` updates set `k % 4`), so that runs of
         // boxes on one level do not chain each update on the previous one's store.
         let mut lanes = [[Extremes::NONE; MAX_EXP + 1]; 4];
         self.level_of.clear();
+        self.cell_of.clear();
         for (k, g) in geoms.iter().enumerate() {
             let w = f64::from(g.x1) - f64::from(g.x0);
             let h = f64::from(g.y1) - f64::from(g.y0);
@@ -409,10 +409,20 @@ impl Grid {
             if let Some(x) = lanes.get_mut(k % 4).and_then(|lane| lane.get_mut(e)) {
                 x.add(w, h);
             }
+            // The cell within the level (wrapping: only a grid that passes the size check
+            // below is used, and on it no product overflows).
+            let local = shape.get(e).map_or(0, |&(inv, ncx, ncy)| {
+                let cx = cell(f64::from(g.x0), x0, inv, ncx);
+                let cy = cell(f64::from(g.y0), y0, inv, ncy);
+                cy.wrapping_mul(ncx).wrapping_add(cx)
+            });
             self.level_of.push(e as u32);
+            self.cell_of.push(local);
         }
-        // Non-empty exponents become the levels; `level_of` is remapped to level indices.
+        // Non-empty exponents become the levels; `level_of` is remapped to level indices and
+        // `cell_of` to cell ids over all levels.
         let mut level_at = [0u32; MAX_EXP + 1];
+        let mut exponent_of = [0usize; MAX_EXP + 1];
         self.levels.clear();
         for e in 0..=MAX_EXP {
             let x = lanes
@@ -422,9 +432,9 @@ impl Grid {
             if x.count == 0 {
                 continue;
             }
-            let inv = 1.0 / (s0 * pow2(2 * e as i32));
-            let ncx = cell(x1, x0, inv, usize::MAX).saturating_add(1);
-            let ncy = cell(y1, y0, inv, usize::MAX).saturating_add(1);
+            let Some(&(inv, ncx, ncy)) = shape.get(e) else {
+                continue;
+            };
             let mut l = Level::new(inv, ncx, ncy);
             l.indexed = x.count;
             l.live = x.count;
@@ -432,17 +442,21 @@ impl Grid {
             l.max_h = x.max_h;
             l.min_w = x.min_w;
             l.min_h = x.min_h;
-            if let Some(a) = level_at.get_mut(e) {
+            if let (Some(a), Some(x)) =
+                (level_at.get_mut(e), exponent_of.get_mut(self.levels.len()))
+            {
                 *a = self.levels.len() as u32;
+                *x = e;
             }
             self.levels.push(l);
         }
-        for li in &mut self.level_of {
-            *li = level_at.get(*li as usize).copied().unwrap_or(0);
-        }
         let mut cells = 0usize;
-        for l in &mut self.levels {
+        let mut base_at = [0usize; MAX_EXP + 1];
+        for (l, &e) in self.levels.iter_mut().zip(&exponent_of) {
             l.base = cells;
+            if let Some(b) = base_at.get_mut(e) {
+                *b = cells;
+            }
             cells = cells.saturating_add(l.ncx.saturating_mul(l.ncy).saturating_add(1));
         }
         // The level-0 grid has at most 5m/4 + 1 cells and each further level about a sixteenth of
@@ -453,6 +467,14 @@ impl Grid {
         }
         self.offsets.clear();
         self.offsets.resize(cells, 0);
+        for (li, id) in self.level_of.iter_mut().zip(&mut self.cell_of) {
+            let e = *li as usize;
+            *li = level_at.get(e).copied().unwrap_or(0);
+            *id = id.wrapping_add(base_at.get(e).copied().unwrap_or(0));
+            if let Some(c) = self.offsets.get_mut(*id) {
+                *c += 1;
+            }
+        }
         true
     }
 
@@ -669,13 +691,17 @@ mod tests {
         let mut pick = || values[(rng.next_u64() % values.len() as u64) as usize];
         for _ in 0..50_000 {
             let (qx0, qy0, qx1, qy1) = (pick(), pick(), pick(), pick());
-            let o = Slot {
-                x0: pick(),
-                y0: pick(),
-                x1: pick(),
-                y1: pick(),
-            };
-            let want = (o.x0 < qx1) & (o.y0 < qy1) & (o.x1 > qx0) & (o.y1 > qy0);
+            let (x0, y0, x1, y1) = (pick(), pick(), pick(), pick());
+            let o = Slot::new(&Geom {
+                x0,
+                y0,
+                x1,
+                y1,
+                area: 0.0,
+                cx: 0.0,
+                cy: 0.0,
+            });
+            let want = (x0 < qx1) & (y0 < qy1) & (x1 > qx0) & (y1 > qy0);
             assert_eq!(
                 Window::new(qx0, qy0, qx1, qy1).overlaps(&o),
                 want,
