@@ -50,8 +50,9 @@
 //!
 //! # Complexity
 //! With `n` candidates, `m` of them above the score threshold and `k` kept:
-//! - `O(n)` validation and one stable radix sort of the `m` scores (`O(m)`, by class with a
-//!   counting sort), so each class is a bucket already in processing order;
+//! - `O(n)` validation and one stable radix sort of the `m` scores (`O(m)`; its last pass also
+//!   groups the classes when they are few, otherwise a counting sort by class follows), so each
+//!   class is a bucket already in processing order;
 //! - per bucket, an `O(m)` multi-level spatial grid; each kept box then examines only the
 //!   pending boxes in grid cells it can overlap, suppressed boxes leave the grid (amortised
 //!   `O(1)`), so the work is `O(m + k + P)` with `P` the number of (kept, pending) pairs that
