@@ -5,8 +5,9 @@
 //!
 //! The decision is exactly darknet's (`iou - (float)pow(d / c, beta) > t` in float, `pow` in
 //! double), but the double `pow` (~100 ns here) is only evaluated when needed: the distance
-//! term is `>= 0`, so `IoU <= t` already decides; otherwise a cheap approximation of the term
-//! with a relative error below 1e-4 ([`approx_pow`], checked by a test) decides whenever the
+//! term is `>= 0`, so `IoU <= t` already decides; otherwise bounds of the term from the binary
+//! exponent of `d / c` alone (a table per exponent), then a cheap approximation of the term
+//! with a relative error below 1e-4 ([`approx_pow`], checked by a test) decide whenever the
 //! term is more than 0.1% (+1e-7) away from `IoU - t`, which no float rounding of the exact
 //! expression can cross; only pairs closer than that to the threshold evaluate `pow`.
 
@@ -15,15 +16,58 @@ use crate::bbox::Geom;
 
 /// `IoU - (d / c)^exponent > t`.
 pub(crate) struct DarknetDiou {
-    pub(crate) threshold: f32,
+    threshold: f32,
     /// 0.6 exactly for `box_diou` (a C double literal); `f64::from(beta_nms)` for `box_diounms`
     /// (a C float promoted to double by `pow`).
-    pub(crate) exponent: f64,
+    exponent: f64,
+    /// `2^(-q * exponent)` for `q` in `0..=OCTAVES`: a ratio in `[2^-q, 2^(1-q))` has its term
+    /// in `[octaves[q], octaves[q - 1])` (`x^e` increases with `x` for `e > 0`).
+    octaves: [f64; OCTAVES + 1],
 }
 
 /// Exponents up to this use the approximation; larger ones (never darknet's) go straight to
 /// `pow`.
 const APPROX_MAX_EXPONENT: f64 = 8.0;
+
+/// Octaves of the ratio `d / c` tabulated by [`DarknetDiou::octaves`]; smaller ratios share
+/// the last bracket, `[0, 2^(-OCTAVES * e))`.
+const OCTAVES: usize = 64;
+
+impl DarknetDiou {
+    /// For a threshold in `[0, 1]` and a finite exponent `> 0` (as the config's validation
+    /// ensures).
+    pub(crate) fn new(threshold: f32, exponent: f64) -> Self {
+        let mut octaves = [0.0; OCTAVES + 1];
+        for (q, o) in octaves.iter_mut().enumerate() {
+            *o = libm::exp2(-(q as f64) * exponent);
+        }
+        Self {
+            threshold,
+            exponent,
+            octaves,
+        }
+    }
+
+    /// Bounds `[lo, hi]` of `ratio^exponent` from the ratio's binary exponent alone, for
+    /// `0 < ratio < 1` (a factor `2^exponent` apart; exact but for the rounding of the table,
+    /// ~1e-16 relative, far inside the decision's slack); `None` otherwise.
+    #[inline]
+    fn term_bounds(&self, ratio: f32) -> Option<(f64, f64)> {
+        let biased = ((ratio.to_bits() >> 23) & 0xff) as usize;
+        if !(ratio > 0.0 && ratio < 1.0) {
+            return None;
+        }
+        // ratio in [2^-q, 2^(1-q)) with q >= 1 (subnormals: biased 0, q = 127).
+        let q = 127 - biased.min(126);
+        let hi = *self.octaves.get(q.min(OCTAVES + 1) - 1)?;
+        let lo = if q <= OCTAVES {
+            *self.octaves.get(q)?
+        } else {
+            0.0
+        };
+        Some((lo, hi))
+    }
+}
 
 impl Criterion for DarknetDiou {
     /// `IoU - term > t` with `term >= 0` needs `IoU > t` (the first test below).
@@ -45,13 +89,25 @@ impl Criterion for DarknetDiou {
             return a.darknet_diou_with_iou(b, iou, self.exponent) > t;
         }
         if self.exponent <= APPROX_MAX_EXPONENT {
+            // The term is more than 0.1% (+1e-7) away from `IoU - t` on the same side for
+            // every value it can take: no float rounding of the exact expression can cross.
             let margin = f64::from(iou) - f64::from(t);
-            let term = approx_pow(f64::from(ratio), self.exponent);
-            if term * (1.0 + 1e-3) + 1e-7 < margin {
-                return true;
+            let decided = |lo: f64, hi: f64| {
+                if hi * (1.0 + 1e-3) + 1e-7 < margin {
+                    Some(true)
+                } else if lo * (1.0 - 1e-3) - 1e-7 > margin {
+                    Some(false)
+                } else {
+                    None
+                }
+            };
+            // First from the ratio's octave (no arithmetic), then from the approximation.
+            if let Some(v) = self.term_bounds(ratio).and_then(|(lo, hi)| decided(lo, hi)) {
+                return v;
             }
-            if term * (1.0 - 1e-3) - 1e-7 > margin {
-                return false;
+            let term = approx_pow(f64::from(ratio), self.exponent);
+            if let Some(v) = decided(term, term) {
+                return v;
             }
         }
         a.darknet_diou_with_iou(b, iou, self.exponent) > t
@@ -137,10 +193,7 @@ mod tests {
                     if !(0.0..=1.0).contains(&t) {
                         continue;
                     }
-                    let c = DarknetDiou {
-                        threshold: t,
-                        exponent,
-                    };
+                    let c = DarknetDiou::new(t, exponent);
                     assert_eq!(
                         c.suppresses(&ga, &gb),
                         v > t,
@@ -151,13 +204,38 @@ mod tests {
         }
     }
 
+    /// The octave brackets hold the exact term, for ratios over all binary exponents (normal
+    /// and subnormal) and the exponents the rules use.
+    #[test]
+    fn octave_bounds_hold_the_term() {
+        let mut rng = crate::test_util::XorShift(0x0bad_5eed_1234_5678);
+        for exponent in [DARKNET_GREEDY_EXPONENT, f64::from(0.3f32), 1.0, 2.5, 8.0] {
+            let c = DarknetDiou::new(0.45, exponent);
+            for _ in 0..20_000 {
+                // Random bits below 1.0: every exponent field from 0 (subnormal) to 126.
+                let ratio = f32::from_bits((rng.next_u64() % 0x3f80_0000) as u32);
+                let Some((lo, hi)) = c.term_bounds(ratio) else {
+                    assert!(ratio == 0.0, "{ratio:e}");
+                    continue;
+                };
+                let term = libm::pow(f64::from(ratio), exponent);
+                let slack = 1e-12 * term;
+                assert!(
+                    lo - slack <= term && term <= hi + slack,
+                    "{ratio:e}^{exponent}"
+                );
+                assert!(hi <= lo * libm::exp2(exponent) * (1.0 + 1e-12) || lo == 0.0);
+            }
+            assert_eq!(c.term_bounds(1.0), None);
+            assert_eq!(c.term_bounds(0.0), None);
+            assert_eq!(c.term_bounds(f32::NAN), None);
+        }
+    }
+
     #[test]
     fn early_exit_agrees_with_the_full_formula() {
         let a = Geom::new(&BBox::new(0.0, 0.0, 10.0, 10.0));
-        let c = DarknetDiou {
-            threshold: 0.45,
-            exponent: DARKNET_GREEDY_EXPONENT,
-        };
+        let c = DarknetDiou::new(0.45, DARKNET_GREEDY_EXPONENT);
         for dx in 0..40 {
             let off = dx as f32 * 0.25;
             let b = Geom::new(&BBox::new(off, off * 0.5, 10.0 + off, 10.0 + off * 0.5));

@@ -96,6 +96,17 @@ pub fn nms_into(
         }
         NmsMethod::Greedy | NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. } => None,
     };
+    // The DIoU rules' criterion, built once for all buckets (it tabulates its exponent).
+    let diou = match config.method {
+        NmsMethod::Diou { beta } | NmsMethod::WeightedDiou { beta, .. } => {
+            Some(DarknetDiou::new(config.iou_threshold, f64::from(beta)))
+        }
+        NmsMethod::DarknetGreedy => Some(DarknetDiou::new(
+            config.iou_threshold,
+            DARKNET_GREEDY_EXPONENT,
+        )),
+        NmsMethod::Greedy | NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. } => None,
+    };
     let class = |k: &u64| candidates.get(index_of(*k)).map(|c| c.class_id);
     let same_bucket = |a: &u64, b: &u64| config.class_agnostic || class(a) == class(b);
     for bucket in order.keys.chunk_by(same_bucket) {
@@ -121,27 +132,16 @@ pub fn nms_into(
         let t = config.iou_threshold;
         match config.method {
             NmsMethod::Greedy => hard(geoms, grid, fate, &Iou::new(t), limit, at, out),
-            NmsMethod::Diou { beta } => {
-                let c = DarknetDiou {
-                    threshold: t,
-                    exponent: f64::from(beta),
-                };
-                hard(geoms, grid, fate, &c, limit, at, out);
+            NmsMethod::Diou { .. } | NmsMethod::DarknetGreedy => {
+                if let Some(c) = &diou {
+                    hard(geoms, grid, fate, c, limit, at, out);
+                }
             }
-            NmsMethod::DarknetGreedy => {
-                let c = DarknetDiou {
-                    threshold: t,
-                    exponent: DARKNET_GREEDY_EXPONENT,
-                };
-                hard(geoms, grid, fate, &c, limit, at, out);
-            }
-            NmsMethod::WeightedDiou { weighting, beta } => {
-                let c = DarknetDiou {
-                    threshold: t,
-                    exponent: f64::from(beta),
-                };
-                let mut sink = WeightedSink::new(at, weighting, out);
-                greedy::suppress(geoms, grid, fate, &c, limit, &mut sink);
+            NmsMethod::WeightedDiou { weighting, .. } => {
+                if let Some(c) = &diou {
+                    let mut sink = WeightedSink::new(at, weighting, out);
+                    greedy::suppress(geoms, grid, fate, c, limit, &mut sink);
+                }
             }
             NmsMethod::SoftLinear | NmsMethod::SoftGaussian { .. } => {
                 let decay = match config.method {
