@@ -53,12 +53,12 @@ impl DarknetDiou {
     /// ~1e-16 relative, far inside the decision's slack); `None` otherwise.
     #[inline]
     fn term_bounds(&self, ratio: f32) -> Option<(f64, f64)> {
-        let biased = ((ratio.to_bits() >> 23) & 0xff) as usize;
         if !(ratio > 0.0 && ratio < 1.0) {
             return None;
         }
-        // ratio in [2^-q, 2^(1-q)) with q >= 1 (subnormals: biased 0, q = 127).
-        let q = 127 - biased.min(126);
+        // ratio in [2^-q, 2^(1-q)) with q >= 1: below 1, the biased exponent is at most 126
+        // (subnormals: 0, q = 127).
+        let q = 127 - ((ratio.to_bits() >> 23) & 0xff) as usize;
         let hi = *self.octaves.get(q.min(OCTAVES + 1) - 1)?;
         let lo = if q <= OCTAVES {
             *self.octaves.get(q)?

@@ -98,8 +98,10 @@ pub(crate) fn radix_by_high32(
     scatter_pass(keys, tmp, top, top_digit);
 }
 
-/// One counting-sort pass of [`radix_by_high32`] by `digit` from its histogram `h`, leaving
-/// the result in `keys`; skipped when every key has the same digit (it would not move any).
+/// One stable counting-sort pass of `keys` by `digit` from its histogram `h` (a radix pass of
+/// [`radix_by_high32`], or the grouping by class), leaving the result in `keys` (`tmp` as
+/// long, scratch); skipped when every key has the same digit (it would not move any). A
+/// function of its own, so that the compiler knows a store to `tmp` moves no counter or length.
 fn scatter_pass(
     keys: &mut Vec<u64>,
     tmp: &mut Vec<u64>,
@@ -191,38 +193,18 @@ impl Order {
             return;
         }
         // Dense ids: every class fits in u32, so the table holds them all.
+        let table = &self.class;
+        let class = |k: u64| table.get(index_of(k)).map_or(0, |&c| c as usize);
         self.counts.clear();
         self.counts.resize(max_class + 1, 0);
+        for &k in &self.keys {
+            if let Some(c) = self.counts.get_mut(class(k)) {
+                *c += 1;
+            }
+        }
         self.tmp.clear();
         self.tmp.resize(self.keys.len(), 0);
-        scatter_by_class(&self.keys, &self.class, &mut self.counts, &mut self.tmp);
-        core::mem::swap(&mut self.keys, &mut self.tmp);
-    }
-}
-
-/// Stable counting sort of `keys` into `out` (as long) by `class[index_of(key)]` (ids below
-/// `counts.len()`, which must be zero). Slices, not `Order`'s vectors, so that the compiler
-/// knows a store to `out` does not change a counter or a length.
-fn scatter_by_class(keys: &[u64], class: &[u32], counts: &mut [u32], out: &mut [u64]) {
-    let class_of = |k: u64| class.get(index_of(k)).map_or(0, |&c| c as usize);
-    for &k in keys {
-        if let Some(c) = counts.get_mut(class_of(k)) {
-            *c += 1;
-        }
-    }
-    let mut acc = 0u32;
-    for c in counts.iter_mut() {
-        let v = *c;
-        *c = acc;
-        acc += v;
-    }
-    for &k in keys {
-        if let Some(c) = counts.get_mut(class_of(k)) {
-            if let Some(t) = out.get_mut(*c as usize) {
-                *t = k;
-            }
-            *c += 1;
-        }
+        scatter_pass(&mut self.keys, &mut self.tmp, &mut self.counts, class);
     }
 }
 
