@@ -12,7 +12,7 @@ For each cfg, at a small non-square input size:
 
 The Rust test regenerates the same weights bytes, checks the SHA-256, runs its own network and
 compares the heads. Needs `pip install "opencv-python-headless<5" numpy`. Run from the repository
-root with ../shared beside it:  python3 tools/gen_opencv_fixtures.py
+root with ../shared beside it:  python3 tools/gen_opencv_fixtures.py [fixture names]
 """
 import hashlib
 import json
@@ -33,6 +33,9 @@ MODELS = [
     ("yolov4", os.path.join(SHARED, "cfg", "yolov4.cfg"), 128, 96, 4, 104),
     ("yolov4-tiny", os.path.join(SHARED, "cfg", "yolov4-tiny.cfg"), 128, 96, 5, 105),
     ("yolov4-lifebuoy", os.path.join(ROOT, "cfg", "yolov4-lifebuoy.cfg"), 128, 96, 6, 106),
+    # Large enough for the Winograd 3x3 path on most layers (stride-16 maps of 20 x 16 = 80
+    # tiles; the tiny 128x96 maps leave it the stride-2 and stride-4 layers only).
+    ("yolov4-tiny-320x256", os.path.join(SHARED, "cfg", "yolov4-tiny.cfg"), 320, 256, 7, 107),
 ]
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -151,7 +154,10 @@ def random_weights(layers, seed):
 
 def main():
     os.makedirs(OUT, exist_ok=True)
+    only = set(sys.argv[1:])  # fixture names to (re)generate; all when none are given
     for name, cfg_path, width, height, wseed, iseed in MODELS:
+        if only and name not in only:
+            continue
         text = open(cfg_path).read()
         sized = re.sub(r"(?m)^width\s*=.*$", f"width={width}", text, count=1)
         sized = re.sub(r"(?m)^height\s*=.*$", f"height={height}", sized, count=1)

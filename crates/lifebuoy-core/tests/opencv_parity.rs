@@ -110,6 +110,12 @@ fn yolov4_tiny_matches_opencv() {
 }
 
 #[test]
+fn yolov4_tiny_320x256_matches_opencv() {
+    // Maps large enough for the Winograd 3x3 kernel on most stride-1 3x3 layers.
+    check("yolov4-tiny-320x256");
+}
+
+#[test]
 fn yolov4_lifebuoy_4_head_matches_opencv() {
     check("yolov4-lifebuoy");
 }

@@ -116,7 +116,7 @@ impl ConvGeometry {
 
     /// Whether this is the geometry [`ConvGeometry::new`] gives for its own inputs (the output
     /// size follows from the rest, nothing overflows). The kernels check it once per call.
-    fn is_consistent(&self) -> bool {
+    pub(super) fn is_consistent(&self) -> bool {
         Self::new(
             self.in_c,
             self.in_h,
@@ -142,7 +142,7 @@ impl ConvGeometry {
 
 /// `*mut f32` that may cross threads: every job writes a disjoint part of the output.
 #[derive(Clone, Copy)]
-struct OutPtr(*mut f32);
+pub(super) struct OutPtr(pub(super) *mut f32);
 // SAFETY: jobs write disjoint regions (distinct (image, tile, channel block)), see `conv_into`.
 unsafe impl Send for OutPtr {}
 // SAFETY: as above.
@@ -154,7 +154,7 @@ impl OutPtr {
     /// # Safety
     /// `offset` floats past the pointer must stay inside (or one past the end of) the
     /// allocation it points into.
-    unsafe fn offset(self, offset: usize) -> OutPtr {
+    pub(super) unsafe fn offset(self, offset: usize) -> OutPtr {
         // SAFETY: the caller keeps the result inside the allocation.
         OutPtr(unsafe { self.0.add(offset) })
     }
@@ -284,7 +284,7 @@ fn gather_channel(
 
 /// The per-core L2 size that sizes the conv tiles: Linux's sysfs entry for cpu0's level-2
 /// cache, 1 MiB where there is none (read once).
-fn l2_bytes() -> usize {
+pub(super) fn l2_bytes() -> usize {
     static L2: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *L2.get_or_init(|| {
         let dir = std::path::Path::new("/sys/devices/system/cpu/cpu0/cache/index2");
@@ -322,10 +322,10 @@ fn tile_positions(g: &ConvGeometry) -> usize {
 /// How [`conv_into`] divides a convolution into jobs: tiles of `t` output positions
 /// (`tiles` of them per image) and `splits` blocks of output channels per tile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct Partition {
-    t: usize,
-    tiles: usize,
-    splits: usize,
+pub(super) struct Partition {
+    pub(super) t: usize,
+    pub(super) tiles: usize,
+    pub(super) splits: usize,
 }
 
 /// The jobs of a convolution over `n` output positions and `out_c` channels, `batch` images,
@@ -337,7 +337,13 @@ struct Partition {
 /// thread has the least work, counted in rows rounded up to the GEMM's 8-row register blocks,
 /// among those giving two jobs per thread if any does (48 channels on two threads: two blocks
 /// of 24, where three blocks of 16 took two rounds on one thread).
-fn partition(n: usize, out_c: usize, batch: usize, threads: usize, max_t: usize) -> Partition {
+pub(super) fn partition(
+    n: usize,
+    out_c: usize,
+    batch: usize,
+    threads: usize,
+    max_t: usize,
+) -> Partition {
     let n = n.max(1);
     let images = batch.max(1);
     let threads = threads.max(1);
@@ -697,13 +703,46 @@ pub fn conv_into(
     activation: Activation,
     reduced: Option<&ReducedWeights>,
 ) -> Option<Vec<f32>> {
+    // Stride-1 3x3 convolutions in f32 by Winograd's F(2x2, 3x3) where it applies.
+    #[cfg(target_arch = "x86_64")]
+    if reduced
+        .filter(|w| w.rows() == g.out_c && w.depth() == g.depth() && reduced_available())
+        .is_none()
+        && let Some(out) =
+            crate::nn::cpu_winograd::conv_into(input, batch, g, weight, bias, activation)
+    {
+        return Some(out);
+    }
+    im2col_into(input, batch, g, (weight, bias, activation, reduced))
+}
+
+/// [`conv_into`] by im2col + GEMM (no Winograd): the operands checked the same way.
+fn im2col_into(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    operands: ConvOperands,
+) -> Option<Vec<f32>> {
+    let (weight, bias) = (operands.0, operands.1);
     let sizes = checked_sizes(input, batch, g, weight, bias)?;
     if sizes.3 == 0 {
         return Some(Vec::new());
     }
-    let operands = (weight, bias, activation, reduced);
     via_image_columns(input, batch, g, operands)
         .or_else(|| Some(conv_tiles(input, batch, g, operands, sizes)))
+}
+
+/// [`conv_into`] in f32 by im2col + GEMM, for comparing the Winograd kernel with.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(super) fn conv_im2col(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Option<Vec<f32>> {
+    im2col_into(input, batch, g, (weight, bias, activation, None))
 }
 
 /// A convolution's weights, bias, activation and reduced-precision weights.

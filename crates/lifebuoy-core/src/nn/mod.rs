@@ -15,6 +15,8 @@ mod cpu;
 mod cpu_conv;
 #[cfg(feature = "flex")]
 mod cpu_ops;
+#[cfg(all(feature = "flex", target_arch = "x86_64"))]
+mod cpu_winograd;
 pub mod ops;
 pub mod source;
 

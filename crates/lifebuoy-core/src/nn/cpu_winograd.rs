@@ -1,0 +1,764 @@
+//! Stride-1 3x3 convolutions by Winograd's minimal filtering F(2x2, 3x3) (Lavin and Gray,
+//! "Fast Algorithms for Convolutional Neural Networks", 2016).
+//!
+//! Each 2 x 2 block of output positions ("tile") is computed from the 4 x 4 block of input
+//! around it: `Y = Aᵀ [ Σ_c (G g_c Gᵀ) ⊙ (Bᵀ d_c B) ] A`, where `g_c` is the 3 x 3 kernel of input
+//! channel `c` and `d_c` its 4 x 4 input block. For each of the 16 positions `ξ` of the
+//! transformed 4 x 4 blocks, the sum over channels is a GEMM: `M_ξ (out_c x tiles) =
+//! U_ξ (out_c x in_c) · V_ξ (in_c x tiles)`. That is 16 multiplications per tile and channel
+//! pair where the direct (im2col) convolution takes 36: 2.25 times fewer, for a few additions
+//! in the transforms. The transform matrices hold only 0, ±1 and ±1/2, so the transforms round
+//! like a few additions: measured against the convolution's definition in f64, its error is
+//! that of the im2col path (the unit tests hold both to the same bound), and OpenCV's heads are
+//! matched as closely (`tests/opencv_parity.rs`, with a fixture large enough for this path).
+//!
+//! The work is divided as the im2col path divides its tiles of positions: jobs of consecutive
+//! tiles (and, on small maps, blocks of output channels). A job transforms its tiles' inputs
+//! into a per-thread buffer sized for L2, then, for each block of 6 output channels, runs the
+//! 16 products in a 6 x 16 register-blocked AVX2 kernel and transforms them into the NCHW
+//! output, bias and activation included, while they are in cache. The weights are transformed
+//! on every call (nothing is cached beside the block's own weights, so the memory use is that
+//! of the im2col path and a changed weight tensor is never stale), which is why the path is
+//! taken only where the products amortise that (see [`applies`]). Elsewhere, on CPUs without
+//! AVX2 and FMA and on other architectures, the im2col path serves.
+
+use super::cpu_conv::{ConvGeometry, OutPtr, l2_bytes, partition};
+use crate::darknet::Activation;
+use crate::nn::buffers::{buffer, give_back};
+use crate::nn::cpu::activate_slice_biased;
+use rayon::prelude::*;
+
+/// Positions of a transformed 4 x 4 block.
+const XI: usize = 16;
+/// Output channels per register block of the product kernel.
+const MR: usize = 6;
+/// Tiles per register block of the product kernel (two AVX vectors).
+const NR: usize = 16;
+
+/// Per-thread buffers of a job: transformed inputs, products, staged rows.
+type Scratch = (Vec<f32>, Vec<f32>, Vec<f32>);
+
+thread_local! {
+    /// Each thread's [`Scratch`], kept from one convolution to the next (up to half of L2 for
+    /// the transformed inputs, as much again for the products), so that no job allocates or
+    /// faults in fresh pages. Grown with zeros, never cleared: every value a job reads is one
+    /// it wrote, or (past the job's last tile, in lanes nothing is taken from) an earlier
+    /// job's value or a zero, never uninitialised memory.
+    static SCRATCH: std::cell::RefCell<Scratch> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+}
+
+/// Whether [`conv_into`] applies to `g` here: a 3x3 stride-1 convolution on a CPU with AVX2
+/// and FMA, with at least 64 tiles per image and at least one tile per 1024 kernels. The
+/// weights are transformed on every call (16 floats per 3 x 3 kernel, written and read back
+/// once), which the products amortise only over enough tiles. Measured on the Zen 3 VM
+/// (2 threads, a harness allocating the transformed weights afresh each call, alternating
+/// with im2col): 512 -> 1024 channels at 13 x 13 (49 tiles) 38 ms against im2col's 10 (the
+/// transform alone 25), 256 -> 512 at 19 x 19 (100 tiles, 1311 kernels per tile) 4.7 against
+/// 5.4, 128 -> 256 at 38 x 38 3.4 against 5.3.
+pub(crate) fn applies(g: &ConvGeometry) -> bool {
+    let tiles = g.out_h.div_ceil(2) * g.out_w.div_ceil(2);
+    let kernels = g.in_c.saturating_mul(g.out_c);
+    g.k == 3
+        && g.stride == [1, 1]
+        && g.in_c >= 8
+        && g.out_c >= 8
+        && tiles >= 64
+        && kernels <= tiles.saturating_mul(1024)
+        && simd()
+}
+
+/// Whether the AVX2 + FMA kernel can run.
+fn simd() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// The transformed kernels `U_ξ = G g Gᵀ` of an `out_c x in_c x 3 x 3` weight: 16 row-major
+/// matrices of `ceil(out_c / 6) * 6` rows (zero past `out_c`, so the product kernel's register
+/// blocks are whole) by `in_c`, `u[(ξ * rows + o) * in_c + c] = U_ξ[o][c]`. `None` if the
+/// weight's length is not that. The output channels are transformed in parallel, 8 input
+/// channels per step where AVX2 is available.
+pub(crate) fn transform_weights(weight: &[f32], out_c: usize, in_c: usize) -> Option<Vec<f32>> {
+    if weight.len() != out_c.checked_mul(in_c)?.checked_mul(9)? || in_c == 0 {
+        return None;
+    }
+    let rows = out_c.div_ceil(MR) * MR;
+    let len = XI * rows * in_c;
+    let mut u = buffer(len);
+    u.resize(len, 0.0);
+    // Row o of every U_ξ, for each output channel o.
+    let mut by_channel: Vec<Vec<&mut [f32]>> = (0..rows).map(|_| Vec::with_capacity(XI)).collect();
+    for (i, row) in u.chunks_exact_mut(in_c).enumerate() {
+        by_channel[i % rows].push(row);
+    }
+    by_channel
+        .into_par_iter()
+        .take(out_c)
+        .enumerate()
+        .for_each(|(o, mut dst)| {
+            let kernels = &weight[o * in_c * 9..(o + 1) * in_c * 9];
+            let mut c = 0;
+            if simd() {
+                // SAFETY: AVX2 and FMA checked; kernels holds in_c kernels, dst 16 rows of in_c.
+                c = unsafe { transform_kernels_avx2(kernels, &mut dst) };
+            }
+            for c in c..in_c {
+                for (xi, value) in transformed_kernel(&kernels[9 * c..9 * c + 9])
+                    .into_iter()
+                    .enumerate()
+                {
+                    dst[xi][c] = value;
+                }
+            }
+        });
+    Some(u)
+}
+
+/// [`transformed_kernel`] of the kernels `8 q .. 8 q + 8` of `kernels` (`9 in_c` floats) into
+/// columns `8 q ..` of the 16 rows `dst`, for every whole group of 8; returns the channels done.
+///
+/// # Safety
+/// The CPU supports AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transform_kernels_avx2(kernels: &[f32], dst: &mut [&mut [f32]]) -> usize {
+    use std::arch::x86_64::*;
+    let in_c = kernels.len() / 9;
+    let groups = in_c / 8;
+    let stride = _mm256_setr_epi32(0, 9, 18, 27, 36, 45, 54, 63);
+    let half = _mm256_set1_ps(0.5);
+    let combine = |a: __m256, b: __m256, c: __m256| {
+        [
+            a,
+            _mm256_mul_ps(half, _mm256_add_ps(_mm256_add_ps(a, b), c)),
+            _mm256_mul_ps(half, _mm256_add_ps(_mm256_sub_ps(a, b), c)),
+            c,
+        ]
+    };
+    for q in 0..groups {
+        let base = kernels[72 * q..72 * q + 72].as_ptr();
+        // SAFETY: lane j reads kernels[72 q + 9 j + k], k < 9: inside the 72 floats above.
+        let g: [__m256; 9] =
+            std::array::from_fn(|k| unsafe { _mm256_i32gather_ps::<4>(base.add(k), stride) });
+        let cols: [[__m256; 4]; 3] = std::array::from_fn(|x| combine(g[x], g[3 + x], g[6 + x]));
+        for r in 0..4 {
+            let row = combine(cols[0][r], cols[1][r], cols[2][r]);
+            for (s, value) in row.into_iter().enumerate() {
+                let out = &mut dst[4 * r + s][8 * q..8 * q + 8];
+                // SAFETY: 8 floats of the row.
+                unsafe { _mm256_storeu_ps(out.as_mut_ptr(), value) };
+            }
+        }
+    }
+    8 * groups
+}
+
+/// `G g Gᵀ` of one 3 x 3 kernel (row-major), row-major 4 x 4.
+#[inline(always)]
+fn transformed_kernel(g: &[f32]) -> [f32; XI] {
+    // G g: 4 x 3, rows (g0, (g0 + g1 + g2) / 2, (g0 - g1 + g2) / 2, g2) per column; then the
+    // same combination along each row.
+    let combine = |a: f32, b: f32, c: f32| [a, 0.5 * (a + b + c), 0.5 * (a - b + c), c];
+    let cols: [[f32; 4]; 3] = std::array::from_fn(|x| combine(g[x], g[3 + x], g[6 + x]));
+    let mut u = [0.0f32; XI];
+    for r in 0..4 {
+        let row = combine(cols[0][r], cols[1][r], cols[2][r]);
+        u[4 * r..4 * r + 4].copy_from_slice(&row);
+    }
+    u
+}
+
+/// At least `len` floats in `v`, without rewriting the ones it holds.
+fn grow(v: &mut Vec<f32>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+}
+
+/// Floats from one `ξ`'s `rows x rs` block of transformed inputs or products to the next: one
+/// cache line more than the block, so that the 16 rows a transform reads or writes together
+/// (one per `ξ`) do not all fall in one L1 set, as they would at a power-of-two distance.
+fn xi_stride(rows: usize, rs: usize) -> usize {
+    rows * rs + NR
+}
+
+/// One job's tiles `q0..q0 + tn` of an image with `tw` tiles per row.
+#[derive(Clone, Copy)]
+struct TileRange {
+    q0: usize,
+    tn: usize,
+    tw: usize,
+}
+
+impl TileRange {
+    /// The tile rows the range touches, as `(tile row, first tile column, tiles, local index of
+    /// the first)`.
+    fn segments(self) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+        let TileRange { q0, tn, tw } = self;
+        let end = q0 + tn;
+        (q0 / tw..end.div_ceil(tw)).map(move |i| {
+            let a = (i * tw).max(q0);
+            let b = ((i + 1) * tw).min(end);
+            (i, a - i * tw, b - a, a - q0)
+        })
+    }
+}
+
+/// `Bᵀ d B` of the range's tiles for every input channel of one image (`x`, `in_c x in_h x
+/// in_w`) into `v` (`16 x in_c` rows of `v_rs` floats, `v_rs >= tn`: `ξ`, then channel; tile
+/// `l` of the range in column `l`), 8 tiles per step. `rows` is scratch.
+///
+/// # Safety
+/// The CPU supports AVX2 and FMA; `v` holds `16 in_c v_rs` floats; the range lies inside the
+/// image's tiles and `x` holds the image.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transform_inputs(
+    x: &[f32],
+    g: &ConvGeometry,
+    range: TileRange,
+    (v, v_rs): (&mut [f32], usize),
+    rows: &mut Vec<f32>,
+) {
+    use std::arch::x86_64::*;
+    let (in_h, in_w, pad) = (g.in_h as isize, g.in_w, g.pad as isize);
+    let plane = g.in_h * g.in_w;
+    let stride_xi = xi_stride(g.in_c, v_rs);
+    let vp = v.as_mut_ptr();
+    for (i, j0, len, l0) in range.segments() {
+        // Input columns 2 j0 - pad .. 2 (j0 + len) - pad + 2 of 4 rows, zero outside the image,
+        // with room for the last step's whole vectors.
+        let steps = len.div_ceil(8);
+        let width = 16 * steps + 16;
+        rows.clear();
+        rows.resize(4 * width, 0.0);
+        let x0 = 2 * j0 as isize - pad;
+        let lo = (-x0).clamp(0, width as isize) as usize;
+        let hi = (in_w as isize - x0).clamp(lo as isize, (2 * len + 2) as isize) as usize;
+        for c in 0..g.in_c {
+            let channel = &x[c * plane..(c + 1) * plane];
+            for r in 0..4 {
+                let y = 2 * i as isize - pad + r as isize;
+                let row = &mut rows[r * width..(r + 1) * width];
+                if y < 0 || y >= in_h || hi <= lo {
+                    row[..2 * len + 2].fill(0.0);
+                    continue;
+                }
+                let src = &channel[y as usize * in_w..(y as usize + 1) * in_w];
+                row[..lo].fill(0.0);
+                row[hi..2 * len + 2].fill(0.0);
+                let s = (lo as isize + x0) as usize;
+                row[lo..hi].copy_from_slice(&src[s..s + (hi - lo)]);
+            }
+            let d = rows.as_ptr();
+            for step in 0..steps {
+                let k = 8 * step;
+                // SAFETY: columns 2k .. 2k + 18 of each row lie inside its `width` floats.
+                let cols: [[__m256; 4]; 4] = std::array::from_fn(|r| unsafe {
+                    let at = d.add(r * width + 2 * k);
+                    let (even0, odd0) =
+                        deinterleave(_mm256_loadu_ps(at), _mm256_loadu_ps(at.add(8)));
+                    let (even2, odd2) =
+                        deinterleave(_mm256_loadu_ps(at.add(2)), _mm256_loadu_ps(at.add(10)));
+                    [even0, odd0, even2, odd2]
+                });
+                // Bᵀ d (rows d0 - d2, d1 + d2, d2 - d1, d1 - d3 of each column s), then the
+                // same along each row.
+                let t: [[__m256; 4]; 4] = std::array::from_fn(|r| {
+                    std::array::from_fn(|s| {
+                        let (d0, d1, d2, d3) = (cols[0][s], cols[1][s], cols[2][s], cols[3][s]);
+                        match r {
+                            0 => _mm256_sub_ps(d0, d2),
+                            1 => _mm256_add_ps(d1, d2),
+                            2 => _mm256_sub_ps(d2, d1),
+                            _ => _mm256_sub_ps(d1, d3),
+                        }
+                    })
+                });
+                let n = (len - k).min(8);
+                let mask = lanes_below(n);
+                for (r, &[a, b, cc, dd]) in t.iter().enumerate() {
+                    let out = [
+                        _mm256_sub_ps(a, cc),
+                        _mm256_add_ps(b, cc),
+                        _mm256_sub_ps(cc, b),
+                        _mm256_sub_ps(b, dd),
+                    ];
+                    for (s, value) in out.into_iter().enumerate() {
+                        // SAFETY: row (ξ, c) of v, columns l0 + k .. l0 + k + n <= tn <= v_rs.
+                        unsafe {
+                            let at = vp.add((4 * r + s) * stride_xi + c * v_rs + l0 + k);
+                            if n == 8 {
+                                _mm256_storeu_ps(at, value);
+                            } else {
+                                _mm256_maskstore_ps(at, mask, value);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The even and odd elements of `[a, b]`, in order.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn deinterleave(
+    a: std::arch::x86_64::__m256,
+    b: std::arch::x86_64::__m256,
+) -> (std::arch::x86_64::__m256, std::arch::x86_64::__m256) {
+    use std::arch::x86_64::*;
+    let order =
+        |v: __m256| _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)));
+    (
+        order(_mm256_shuffle_ps::<0b10_00_10_00>(a, b)),
+        order(_mm256_shuffle_ps::<0b11_01_11_01>(a, b)),
+    )
+}
+
+/// A mask of the first `n` (at most 8) lanes.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn lanes_below(n: usize) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    _mm256_cmpgt_epi32(
+        _mm256_set1_epi32(n as i32),
+        _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+    )
+}
+
+/// `Aᵀ m A` of the products `m` of the range's tiles (16 blocks, one per `ξ`, at
+/// [`xi_stride`]`(xi_rows, m_rs)`, of `xi_rows` rows of `m_rs` floats: output channel
+/// `rows.start + r`, tile `l` of the range in column `l`), plus bias and activation, into
+/// output channels `rows` (`rows.len() <= xi_rows`) of one image's NCHW output `out`, 8 tiles
+/// per step (the last step of a segment reads up to 7 floats past it, inside the block's
+/// padding; those lanes are not stored). `stage` is scratch.
+///
+/// # Safety
+/// The CPU supports AVX2 and FMA; `m` holds `16 xi_stride(xi_rows, m_rs)` floats, `m_rs >= tn`;
+/// `out` points to `out_c * out_h * out_w` writable floats of which no other thread
+/// writes the range's tiles in channels `rows`; `rows.end <= out_c`, the range inside the
+/// image's tiles.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transform_outputs(
+    (m, m_rs, xi_rows): (&[f32], usize, usize),
+    g: &ConvGeometry,
+    range: TileRange,
+    rows: std::ops::Range<usize>,
+    (bias, activation): (&[f32], Activation),
+    out: OutPtr,
+    stage: &mut Vec<f32>,
+) {
+    use std::arch::x86_64::*;
+    let n = g.out_h * g.out_w;
+    for (r, o) in rows.enumerate() {
+        let mp = m.as_ptr();
+        for (i, j0, len, l0) in range.segments() {
+            let steps = len.div_ceil(8);
+            stage.clear();
+            stage.resize(32 * steps, 0.0);
+            let (top, bottom) = stage.split_at_mut(16 * steps);
+            for step in 0..steps {
+                let k = l0 + 8 * step;
+                // SAFETY: row (ξ, r) of m, columns k .. k + 8 <= m_rs.
+                let mm: [__m256; XI] = std::array::from_fn(|xi| unsafe {
+                    _mm256_loadu_ps(mp.add(xi * xi_stride(xi_rows, m_rs) + r * m_rs + k))
+                });
+                // Aᵀ m: rows (m0 + m1 + m2, m1 - m2 - m3) of each column s; then along the rows.
+                let col = |s: usize| {
+                    let (a, b, c, d) = (mm[s], mm[4 + s], mm[8 + s], mm[12 + s]);
+                    (
+                        _mm256_add_ps(_mm256_add_ps(a, b), c),
+                        _mm256_sub_ps(_mm256_sub_ps(b, c), d),
+                    )
+                };
+                let (t0, b0) = col(0);
+                let (t1, b1) = col(1);
+                let (t2, b2) = col(2);
+                let (t3, b3) = col(3);
+                let pairs = [
+                    (
+                        _mm256_add_ps(_mm256_add_ps(t0, t1), t2),
+                        _mm256_sub_ps(_mm256_sub_ps(t1, t2), t3),
+                    ),
+                    (
+                        _mm256_add_ps(_mm256_add_ps(b0, b1), b2),
+                        _mm256_sub_ps(_mm256_sub_ps(b1, b2), b3),
+                    ),
+                ];
+                for ((y0, y1), staged) in pairs.into_iter().zip([&mut *top, &mut *bottom]) {
+                    // Interleaved: output columns 2j, 2j + 1 of the 8 tiles.
+                    let (lo, hi) = (_mm256_unpacklo_ps(y0, y1), _mm256_unpackhi_ps(y0, y1));
+                    let at = staged[16 * step..16 * step + 16].as_mut_ptr();
+                    // SAFETY: 16 floats of the stage.
+                    unsafe {
+                        _mm256_storeu_ps(at, _mm256_permute2f128_ps::<0x20>(lo, hi));
+                        _mm256_storeu_ps(at.add(8), _mm256_permute2f128_ps::<0x31>(lo, hi));
+                    }
+                }
+            }
+            let x0 = 2 * j0;
+            let width = (2 * len).min(g.out_w - x0);
+            for (dy, staged) in [&mut *top, &mut *bottom].into_iter().enumerate() {
+                let y = 2 * i + dy;
+                if y >= g.out_h {
+                    continue;
+                }
+                let staged = &mut staged[..width];
+                activate_slice_biased(staged, bias[o], activation);
+                // SAFETY: row y < out_h of channel o < out_c, columns x0..x0 + width <= out_w:
+                // inside the output, and only this job writes this range's tiles of channel o.
+                unsafe {
+                    std::ptr::copy_nonoverlapping(
+                        staged.as_ptr(),
+                        out.0.add(o * n + y * g.out_w + x0),
+                        width,
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// `m[r][0..16] = Σ_c u[r][c] v[c][0..16]` for `r < 6`: one 6 x 16 register block of a product
+/// `U_ξ V_ξ`, over `depth` channels (`u` 6 rows of `depth`, `v` `depth` rows at stride `v_rs`,
+/// `m` 6 rows at stride `m_rs`), the sums in channel order.
+///
+/// # Safety
+/// The CPU supports AVX2 and FMA; `u` holds `6 depth` floats, `v` `(depth - 1) v_rs + 16`,
+/// `m` `5 m_rs + 16` writable ones.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn product_block(
+    depth: usize,
+    u: *const f32,
+    v: *const f32,
+    v_rs: usize,
+    m: *mut f32,
+    m_rs: usize,
+) {
+    use std::arch::x86_64::*;
+    let mut acc = [[_mm256_setzero_ps(); 2]; MR];
+    for c in 0..depth {
+        // SAFETY: channel c < depth of each operand, in bounds by the function's contract.
+        unsafe {
+            let row = v.add(c * v_rs);
+            let (v0, v1) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let b = _mm256_broadcast_ss(&*u.add(r * depth + c));
+                acc[0] = _mm256_fmadd_ps(b, v0, acc[0]);
+                acc[1] = _mm256_fmadd_ps(b, v1, acc[1]);
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        // SAFETY: row r < 6 of m, 16 floats.
+        unsafe {
+            _mm256_storeu_ps(m.add(r * m_rs), acc[0]);
+            _mm256_storeu_ps(m.add(r * m_rs + 8), acc[1]);
+        }
+    }
+}
+
+/// `batch` images of `input` (NCHW) through the 3x3 stride-1 convolution of `weight`
+/// (`out_c x in_c x 3 x 3`) and `bias`, plus `activation`; `None`, before any work, when
+/// [`applies`] is false for `g` or a length disagrees with it.
+pub(crate) fn conv_into(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Option<Vec<f32>> {
+    if !applies(g) || !g.is_consistent() || bias.len() != g.out_c {
+        return None;
+    }
+    let in_len = g.in_c * g.in_h * g.in_w;
+    let out_len = g.out_c * g.out_h * g.out_w;
+    if input.len() != batch.checked_mul(in_len)? {
+        return None;
+    }
+    let total = batch.checked_mul(out_len)?;
+    let u = transform_weights(weight, g.out_c, g.in_c)?;
+    let tw = g.out_w.div_ceil(2);
+    let tiles_per_image = g.out_h.div_ceil(2) * tw;
+    // Tiles per job: the job's transformed inputs (16 x in_c floats per tile) in half of L2.
+    // On the Zen 3 VM (512 KiB L2) this took 2 threads from 0.60-0.68 of im2col's time to
+    // 0.52-0.63 against 4x as many tiles (V_ξ alone in a quarter of L2, the products' weight
+    // panels reused over more tiles), on 64-256 channels at 26 x 26 to 208 x 208.
+    let l2 = l2_bytes().clamp(1 << 18, 1 << 20);
+    let max_tiles = (l2 / 2 / (4 * XI * g.in_c)).clamp(NR, 1024) / NR * NR;
+    let threads = rayon::current_num_threads().max(1);
+    let part = partition(tiles_per_image, g.out_c, batch, threads, max_tiles);
+    let (t, tiles, splits) = (part.t, part.tiles, part.splits);
+    // Channel blocks of whole register blocks.
+    let block = g.out_c.div_ceil(splits).next_multiple_of(MR);
+    let u_rows = g.out_c.div_ceil(MR) * MR;
+    let mut out = buffer(total);
+    let base = OutPtr(out.as_mut_ptr());
+    (0..batch * tiles * splits).into_par_iter().for_each(|job| {
+        let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
+        let (q, s) = (rest / splits, rest % splits);
+        let rows = (s * block).min(g.out_c)..((s + 1) * block).min(g.out_c);
+        if rows.is_empty() {
+            return;
+        }
+        let q0 = q * t;
+        let range = TileRange {
+            q0,
+            tn: t.min(tiles_per_image - q0),
+            tw,
+        };
+        let x = &input[b * in_len..(b + 1) * in_len];
+        // SAFETY: `applies` checked AVX2 and FMA; image b's output starts at
+        // b * out_len < total, and this job alone writes its tiles in channels `rows`.
+        SCRATCH.with_borrow_mut(|scratch| unsafe {
+            job_avx2(
+                x,
+                g,
+                range,
+                rows,
+                (&u, u_rows),
+                (bias, activation),
+                base.offset(b * out_len),
+                scratch,
+            );
+        });
+    });
+    give_back(u);
+    // SAFETY: the jobs' tile ranges and channel blocks cover every output float once.
+    unsafe { out.set_len(total) };
+    Some(out)
+}
+
+/// One job of [`conv_into`]: tiles `range` of image `x`, output channels `rows` (starting on a
+/// register block), with the transformed weights `u` of `u_rows` rows per `ξ`.
+///
+/// # Safety
+/// The CPU supports AVX2 and FMA; `out` and `rows` as [`transform_outputs`] requires; `u` is
+/// [`transform_weights`] of this geometry's weight.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn job_avx2(
+    x: &[f32],
+    g: &ConvGeometry,
+    range: TileRange,
+    rows: std::ops::Range<usize>,
+    (u, u_rows): (&[f32], usize),
+    epilogue: (&[f32], Activation),
+    out: OutPtr,
+    (v, m, stage): &mut Scratch,
+) {
+    let rs = range.tn.next_multiple_of(NR);
+    let depth = g.in_c;
+    // Not cleared: the transform writes every column below tn and the kernel's columns past it
+    // are never read (the buffer's old values there are some earlier job's, or zeros).
+    grow(v, XI * xi_stride(depth, rs));
+    // SAFETY: AVX2 and FMA (the caller); v holds 16 depth rs floats.
+    unsafe { transform_inputs(x, g, range, (v, rs), stage) };
+    // The products of every ξ for all the job's channels (in whole register blocks), each
+    // U_ξ panel of 6 channels used for all the job's tiles while it is in L1.
+    let xi_rows = rows.len().next_multiple_of(MR);
+    grow(m, XI * xi_stride(xi_rows, rs));
+    for xi in 0..XI {
+        let vx = &v[xi * xi_stride(depth, rs)..][..depth * rs];
+        for ob in 0..xi_rows / MR {
+            let panel = &u[(xi * u_rows + rows.start + ob * MR) * depth..][..MR * depth];
+            let mx = &mut m[xi * xi_stride(xi_rows, rs) + ob * MR * rs..][..MR * rs];
+            for l in (0..rs).step_by(NR) {
+                // SAFETY: AVX2 and FMA (the caller); panel holds 6 depth floats, vx depth rows
+                // of rs >= l + 16, mx 6 rows of rs.
+                unsafe {
+                    product_block(
+                        depth,
+                        panel.as_ptr(),
+                        vx.as_ptr().add(l),
+                        rs,
+                        mx.as_mut_ptr().add(l),
+                        rs,
+                    )
+                };
+            }
+        }
+    }
+    // SAFETY: as the caller guarantees.
+    unsafe { transform_outputs((m, rs, xi_rows), g, range, rows, epilogue, out, stage) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(seed: u64, n: usize) -> Vec<f32> {
+        crate::darknet::random::uniform_f32(seed, n)
+            .iter()
+            .map(|x| x - 0.5)
+            .collect()
+    }
+
+    /// The convolution in f64, straight from its definition: `(sums, sums of |terms|)`.
+    fn direct_f64(
+        x: &[f32],
+        batch: usize,
+        g: &ConvGeometry,
+        w: &[f32],
+        b: &[f32],
+    ) -> (Vec<f64>, Vec<f64>) {
+        let (mut sums, mut mags) = (Vec::new(), Vec::new());
+        for n in 0..batch {
+            for o in 0..g.out_c {
+                for oy in 0..g.out_h {
+                    for ox in 0..g.out_w {
+                        let (mut s, mut a) = (f64::from(b[o]), f64::from(b[o].abs()));
+                        for c in 0..g.in_c {
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    let (y, xx) = (
+                                        (oy + ky) as isize - g.pad as isize,
+                                        (ox + kx) as isize - g.pad as isize,
+                                    );
+                                    if y < 0
+                                        || xx < 0
+                                        || y >= g.in_h as isize
+                                        || xx >= g.in_w as isize
+                                    {
+                                        continue;
+                                    }
+                                    let xv = x[((n * g.in_c + c) * g.in_h + y as usize) * g.in_w
+                                        + xx as usize];
+                                    let t = f64::from(xv)
+                                        * f64::from(w[((o * g.in_c + c) * 3 + ky) * 3 + kx]);
+                                    s += t;
+                                    a += t.abs();
+                                }
+                            }
+                        }
+                        sums.push(s);
+                        mags.push(a);
+                    }
+                }
+            }
+        }
+        (sums, mags)
+    }
+
+    /// Winograd's outputs against the convolution's definition in f64, over odd and even
+    /// sizes, paddings 0-2, partial register blocks (channels not a multiple of 6, tiles not
+    /// of 16), several jobs and channel splits, and a batch: every output within `4e-7` of
+    /// the sum of its terms' magnitudes. That is a few f32 ulps (6e-8) of the largest
+    /// intermediate value: the transforms add up to 4 inputs (and 9 products), the sums over
+    /// channels round once per channel as any f32 dot product does. The im2col path is held
+    /// to the same bound on the same cases, so the two are equally exact.
+    #[test]
+    fn winograd_equals_the_definition() {
+        if !simd() {
+            return;
+        }
+        // (batch, in_c, out_c, h, w, pad)
+        for (batch, cin, cout, h, w, pad) in [
+            (1, 8, 8, 15, 15, 1),
+            (1, 32, 70, 17, 15, 1),
+            (2, 19, 13, 16, 21, 0),
+            (1, 24, 30, 18, 18, 2),
+            (1, 64, 64, 52, 52, 1),
+            (1, 130, 20, 40, 9, 1),
+            (1, 16, 200, 16, 16, 1),
+        ] {
+            let g = ConvGeometry::new(cin, h, w, cout, 3, [1, 1], pad)
+                .unwrap_or_else(|| unreachable!());
+            assert!(applies(&g), "{g:?}");
+            let (x, wt, b) = (
+                values(1, batch * cin * h * w),
+                values(2, cout * cin * 9),
+                values(3, cout),
+            );
+            let ours = conv_into(&x, batch, &g, &wt, &b, Activation::Linear)
+                .unwrap_or_else(|| unreachable!());
+            let im2col =
+                super::super::cpu_conv::conv_im2col(&x, batch, &g, &wt, &b, Activation::Linear)
+                    .unwrap_or_else(|| unreachable!());
+            let (exact, mags) = direct_f64(&x, batch, &g, &wt, &b);
+            assert_eq!(ours.len(), exact.len());
+            let worst = |got: &[f32]| {
+                got.iter()
+                    .zip(exact.iter().zip(&mags))
+                    .map(|(&v, (&e, &a))| (f64::from(v) - e).abs() / a)
+                    .fold(0f64, f64::max)
+            };
+            let (wino, direct) = (worst(&ours), worst(&im2col));
+            eprintln!(
+                "{batch} x {cin}->{cout} {h}x{w} pad {pad}: winograd {wino:.2e}, im2col {direct:.2e}"
+            );
+            assert!(wino <= 4e-7, "{g:?}: {wino}");
+            assert!(direct <= 4e-7, "{g:?}: {direct}");
+        }
+    }
+
+    /// The epilogue: bias and activation as the im2col path applies them.
+    #[test]
+    fn winograd_applies_bias_and_activation() {
+        if !simd() {
+            return;
+        }
+        let g = ConvGeometry::new(40, 20, 19, 44, 3, [1, 1], 1).unwrap_or_else(|| unreachable!());
+        let (x, wt, b) = (
+            values(4, 40 * 20 * 19),
+            values(5, 44 * 40 * 9),
+            values(6, 44),
+        );
+        for activation in [Activation::Leaky, Activation::Mish, Activation::Logistic] {
+            let ours = conv_into(&x, 1, &g, &wt, &b, activation).unwrap_or_else(|| unreachable!());
+            let im2col = super::super::cpu_conv::conv_im2col(&x, 1, &g, &wt, &b, activation)
+                .unwrap_or_else(|| unreachable!());
+            let worst = lifebuoy_test_support::max_abs_diff(&ours, &im2col);
+            assert!(worst < 1e-5, "{activation:?}: {worst}");
+        }
+    }
+
+    /// The AVX2 weight transform (8 input channels per step) equals the scalar one, bit for
+    /// bit, and leaves the padding rows of the last register block zero.
+    #[test]
+    fn weight_transform_steps_equal_the_scalar_kernel() {
+        if !simd() {
+            return;
+        }
+        let (out_c, in_c) = (7, 21); // 2 steps of 8 and 5 channels by the scalar code
+        let w = values(9, out_c * in_c * 9);
+        let u = transform_weights(&w, out_c, in_c).unwrap_or_else(|| unreachable!());
+        let rows = 12;
+        assert_eq!(u.len(), XI * rows * in_c);
+        for o in 0..rows {
+            for c in 0..in_c {
+                let expected = if o < out_c {
+                    transformed_kernel(&w[(o * in_c + c) * 9..][..9])
+                } else {
+                    [0.0; XI]
+                };
+                for (xi, e) in expected.into_iter().enumerate() {
+                    let got = u[(xi * rows + o) * in_c + c];
+                    assert_eq!(got.to_bits(), e.to_bits(), "o {o} c {c} xi {xi}");
+                }
+            }
+        }
+        assert!(transform_weights(&w[1..], out_c, in_c).is_none());
+    }
+
+    /// Geometries it does not take are left to the im2col path; lengths that disagree are
+    /// refused before any work.
+    #[test]
+    fn winograd_refuses_what_it_does_not_apply_to() {
+        let g = |k, s, h| {
+            ConvGeometry::new(16, h, h, 16, k, [s, s], k / 2).unwrap_or_else(|| unreachable!())
+        };
+        assert!(!applies(&g(1, 1, 32)));
+        assert!(!applies(&g(3, 2, 32)));
+        assert!(!applies(&g(5, 1, 32)));
+        assert!(!applies(&g(3, 1, 8))); // 16 tiles
+        let ok = g(3, 1, 16);
+        let (x, wt, b) = (values(1, 16 * 256), values(2, 16 * 16 * 9), values(3, 16));
+        assert!(conv_into(&x[1..], 1, &ok, &wt, &b, Activation::Linear).is_none());
+        assert!(conv_into(&x, 1, &ok, &wt[1..], &b, Activation::Linear).is_none());
+        assert!(conv_into(&x, 1, &ok, &wt, &b[1..], Activation::Linear).is_none());
+        assert!(conv_into(&x, 2, &ok, &wt, &b, Activation::Linear).is_none());
+    }
+}
