@@ -1,6 +1,7 @@
 //! Raw head outputs against OpenCV's Darknet importer (`cv2.dnn.readNetFromDarknet`), on
 //! yolov4.cfg, yolov4-tiny.cfg and the shipped 4-head cfg with deterministic random weights at
-//! 128x96. The fixtures come from `tools/gen_opencv_fixtures.py`; both sides generate the same
+//! 128x96, and yolov4-tiny.cfg at 320x256 (maps large enough for the Winograd 3x3 path on most
+//! of its stride-1 3x3 layers: 1.2e-5 there, as by im2col). The fixtures come from `tools/gen_opencv_fixtures.py`; both sides generate the same
 //! 250 MB weights from a seed (`lifebuoy_core::darknet::random`), checked by SHA-256.
 //!
 //! Tolerance: |ours - opencv| <= 1e-4 * max(1, max|head|) + 1e-4. The weights are calibrated so

@@ -191,7 +191,9 @@ impl ConvBlock {
     /// `[batch, in_channels, h, w]` → `[batch, filters, h', w']`.
     ///
     /// On the flex CPU backend, undilated ungrouped blocks run as one fused tiled
-    /// im2col + GEMM + bias + activation pass, and depthwise blocks as a fused direct
+    /// im2col + GEMM + bias + activation pass (stride-1 3x3 ones on large enough maps as a
+    /// fused Winograd F(2x2, 3x3) pass, on x86-64 with AVX2 and FMA), and depthwise blocks as a
+    /// fused direct
     /// convolution (the crate-private fused kernels); otherwise Burn's convolution followed by
     /// [`activate`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {

@@ -9,7 +9,9 @@
 //! weights outweigh the columns (more output channels than output positions), the image's
 //! columns are gathered once and the convolution runs as the 1x1 convolution they form. This
 //! avoids the NHWC round trip, the small per-tile GEMMs and the separate bias and activation
-//! passes of a generic convolution, which dominate darknet networks' time on CPU.
+//! passes of a generic convolution, which dominate darknet networks' time on CPU. Stride-1 3x3
+//! convolutions on large enough maps go to the Winograd kernel of `cpu_winograd` instead, on
+//! x86-64 CPUs with AVX2 and FMA.
 
 use std::mem::MaybeUninit;
 
