@@ -135,11 +135,11 @@ pub struct ExecutionPolicy {
     /// The pool a pass runs on; `None`: the caller's pool (rayon's global one, or the pool of
     /// the rayon job that calls `forward`).
     pub thread_pool: Option<Arc<rayon::ThreadPool>>,
-    /// Whether the pool's other workers spin (running any pending rayon work) between the
-    /// layers of a pass instead of going to sleep. It saves the two futex calls and context
-    /// switch that wake a sleeping worker for each layer's kernel, at the price of keeping
-    /// every thread of the pool busy until the pass returns, even in its single-threaded
-    /// stretches. Only the CPU (flex) backend spins; GPU backends never do. The README gives
+    /// Whether the pool's other workers spin (running any pending rayon work, yielding the CPU
+    /// between looks) between the layers of a pass instead of going to sleep. It saves the two
+    /// futex calls and context switch that wake a sleeping worker for each layer's kernel, at
+    /// the price of keeping every thread of the pool busy until the pass returns, even in its
+    /// single-threaded stretches (a thread that wants the core gets it at the next yield). Only the CPU (flex) backend spins; GPU backends never do. The README gives
     /// measured figures for both settings.
     pub spin_between_layers: bool,
 }
@@ -453,11 +453,17 @@ impl DarknetNetwork {
 /// therefore run this: they pick up each kernel's jobs as soon as they are queued (like
 /// OpenMP's active wait). A helper is spawned first in the pass's scope, so any other worker
 /// steals it before the pass's own jobs, and it never waits on the pass; it returns when the
-/// pass sets `done`.
+/// pass sets `done`. Between its looks for work it yields the CPU (`sched_yield`, a few hundred
+/// nanoseconds when nothing else is runnable there) rather than busy-waiting: when the
+/// scheduler has put it on the same core as the pass's own thread (on the Zen 3 VM, after
+/// another process's threads had run on both cores), a busy-waiting helper took that core's
+/// time slices from the pass, which then ran slower than on one thread (yolo-fastest-1.1 at
+/// 320 right after an OpenVINO pass: 11.5-14.0 ms against 6.8-10.8 yielding; alone 6.8-7.8
+/// against 7.3-10.2, the VM's noise; back to back, no gap, the same within it).
 fn keep_warm(done: &AtomicBool) {
     while !done.load(Ordering::Acquire) {
         if rayon::yield_now() != Some(rayon::Yield::Executed) {
-            std::hint::spin_loop();
+            std::thread::yield_now();
         }
     }
 }
