@@ -118,7 +118,7 @@ impl ConvGeometry {
 
     /// Whether this is the geometry [`ConvGeometry::new`] gives for its own inputs (the output
     /// size follows from the rest, nothing overflows). The kernels check it once per call.
-    pub(super) fn is_consistent(&self) -> bool {
+    fn is_consistent(&self) -> bool {
         Self::new(
             self.in_c,
             self.in_h,
@@ -670,7 +670,7 @@ unsafe fn pointwise_avx2(
 /// floats per output image, output floats)`, or `None` when the geometry is not one
 /// [`ConvGeometry::new`] gives or a slice's length disagrees with it. Every pointer the conv
 /// kernels form is derived from these lengths.
-fn checked_sizes(
+pub(super) fn checked_sizes(
     input: &[f32],
     batch: usize,
     g: &ConvGeometry,

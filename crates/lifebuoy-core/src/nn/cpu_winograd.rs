@@ -22,7 +22,7 @@
 //! taken only where the products amortise that (see [`applies`]). Elsewhere, on CPUs without
 //! AVX2 and FMA and on other architectures, the im2col path serves.
 
-use super::cpu_conv::{ConvGeometry, OutPtr, l2_bytes, partition};
+use super::cpu_conv::{ConvGeometry, OutPtr, checked_sizes, l2_bytes, partition};
 use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, give_back};
 use crate::nn::cpu::activate_slice_biased;
@@ -470,15 +470,10 @@ pub(crate) fn conv_into(
     bias: &[f32],
     activation: Activation,
 ) -> Option<Vec<f32>> {
-    if !applies(g) || !g.is_consistent() || bias.len() != g.out_c {
+    if !applies(g) {
         return None;
     }
-    let in_len = g.in_c * g.in_h * g.in_w;
-    let out_len = g.out_c * g.out_h * g.out_w;
-    if input.len() != batch.checked_mul(in_len)? {
-        return None;
-    }
-    let total = batch.checked_mul(out_len)?;
+    let (_, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
     let u = transform_weights(weight, g.out_c, g.in_c)?;
     let tw = g.out_w.div_ceil(2);
     let tiles_per_image = g.out_h.div_ceil(2) * tw;
