@@ -139,8 +139,9 @@ pub struct ExecutionPolicy {
     /// between looks) between the layers of a pass instead of going to sleep. It saves the two
     /// futex calls and context switch that wake a sleeping worker for each layer's kernel, at
     /// the price of keeping every thread of the pool busy until the pass returns, even in its
-    /// single-threaded stretches (a thread that wants the core gets it at the next yield). Only the CPU (flex) backend spins; GPU backends never do. The README gives
-    /// measured figures for both settings.
+    /// single-threaded stretches (a thread that wants the core gets it at the next yield).
+    /// Only the CPU (flex) backend spins; GPU backends never do. The README gives measured
+    /// figures for both settings.
     pub spin_between_layers: bool,
 }
 

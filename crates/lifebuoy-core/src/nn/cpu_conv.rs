@@ -164,7 +164,7 @@ impl OutPtr {
 
 /// Copies `dst[i] = src[i + offset]` where that index exists in `src`, 0 elsewhere.
 #[inline]
-fn shifted_copy(dst: &mut [f32], src: &[f32], offset: isize) {
+pub(super) fn shifted_copy(dst: &mut [f32], src: &[f32], offset: isize) {
     let lo = (-offset).clamp(0, dst.len() as isize) as usize;
     let hi = (src.len() as isize - offset).clamp(lo as isize, dst.len() as isize) as usize;
     dst[..lo].fill(0.0);

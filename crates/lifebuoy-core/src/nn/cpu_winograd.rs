@@ -22,7 +22,7 @@
 //! taken only where the products amortise that (see [`applies`]). Elsewhere, on CPUs without
 //! AVX2 and FMA and on other architectures, the im2col path serves.
 
-use super::cpu_conv::{ConvGeometry, OutPtr, checked_sizes, l2_bytes, partition};
+use super::cpu_conv::{ConvGeometry, OutPtr, checked_sizes, l2_bytes, partition, shifted_copy};
 use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, give_back};
 use crate::nn::cpu::activate_slice_biased;
@@ -208,8 +208,8 @@ impl TileRange {
 /// `l` of the range in column `l`), 8 tiles per step. `rows` is scratch.
 ///
 /// # Safety
-/// The CPU supports AVX2 and FMA; `v` holds `16 in_c v_rs` floats; the range lies inside the
-/// image's tiles and `x` holds the image.
+/// The CPU supports AVX2 and FMA; `v` holds `16 xi_stride(in_c, v_rs)` floats; the range lies
+/// inside the image's tiles and `x` holds the image.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn transform_inputs(
     x: &[f32],
@@ -231,22 +231,17 @@ unsafe fn transform_inputs(
         rows.clear();
         rows.resize(4 * width, 0.0);
         let x0 = 2 * j0 as isize - pad;
-        let lo = (-x0).clamp(0, width as isize) as usize;
-        let hi = (in_w as isize - x0).clamp(lo as isize, (2 * len + 2) as isize) as usize;
         for c in 0..g.in_c {
             let channel = &x[c * plane..(c + 1) * plane];
             for r in 0..4 {
                 let y = 2 * i as isize - pad + r as isize;
-                let row = &mut rows[r * width..(r + 1) * width];
-                if y < 0 || y >= in_h || hi <= lo {
-                    row[..2 * len + 2].fill(0.0);
-                    continue;
+                let row = &mut rows[r * width..r * width + 2 * len + 2];
+                if y < 0 || y >= in_h {
+                    row.fill(0.0);
+                } else {
+                    let src = &channel[y as usize * in_w..(y as usize + 1) * in_w];
+                    shifted_copy(row, src, x0);
                 }
-                let src = &channel[y as usize * in_w..(y as usize + 1) * in_w];
-                row[..lo].fill(0.0);
-                row[hi..2 * len + 2].fill(0.0);
-                let s = (lo as isize + x0) as usize;
-                row[lo..hi].copy_from_slice(&src[s..s + (hi - lo)]);
             }
             let d = rows.as_ptr();
             for step in 0..steps {
@@ -546,10 +541,10 @@ unsafe fn job_avx2(
 ) {
     let rs = range.tn.next_multiple_of(NR);
     let depth = g.in_c;
-    // Not cleared: the transform writes every column below tn and the kernel's columns past it
-    // are never read (the buffer's old values there are some earlier job's, or zeros).
+    // Not cleared: the transform writes every column below tn; the kernel also multiplies the
+    // columns past it (some earlier job's values, or zeros), but nothing reads those products.
     grow(v, XI * xi_stride(depth, rs));
-    // SAFETY: AVX2 and FMA (the caller); v holds 16 depth rs floats.
+    // SAFETY: AVX2 and FMA (the caller); v holds 16 xi_stride(depth, rs) floats.
     unsafe { transform_inputs(x, g, range, (v, rs), stage) };
     // The products of every ξ for all the job's channels (in whole register blocks), each
     // U_ξ panel of 6 channels used for all the job's tiles while it is in L1.
