@@ -3,7 +3,8 @@
 //! `cargo bench --bench forward` — models in `../shared/models` with their real weights, and
 //! yolov4 / yolov4-tiny / the improved 4-head YOLOv4 with deterministic random weights (timing
 //! does not depend on the values). `LIFEBUOY_BENCH_LARGE=0` skips the 416/608 YOLOv4 variants.
-//! On CPUs with AMX the 4-head YOLOv4 is also timed with the opt-in bf16 convolutions.
+//! On CPUs with AMX or AVX-512 BF16 the 4-head YOLOv4 is also timed with the opt-in bf16
+//! convolutions.
 //! yolo-fastest-1.1 and yolov4-tiny are also timed without the between-layer spinning of the
 //! rayon workers (`ExecutionPolicy::spin_between_layers = false`), the measurement behind its
 //! default.
@@ -95,7 +96,7 @@ fn forward(c: &mut Criterion) {
             bench_network(c, "yolov4", &random_network(&v4, size));
             let mut improved = random_network(&lifebuoy, size);
             bench_network(c, "yolov4-lifebuoy (4 heads)", &improved);
-            // The opt-in reduced precision, where the CPU has AMX.
+            // The opt-in reduced precision, where the CPU has AMX or AVX-512 BF16.
             if improved.set_precision(Precision::Bf16) == Precision::Bf16 {
                 bench_network(c, "yolov4-lifebuoy (4 heads) bf16", &improved);
             }

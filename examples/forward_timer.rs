@@ -39,7 +39,8 @@ struct Args {
     /// Square input size (replaces the cfg's width and height).
     #[arg(long)]
     size: usize,
-    /// Run the convolutions in bf16 on AMX (the opt-in `Precision::Bf16`); fails without AMX.
+    /// Run the convolutions in bf16 (the opt-in `Precision::Bf16`, on AMX or AVX-512 BF16);
+    /// fails on a CPU with neither.
     #[arg(long)]
     bf16: bool,
 }
@@ -72,7 +73,7 @@ fn run(args: Args) -> Result<(), String> {
     let (mut net, _) = DarknetNetwork::load(spec, std::io::BufReader::new(file), len, &device)
         .map_err(|e| format!("{}: {e}", path.display()))?;
     if args.bf16 && net.set_precision(Precision::Bf16) != Precision::Bf16 {
-        return Err("--bf16: this CPU or OS does not offer AMX bf16".into());
+        return Err("--bf16: this CPU or OS offers neither AMX nor AVX-512 BF16".into());
     }
     let input = uniform_f32(2, 3 * args.size * args.size);
     println!("ready {bflops:.3}");

@@ -219,7 +219,8 @@ impl RescuePipeline<DarknetNetwork> {
     }
 
     /// Sets the arithmetic of the network's convolutions and returns the one in effect (see
-    /// [`DarknetNetwork::set_precision`]; [`Precision::Bf16`] is an opt-in that needs AMX).
+    /// [`DarknetNetwork::set_precision`]; [`Precision::Bf16`] is an opt-in that needs AMX or
+    /// AVX-512 BF16).
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
         self.detector.network_mut().set_precision(precision)
     }

@@ -106,7 +106,7 @@ def selected(only, tmp):
 def main():
     ap = common_arguments()
     ap.add_argument("--bf16", action="store_true",
-                    help="time lifebuoy with the opt-in bf16 (AMX) convolutions")
+                    help="time lifebuoy with the opt-in bf16 convolutions")
     a = ap.parse_args()
     only = prepare(a, TIMER)
     rows = []
@@ -138,7 +138,7 @@ def main():
             rows.append((name, ours.bflops, m_us, m_cv, m_us / m_cv, ours.bflops / m_us))
             print(f"{name:22} {ours.bflops:7.2f} BFLOP  lifebuoy {m_us:7.3f} s  opencv {m_cv:7.3f} s  "
                   f"ratio {m_us / m_cv:5.2f}  {ours.bflops / m_us:6.1f} GFLOP/s", flush=True)
-    print(("\nlifebuoy in bf16 (AMX). " if a.bf16 else "\n") + f"GEMM peak (2048^3 f32, lifebuoy's backend): {peak:.1f} GFLOP/s; OpenCV {cv2.__version__}, "
+    print(("\nlifebuoy in bf16. " if a.bf16 else "\n") + f"GEMM peak (2048^3 f32, lifebuoy's backend): {peak:.1f} GFLOP/s; OpenCV {cv2.__version__}, "
           f"{a.threads} threads, median of {a.runs} alternating runs after {a.warmup} warm-up")
     print("| model | BFLOP | lifebuoy (s) | OpenCV (s) | ratio | lifebuoy GFLOP/s | % of GEMM peak |")
     print("|---|---|---|---|---|---|---|")

@@ -116,20 +116,21 @@ pub enum Precision {
     #[default]
     F32,
     /// Weights and inputs of each convolution rounded to bf16, products summed in f32, on
-    /// Intel AMX (`tdpbf16ps`). An explicit opt-in: faster on large networks, with the accuracy
-    /// cost measured in the README. Depthwise convolutions and every other layer stay f32.
+    /// Intel AMX (`tdpbf16ps`) or, without it, AVX-512 BF16 (`vdpbf16ps`: Cooper Lake, AMD
+    /// Zen 4 and later). An explicit opt-in: faster on large networks, with the accuracy cost
+    /// measured in the README. Depthwise convolutions and every other layer stay f32.
     Bf16,
 }
 
 impl Precision {
     /// Whether this precision can run here: always for [`Precision::F32`]; for
-    /// [`Precision::Bf16`], an x86_64 CPU with AMX-BF16 whose OS grants the tile state (Linux),
-    /// with the `flex` backend compiled in.
+    /// [`Precision::Bf16`], an x86_64 CPU with AMX-BF16 whose OS grants the tile state (Linux)
+    /// or with AVX-512 BF16, with the `flex` backend compiled in.
     pub fn is_available(self) -> bool {
         match self {
             Precision::F32 => true,
             #[cfg(all(feature = "flex", target_arch = "x86_64"))]
-            Precision::Bf16 => crate::nn::amx::available(),
+            Precision::Bf16 => crate::nn::cpu_bf16::available(),
             #[cfg(not(all(feature = "flex", target_arch = "x86_64")))]
             Precision::Bf16 => false,
         }
@@ -147,12 +148,12 @@ pub struct ConvBlock {
     /// The weights rounded to bf16 when this block runs in [`Precision::Bf16`].
     #[cfg(all(feature = "flex", target_arch = "x86_64"))]
     #[module(skip)]
-    bf16: Option<std::sync::Arc<crate::nn::amx::PackedBf16>>,
+    bf16: Option<std::sync::Arc<crate::nn::cpu_bf16::PackedBf16>>,
 }
 
 impl ConvBlock {
     /// Sets the arithmetic of this block's fused CPU convolution and returns the one in effect:
-    /// [`Precision::Bf16`] needs AMX (and an ungrouped, undilated block on flex), otherwise the
+    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16 (and an ungrouped, undilated block on flex), otherwise the
     /// block stays [`Precision::F32`]. The bf16 weights are a copy taken now: call this again
     /// after changing the weights.
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
@@ -167,7 +168,7 @@ impl ConvBlock {
                 let [out_c, in_c, k, k2] = self.conv.weight.dims();
                 let weight = self.conv.weight.val().into_data();
                 if let Ok(values) = weight.as_slice::<f32>() {
-                    self.bf16 = crate::nn::amx::PackedBf16::new(values, out_c, in_c * k * k2)
+                    self.bf16 = crate::nn::cpu_bf16::PackedBf16::new(values, out_c, in_c * k * k2)
                         .map(std::sync::Arc::new);
                 }
             }

@@ -24,10 +24,10 @@ use crate::nn::buffers::{buffer, recycle};
 use crate::nn::cpu::{activate_slice, activate_slice_biased};
 
 /// A conv block's weights in reduced precision ([`crate::nn::Precision::Bf16`]); uninhabited
-/// where there is no AMX kernel.
+/// where there is no bf16 kernel (off x86-64).
 #[cfg(target_arch = "x86_64")]
-pub use crate::nn::amx::PackedBf16 as ReducedWeights;
-/// A conv block's weights in reduced precision; uninhabited where there is no AMX kernel.
+pub use crate::nn::cpu_bf16::PackedBf16 as ReducedWeights;
+/// A conv block's weights in reduced precision; uninhabited where there is no bf16 kernel.
 #[cfg(not(target_arch = "x86_64"))]
 #[derive(Debug)]
 pub enum ReducedWeights {}
@@ -45,10 +45,10 @@ impl ReducedWeights {
     }
 }
 
-/// Whether [`ReducedWeights`] can be used on this CPU (AMX bf16).
+/// Whether [`ReducedWeights`] can be used on this CPU (AMX or AVX-512 BF16).
 fn reduced_available() -> bool {
     #[cfg(target_arch = "x86_64")]
-    return crate::nn::amx::available();
+    return crate::nn::cpu_bf16::available();
     #[cfg(not(target_arch = "x86_64"))]
     return false;
 }
@@ -414,12 +414,12 @@ unsafe fn tile(
         #[cfg(target_arch = "x86_64")]
         Some(w16) => {
             let rhs_len = (depth - 1) * rhs_rs as usize + t;
-            // SAFETY: `amx::available()` was checked in the match guard; rhs holds depth rows
+            // SAFETY: `cpu_bf16::available()` was checked in the match guard; rhs holds depth rows
             // of t floats at stride rhs_rs (x from p0 for 1x1 convs, else the gathered cols);
             // the caller owns rows `rows`, columns p0..p0 + t of `out`, and the kernel writes
             // all of them.
             unsafe {
-                crate::nn::amx::gemm_bf16(
+                crate::nn::cpu_bf16::gemm_bf16(
                     w16,
                     rows.clone(),
                     std::slice::from_raw_parts(rhs, rhs_len),
@@ -695,7 +695,7 @@ pub(super) fn checked_sizes(
 /// `None`, before any work, when the slices' lengths disagree with the geometry or the
 /// geometry is not one [`ConvGeometry::new`] gives: every pointer the tiles form is derived
 /// from these checked lengths. `reduced` weights are used only when their shape matches and
-/// AMX is usable; otherwise the f32 weights serve.
+/// a bf16 kernel is usable; otherwise the f32 weights serve.
 pub fn conv_into(
     input: &[f32],
     batch: usize,
@@ -2001,7 +2001,7 @@ mod tests {
             let worst = worst_relative_diff(ours, reference);
             assert!(worst < 1e-5, "{cin}->{cout} k{k} s{s}: {worst}");
             #[cfg(target_arch = "x86_64")]
-            if crate::nn::amx::available() {
+            if crate::nn::cpu_bf16::available() {
                 // bf16: equal to the f32 convolution of the bf16-rounded input and weights
                 // (up to f32 summation order).
                 let round = |t: Tensor<4>| {

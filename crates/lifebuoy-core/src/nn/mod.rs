@@ -1,16 +1,16 @@
 //! Building blocks shared by every network: the conv block (conv + folded batch norm +
 //! activation), darknet's activations and its pooling, upsampling and routing operations.
 //!
-//! The CPU kernels behind them (fused convolutions, AMX, the buffer pool, the single-pass
-//! route/shortcut/upsample) are private to this crate: they take raw geometries and slices,
+//! The CPU kernels behind them (fused convolutions, bf16 on AMX or AVX-512 BF16, the buffer
+//! pool, the single-pass route/shortcut/upsample) are private to this crate: they take raw geometries and slices,
 //! check them once per call, and are reached only through the tensor-level blocks here.
 
 pub mod activation;
-#[cfg(all(feature = "flex", target_arch = "x86_64"))]
-mod amx;
 pub(crate) mod buffers;
 pub mod conv;
 mod cpu;
+#[cfg(all(feature = "flex", target_arch = "x86_64"))]
+mod cpu_bf16;
 #[cfg(feature = "flex")]
 mod cpu_conv;
 #[cfg(feature = "flex")]
