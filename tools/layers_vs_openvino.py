@@ -18,7 +18,10 @@ by 3% on yolov4 at 416, 7% on yolov4-tiny, 16% on yolo-fastest-1.1; `PERF_COUNT`
 not slow its passes), so read the per-layer ratios against the whole-pass ratio printed last,
 not as exact shares.
 
-    venv/bin/python tools/layers_vs_openvino.py --only yolo-fastest-1.1-320 [--passes 50] [--threads 2] [--all]
+    venv/bin/python tools/layers_vs_openvino.py --only yolo-fastest-1.1-320 [--passes 50] [--threads 2] [--all] [--bf16]
+
+With `--bf16` both engines run their reduced precision: lifebuoy's `forward_timer --bf16`
+(AMX or AVX-512 BF16) and OpenVINO with `INFERENCE_PRECISION_HINT = bf16`.
 
 Prints per layer kind, convolutions by kernel, stride and depthwise (and, with `--all`, per
 layer): lifebuoy ms, OpenVINO ms, their ratio; the last line compares the sums of the layers
@@ -90,6 +93,8 @@ def main():
     ap = common_arguments()
     ap.add_argument("--passes", type=int, default=30)
     ap.add_argument("--all", action="store_true", help="print every layer")
+    ap.add_argument("--bf16", action="store_true",
+                    help="both engines in bf16: forward_timer --bf16, OpenVINO's precision hint bf16")
     a = ap.parse_args()
     only = prepare(a, TIMER)
     bench_vs_opencv.TIMER = TIMER
@@ -97,12 +102,12 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for name, cfg, size, weights, wfile in selected(only, tmp):
             x = np.random.default_rng(2).random((1, 3, size, size), dtype=np.float32)
-            ours = Timer(cfg, size, weights, wfile)
+            ours = Timer(cfg, size, weights, wfile, bf16=a.bf16)
             onnx_path = os.path.join(tmp, name + ".onnx")
             convert(cfg, wfile, onnx_path, size)
             compiled = ov.Core().compile_model(onnx_path, "CPU", {
                 "INFERENCE_NUM_THREADS": a.threads, "PERFORMANCE_HINT": "LATENCY",
-                "INFERENCE_PRECISION_HINT": "f32", "PERF_COUNT": True})
+                "INFERENCE_PRECISION_HINT": "bf16" if a.bf16 else "f32", "PERF_COUNT": True})
             request = compiled.create_infer_request()
             for _ in range(3):
                 ours.run()
@@ -125,7 +130,8 @@ def main():
             layers = sorted(info)
             lb = {i: statistics.median(lb_times[i]) for i in layers}
             ovm = {i: statistics.median(ov_times[i]) for i in layers + [-1]}
-            print(f"== {name}: {a.threads} threads, medians of {a.passes} alternating passes")
+            precision = "bf16" if a.bf16 else "f32"
+            print(f"== {name} ({precision}): {a.threads} threads, medians of {a.passes} alternating passes")
             if a.all:
                 print(f"{'layer':>5} {'kind':10} {'output':>14} {'lifebuoy ms':>11} {'OV ms':>8} {'ratio':>6}")
                 for i in layers:

@@ -231,8 +231,17 @@ unsafe fn gemm_bf16_on(
 ) {
     let (depth, k_pad) = (weight.depth, weight.k_pad);
     // Pairs of k rows, each SPAN columns of (k, k + 1) bf16 pairs: 4 * SPAN bytes per row.
-    packed.clear();
-    packed.resize(k_pad * SPAN, 0);
+    // AMX reads whole 32-deep tiles; AVX-512 only the pairs that hold k < depth (a 1x1
+    // convolution from 8 channels: 4 pair rows, not 16).
+    let pair_rows = match kernel {
+        Kernel::Amx => k_pad / 2,
+        Kernel::Avx512 => depth.div_ceil(2),
+    };
+    // Grown, never cleared: `pack_span` writes every value the block kernels read.
+    if packed.len() < pair_rows * 2 * SPAN {
+        packed.resize(pair_rows * 2 * SPAN, 0);
+    }
+    let packed = &mut packed[..pair_rows * 2 * SPAN];
     let mut c_block = [[0f32; BLOCK]; BLOCK];
     if kernel == Kernel::Amx {
         // SAFETY: AMX is usable (the caller checked `is_supported`); the config is a valid
@@ -250,9 +259,9 @@ unsafe fn gemm_bf16_on(
                 }
                 let rows_here = (rows.end - o0).min(BLOCK);
                 let cols_here = (span - half * BLOCK).min(BLOCK);
-                // SAFETY: A reads rows o0..o0 + 32 < rows_pad and k < k_pad of the packed
-                // weights; B reads k_pad / 2 rows of 4 * SPAN bytes of `packed`, columns
-                // half * 32.. + 32; the kernel is supported (and AMX configured above).
+                // SAFETY: A reads rows o0..o0 + 32 < rows_pad and k < 2 * pair_rows <= k_pad of
+                // the packed weights; B reads pair_rows rows of 4 * SPAN bytes of `packed`,
+                // columns half * 32.. + 32; the kernel is supported (and AMX configured above).
                 let (a, b) = unsafe {
                     (
                         weight.data.as_ptr().add(o0 * k_pad),
@@ -265,7 +274,7 @@ unsafe fn gemm_bf16_on(
                 match kernel {
                     Kernel::Amx => {
                         // SAFETY: as above; C goes to the 32 x 32 local block.
-                        unsafe { block_32x32_amx(a, k_pad, b, k_pad / 2, &mut c_block) };
+                        unsafe { block_32x32_amx(a, k_pad, b, pair_rows, &mut c_block) };
                         for (r, c_row) in c_block.iter().take(rows_here).enumerate() {
                             // SAFETY: (the caller guarantees) row o0 + r of `out` is writable
                             // for the cols_here columns.
@@ -285,7 +294,7 @@ unsafe fn gemm_bf16_on(
                     Kernel::Avx512 => unsafe {
                         block_avx512(
                             (a, k_pad),
-                            (b, k_pad / 2),
+                            (b, pair_rows),
                             (rows_here, cols_here),
                             &bias[o0..o0 + rows_here],
                             (out, out_stride),
@@ -306,8 +315,9 @@ unsafe fn gemm_bf16_on(
 /// as [`bf16`] does (to nearest even, on the bits).
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `packed` holds `SPAN` pairs for every pair of k rows (`k_pad
-/// * SPAN` u16, `k_pad >= depth`), `span <= SPAN` (slicing checks `cols`).
+/// The CPU must support AVX-512F; `packed` holds `SPAN` pairs for each pair of k rows it packs
+/// (a multiple of `2 * SPAN` u16, at least `depth.div_ceil(2)` pairs of rows), `span <= SPAN`
+/// (slicing checks `cols`).
 #[target_feature(enable = "avx512f")]
 unsafe fn pack_span(
     cols: &[f32],
@@ -360,8 +370,9 @@ unsafe fn pack_span(
     }
 }
 
-/// `c = a · b` for one 32 x 32 block: `a` is 32 rows of `k_pad` bf16 (stride `k_pad`), `b`
-/// `k_pad / 2` rows of 32 bf16 pairs at a stride of `2 * SPAN` u16.
+/// `c = a · b` for one 32 x 32 block: `a` is 32 rows of `2 * pair_rows` bf16 (at a stride of
+/// `k_pad`), `b` `pair_rows` rows of 32 bf16 pairs at a stride of `2 * SPAN` u16; `pair_rows`
+/// a multiple of 16 (AMX's tiles).
 ///
 /// # Safety
 /// AMX must be configured with [`TILE_CONFIG`]; `a` and `b` must be readable as described.
@@ -425,46 +436,76 @@ unsafe fn block_32x32_amx(
     }
 }
 
-/// [`block_32x32_amx`]'s product on AVX-512 BF16, with the bias added and stored straight to
-/// `out`: for each 8 of the `rows_here` rows of `a`, 16 accumulators (8 rows x 2 vectors of 16
-/// columns) take `vdpbf16ps` of each weight pair, broadcast, with the two vectors of column
-/// pairs of that pair row (the sums of each pair row in k order); then `bias[r] + sum` goes to
-/// `out[r * out_stride + j]` for `j < cols_here`.
+/// [`block_32x32_amx`]'s product on AVX-512 BF16 (any `pair_rows`), with the bias added and
+/// stored straight to `out`: 8 rows x 2 vectors of 16 columns at a time, 16 rows x 1 vector
+/// where at most 16 columns are wanted (the end of a tile), 4 rows x 2 vectors where at most 4
+/// rows are (a projection to a few channels).
 ///
 /// # Safety
-/// The CPU must support AVX-512F and AVX-512 BF16; `a` and `b` must be readable as
-/// [`block_32x32_amx`] describes; `rows_here <= 32`, `cols_here <= 32`, `bias.len() >=
-/// rows_here`, and `out` writable at those rows and columns.
+/// As [`block_rows_avx512`]'s.
 #[target_feature(enable = "avx512f,avx512bf16")]
 unsafe fn block_avx512(
+    a: (*const u16, usize),
+    b: (*const u16, usize),
+    (rows_here, cols_here): (usize, usize),
+    bias: &[f32],
+    out: (*mut f32, usize),
+) {
+    // SAFETY: (the caller guarantees) the operands.
+    unsafe {
+        if rows_here <= 4 {
+            block_rows_avx512::<4, 2>(a, b, (rows_here, cols_here), bias, out);
+        } else if cols_here > 16 {
+            block_rows_avx512::<8, 2>(a, b, (rows_here, cols_here), bias, out);
+        } else {
+            block_rows_avx512::<16, 1>(a, b, (rows_here, cols_here), bias, out);
+        }
+    }
+}
+
+/// [`block_avx512`] in register blocks of `R` rows x `V` vectors (`R * V` accumulators): each
+/// takes `vdpbf16ps` of each weight pair, broadcast, with the `V` vectors of column pairs of
+/// that pair row (the sums of each pair row in k order); then `bias[r] + sum` goes to `out[r *
+/// out_stride + j]` for `r < rows_here`, `j < cols_here`.
+///
+/// # Safety
+/// The CPU must support AVX-512F and AVX-512 BF16; rows of `a` hold `2 * pair_rows` readable
+/// bf16 at a stride of `k_pad` (rows up to `rows_here` rounded up to `R`), each of the
+/// `pair_rows` rows of `b` (at a stride of `2 * SPAN` u16) `16 * V` readable pairs;
+/// `rows_here <= 32`, `cols_here <= 16 * V`, `bias.len() >= rows_here`, and `out` writable at
+/// those rows and columns.
+#[target_feature(enable = "avx512f,avx512bf16")]
+unsafe fn block_rows_avx512<const R: usize, const V: usize>(
     (a, k_pad): (*const u16, usize),
     (b, pair_rows): (*const u16, usize),
     (rows_here, cols_here): (usize, usize),
     bias: &[f32],
     (out, out_stride): (*mut f32, usize),
 ) {
-    const ROWS: usize = 8;
     let bh = |v: __m512i| -> __m512bh {
         // SAFETY: both are 64 bytes of plain lanes.
         unsafe { std::mem::transmute::<__m512i, __m512bh>(v) }
     };
-    let lanes = |n: usize| -> __mmask16 { (1u32 << n.min(16)).wrapping_sub(1) as u16 };
-    let masks = [lanes(cols_here), lanes(cols_here.saturating_sub(16))];
-    for r0 in (0..rows_here).step_by(ROWS) {
-        let mut acc = [[_mm512_setzero_ps(); 2]; ROWS];
-        // SAFETY: (the caller guarantees) pair row p of `b` holds 32 readable pairs, and rows
-        // r0.. + 8 of `a` (within the 32 of the block) hold k_pad = 2 * pair_rows bf16.
+    let masks: [__mmask16; V] = std::array::from_fn(|v| {
+        let lanes = cols_here.saturating_sub(16 * v).min(16);
+        (1u32 << lanes).wrapping_sub(1) as u16
+    });
+    for r0 in (0..rows_here).step_by(R) {
+        let mut acc = [[_mm512_setzero_ps(); V]; R];
+        // SAFETY: (the caller guarantees) pair row p of `b` holds 16 * V readable pairs, and
+        // rows r0.. + R of `a` hold 2 * pair_rows readable bf16.
         unsafe {
             let a = a.add(r0 * k_pad);
             for p in 0..pair_rows {
                 let b_row = b.add(p * 2 * SPAN);
-                let b0 = bh(_mm512_loadu_si512(b_row.cast()));
-                let b1 = bh(_mm512_loadu_si512(b_row.add(32).cast()));
+                let cols: [__m512bh; V] =
+                    std::array::from_fn(|v| bh(_mm512_loadu_si512(b_row.add(32 * v).cast())));
                 for (r, acc) in acc.iter_mut().enumerate() {
                     let w = a.add(r * k_pad + 2 * p).cast::<i32>().read_unaligned();
                     let w = bh(_mm512_set1_epi32(w));
-                    acc[0] = _mm512_dpbf16_ps(acc[0], b0, w);
-                    acc[1] = _mm512_dpbf16_ps(acc[1], b1, w);
+                    for (acc, cols) in acc.iter_mut().zip(cols) {
+                        *acc = _mm512_dpbf16_ps(*acc, cols, w);
+                    }
                 }
             }
         }
@@ -506,6 +547,7 @@ mod tests {
             (64, 64, 64, 64),
             (33, 1, 17, 20),
             (9, 96, 129, 129),
+            (4, 136, 40, 45),
         ] {
             let w = crate::darknet::random::uniform_f32(1, rows * depth);
             let cols = crate::darknet::random::uniform_f32(2, depth * stride);
@@ -608,5 +650,59 @@ mod tests {
         assert_eq!(bf16(1.0 + 1.0 / 256.0), 0x3f80);
         assert_eq!(bf16(1.0 + 3.0 / 256.0), 0x3f82);
         assert_eq!(bf16(-2.5), 0xc020);
+    }
+}
+#[cfg(test)]
+mod scratch_timing {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn time_kernel() {
+        for (rows, depth, t) in [
+            (1024usize, 4608usize, 169usize),
+            (256, 2304, 676),
+            (64, 576, 2048),
+            (512, 256, 676),
+        ] {
+            let w = crate::darknet::random::uniform_f32(1, rows * depth);
+            let cols = crate::darknet::random::uniform_f32(2, depth * t);
+            let bias = vec![0.0f32; rows];
+            let packed = PackedBf16::new(&w, rows, depth).unwrap();
+            let mut out = vec![0f32; rows * t];
+            let mut scratch = Vec::new();
+            let mut best = f64::MAX;
+            for _ in 0..5 {
+                let t0 = std::time::Instant::now();
+                unsafe {
+                    gemm_bf16_on(
+                        Kernel::Avx512,
+                        &packed,
+                        0..rows,
+                        (&cols, t, t),
+                        &bias,
+                        (out.as_mut_ptr(), t),
+                        &mut scratch,
+                    )
+                };
+                best = best.min(t0.elapsed().as_secs_f64());
+            }
+            // packing alone
+            let mut pk = vec![0u16; depth.div_ceil(32) * 32 * SPAN];
+            let mut pack = f64::MAX;
+            for _ in 0..5 {
+                let t0 = std::time::Instant::now();
+                for j0 in (0..t).step_by(SPAN) {
+                    unsafe { pack_span(&cols, t, depth, j0, (t - j0).min(SPAN), &mut pk) };
+                }
+                pack = pack.min(t0.elapsed().as_secs_f64());
+            }
+            let fl = 2.0 * (rows * depth * t) as f64;
+            println!(
+                "{rows}x{depth}x{t}: {:.2} ms {:.1} GFLOP/s; pack {:.2} ms",
+                best * 1e3,
+                fl / best / 1e9,
+                pack * 1e3
+            );
+        }
     }
 }

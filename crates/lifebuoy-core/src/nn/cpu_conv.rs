@@ -56,6 +56,15 @@ fn reduced_available() -> bool {
 /// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
 type TileScratch = (Vec<f32>, Vec<f32>, Vec<u16>);
 
+thread_local! {
+    /// Each thread's [`TileScratch`], kept from one convolution to the next (a tile's columns
+    /// are sized to L2, see [`tile_positions`]), so that no job allocates and faults in fresh
+    /// pages: taking a fresh one per convolution cost the bf16 path about a sixth of a yolov4
+    /// pass on the Zen 4 VM. Every value a job reads from it is one the job wrote.
+    static TILE_SCRATCH: std::cell::RefCell<TileScratch> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+}
+
 /// Shape of one convolution (groups = 1, dilation = 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConvGeometry {
@@ -768,35 +777,34 @@ fn conv_tiles(
     let base = OutPtr(out.as_mut_ptr());
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
-    (0..jobs)
-        .into_par_iter()
-        .for_each_init(TileScratch::default, |scratch, job| {
-            let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
-            let (i, s) = (rest / splits, rest % splits);
-            let rows = s * block..((s + 1) * block).min(g.out_c);
-            if rows.is_empty() {
-                return;
-            }
-            let p0 = i * t;
-            let x = &input[b * in_len..(b + 1) * in_len];
-            // SAFETY: image b's output starts at b * out_len < total (checked lengths above);
-            // this job writes rows `rows` of columns p0..p0+t only, disjoint from every other
-            // job; x, weight and bias have the geometry's lengths (checked above).
-            unsafe {
-                tile(
-                    x,
-                    g,
-                    weight,
-                    bias,
-                    activation,
-                    base.offset(b * out_len),
-                    (p0, t.min(n - p0)),
-                    rows,
-                    scratch,
-                    reduced,
-                );
-            }
+    (0..jobs).into_par_iter().for_each(|job| {
+        let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
+        let (i, s) = (rest / splits, rest % splits);
+        let rows = s * block..((s + 1) * block).min(g.out_c);
+        if rows.is_empty() {
+            return;
+        }
+        let p0 = i * t;
+        let x = &input[b * in_len..(b + 1) * in_len];
+        // SAFETY: image b's output starts at b * out_len < total (checked lengths above);
+        // this job writes rows `rows` of columns p0..p0+t only, disjoint from every other
+        // job; x, weight and bias have the geometry's lengths (checked above). A tile
+        // runs no rayon work, so the thread's scratch is borrowed once at a time.
+        TILE_SCRATCH.with_borrow_mut(|scratch| unsafe {
+            tile(
+                x,
+                g,
+                weight,
+                bias,
+                activation,
+                base.offset(b * out_len),
+                (p0, t.min(n - p0)),
+                rows,
+                scratch,
+                reduced,
+            );
         });
+    });
     // SAFETY: the jobs above initialised all `batch * out_len` floats (see the allocation).
     unsafe { out.set_len(total) };
     out
