@@ -59,8 +59,9 @@ type TileScratch = (Vec<f32>, Vec<f32>, Vec<u16>);
 thread_local! {
     /// Each thread's [`TileScratch`], kept from one convolution to the next (a tile's columns
     /// are sized to L2, see [`tile_positions`]), so that no job allocates and faults in fresh
-    /// pages: taking a fresh one per convolution cost the bf16 path about a sixth of a yolov4
-    /// pass on the Zen 4 VM. Every value a job reads from it is one the job wrote.
+    /// pages, as the Winograd kernel's scratch (no change measurable in whole passes of yolov4
+    /// at 416 on the Zen 4 VM: 0.97 and 1.04 of the old time in f32 and bf16, 15 alternating
+    /// passes). Every value a job reads from it is one the job wrote.
     static TILE_SCRATCH: std::cell::RefCell<TileScratch> =
         const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
 }
