@@ -26,8 +26,8 @@ Settings: OpenCV `setNumThreads(threads)`, default backend; ONNX Runtime CPU pro
 `INFERENCE_NUM_THREADS = threads`, `PERFORMANCE_HINT = LATENCY`, once with
 `INFERENCE_PRECISION_HINT = f32` and once with its default precision (bf16 on CPUs with AMX or
 AVX-512 BF16, else f32: the table says which); lifebuoy with `RAYON_NUM_THREADS = threads`, f32,
-and bf16 (`forward_timer --bf16`) where the CPU has AMX or AVX-512 BF16. GEMM peak: a 2048^3 f32 product in
-lifebuoy's backend (`forward_timer`'s `peak`). Tooling only: nothing here is a dependency of the
+and bf16 (`forward_timer --bf16`) where the CPU has AMX or AVX-512 BF16. GEMM peak: a 2048^3
+f32 product in lifebuoy's backend (`forward_timer`'s `peak`). Tooling only: nothing here is a dependency of the
 Rust build or tests.
 """
 import os
@@ -96,7 +96,8 @@ class Engines:
             try:
                 self.ours_bf16 = Timer(cfg, size, wfile, wfile, bf16=True)
             except SystemExit:
-                self.ours_bf16 = None  # no AMX or AVX-512 BF16: forward_timer --bf16 refuses to start
+                # No AMX or AVX-512 BF16: forward_timer --bf16 refuses to start.
+                self.ours_bf16 = None
         self.agreement = heads_agree(name, cfg, wfile, size, x, threads, tmp)
         onnx_path = os.path.join(tmp, name + ".onnx")
         convert(cfg, wfile, onnx_path, size)

@@ -234,7 +234,8 @@ impl DarknetNetwork {
     }
 
     /// Sets the arithmetic of the CPU convolutions (see [`Precision`]) and returns the one in
-    /// effect: [`Precision::Bf16`] when AMX or AVX-512 BF16 is available, else [`Precision::F32`].
+    /// effect: [`Precision::Bf16`] when AMX or AVX-512 BF16 is available, else
+    /// [`Precision::F32`].
     ///
     /// In bf16 the first convolution (raw pixels in) and the convolutions feeding the `[yolo]`
     /// layers (box regression out) stay f32, as do depthwise and grouped ones: together a few

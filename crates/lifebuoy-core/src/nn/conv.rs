@@ -153,9 +153,9 @@ pub struct ConvBlock {
 
 impl ConvBlock {
     /// Sets the arithmetic of this block's fused CPU convolution and returns the one in effect:
-    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16 (and an ungrouped, undilated block on flex), otherwise the
-    /// block stays [`Precision::F32`]. The bf16 weights are a copy taken now: call this again
-    /// after changing the weights.
+    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16 (and an ungrouped, undilated block on
+    /// flex), otherwise the block stays [`Precision::F32`]. The bf16 weights are a copy taken
+    /// now: call this again after changing the weights.
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
         #[cfg(all(feature = "flex", target_arch = "x86_64"))]
         {

@@ -31,6 +31,9 @@ pub enum Kernel {
 }
 
 impl Kernel {
+    /// Every kernel, fastest first.
+    const ALL: [Kernel; 2] = [Kernel::Amx, Kernel::Avx512];
+
     /// Whether this CPU (and, for AMX, the OS) lets the process run this kernel (checked once
     /// for AMX, where the permission is requested on the first call).
     pub fn is_supported(self) -> bool {
@@ -45,9 +48,7 @@ impl Kernel {
 
 /// The fastest bf16 kernel this CPU runs: AMX, else AVX-512 BF16, else none.
 pub fn kernel() -> Option<Kernel> {
-    [Kernel::Amx, Kernel::Avx512]
-        .into_iter()
-        .find(|k| k.is_supported())
+    Kernel::ALL.into_iter().find(|k| k.is_supported())
 }
 
 /// Whether bf16 convolutions can run here ([`kernel`] found one).
@@ -535,7 +536,7 @@ mod tests {
     /// the 16-lane steps of the packing), and against each other.
     #[test]
     fn bf16_gemm_equals_the_bf16_product() {
-        let kernels: Vec<Kernel> = [Kernel::Amx, Kernel::Avx512]
+        let kernels: Vec<Kernel> = Kernel::ALL
             .into_iter()
             .filter(|k| k.is_supported())
             .collect();
