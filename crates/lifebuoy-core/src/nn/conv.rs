@@ -168,7 +168,9 @@ impl ConvBlock {
                 let [out_c, in_c, k, k2] = self.conv.weight.dims();
                 let weight = self.conv.weight.val().into_data();
                 if let Ok(values) = weight.as_slice::<f32>() {
-                    self.bf16 = crate::nn::cpu_bf16::PackedBf16::new(values, out_c, in_c * k * k2)
+                    self.bf16 = (k == k2)
+                        .then(|| crate::nn::cpu_bf16::PackedBf16::new(values, out_c, in_c, k))
+                        .flatten()
                         .map(std::sync::Arc::new);
                 }
             }

@@ -2,11 +2,15 @@
 //! AMX or on AVX-512 BF16.
 //!
 //! The opt-in [`crate::Precision::Bf16`] mode. Each conv block keeps a copy of its weights
-//! rounded to bf16 ([`PackedBf16`], padded to the 32 x 32 blocks of the kernels); during a
-//! forward pass every span of 64 im2col columns is rounded to bf16 in the pair-interleaved
-//! ("VNNI") layout that both instruction sets read, and each 32 output channels x 32 positions
-//! block is accumulated in f32, by `tdpbf16ps` in four AMX tile registers or by `vdpbf16ps` in
-//! sixteen AVX-512 registers (eight channels x two vectors at a time). bf16 keeps f32's
+//! rounded to bf16 ([`PackedBf16`], padded to the 32 x 32 blocks of the kernels). During a
+//! forward pass a convolution's input is rounded to bf16 once, into pairs of channels with the
+//! convolution's padding and stride phases laid out ([`PackedImage`]), so that the im2col
+//! columns of every span of 64 output positions are copies of contiguous runs of pairs in the
+//! pair-interleaved ("VNNI") layout that both instruction sets read (no f32 im2col matrix; a
+//! 1x1 convolution with stride 1 rounds its input span by span instead, as it has no im2col
+//! expansion to save). Each 32 output channels x 32 positions block is then accumulated in
+//! f32, by `tdpbf16ps` in four AMX tile registers or by `vdpbf16ps` in sixteen AVX-512
+//! registers (eight channels x two vectors at a time). bf16 keeps f32's
 //! exponent but only 8 bits of mantissa, so each product carries a relative error up to about
 //! 2^-8; the sums stay f32. The accuracy on real models is measured in the README (and asserted
 //! by `tests/darknet_reference.rs`).
@@ -16,6 +20,7 @@
 //! AVX-512 BF16 (Cooper Lake, Zen 4 and later), else none. Tile instructions are written as
 //! inline assembly, as Rust's AMX intrinsics are not stable.
 
+use crate::nn::cpu_conv::ConvGeometry;
 use std::arch::asm;
 use std::arch::x86_64::*;
 use std::mem::MaybeUninit;
@@ -107,47 +112,60 @@ fn bf16(x: f32) -> u16 {
     (bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) >> 16) as u16
 }
 
-/// A conv block's `[out_c, depth]` weights rounded to bf16, the reduction padded to a multiple
-/// of 32 and the rows to a multiple of 32 plus 32, with zeros.
+/// A conv block's `[out_c, in_c, k, k]` weights rounded to bf16, each row in the reduction
+/// order of [`PackedImage`]: kernel tap by kernel tap, the input channels of a tap in pairs
+/// `(c, c + 1)` (an odd channel count padded with a zero channel); the reduction padded to a
+/// multiple of 32 and the rows to a multiple of 32 plus 32, with zeros.
 #[derive(Debug, Clone)]
 pub struct PackedBf16 {
     rows: usize,
-    depth: usize,
+    in_c: usize,
+    k: usize,
     k_pad: usize,
     data: Vec<u16>,
 }
 
 impl PackedBf16 {
-    /// Packs `weight` (`rows x depth`, row-major). `None` when the sizes disagree.
-    pub fn new(weight: &[f32], rows: usize, depth: usize) -> Option<Self> {
-        if weight.len() != rows.checked_mul(depth)? || depth == 0 {
+    /// Packs `weight` (`rows x in_c x k x k`, row-major). `None` when the sizes disagree or one
+    /// is zero.
+    pub fn new(weight: &[f32], rows: usize, in_c: usize, k: usize) -> Option<Self> {
+        let taps = k.checked_mul(k)?;
+        if weight.len() != rows.checked_mul(in_c)?.checked_mul(taps)? || in_c == 0 || k == 0 {
             return None;
         }
-        let k_pad = depth.div_ceil(BLOCK) * BLOCK;
+        let channels = 2 * in_c.div_ceil(2);
+        let k_pad = taps.checked_mul(channels)?.div_ceil(BLOCK) * BLOCK;
         // One block of slack: a 32-row block may start at any row of a job's range.
         let rows_pad = rows.div_ceil(BLOCK) * BLOCK + BLOCK;
-        let mut data = vec![0u16; rows_pad * k_pad];
-        for (dst, src) in data.chunks_exact_mut(k_pad).zip(weight.chunks_exact(depth)) {
-            for (d, s) in dst.iter_mut().zip(src) {
-                *d = bf16(*s);
+        let mut data = vec![0u16; rows_pad.checked_mul(k_pad)?];
+        for (dst, src) in data
+            .chunks_exact_mut(k_pad)
+            .zip(weight.chunks_exact(in_c * taps))
+        {
+            for (c, taps_of_c) in src.chunks_exact(taps).enumerate() {
+                for (tap, w) in taps_of_c.iter().enumerate() {
+                    dst[tap * channels + c] = bf16(*w);
+                }
             }
         }
         Some(Self {
             rows,
-            depth,
+            in_c,
+            k,
             k_pad,
             data,
         })
     }
 
-    /// Output channels.
-    pub fn rows(&self) -> usize {
-        self.rows
+    /// Whether these are weights of the convolution `g` (its output and input channels and
+    /// kernel size).
+    pub fn fits(&self, g: &ConvGeometry) -> bool {
+        (self.rows, self.in_c, self.k) == (g.out_c, g.in_c, g.k)
     }
 
-    /// Reduction length (`in_c * k * k`).
-    pub fn depth(&self) -> usize {
-        self.depth
+    /// Pairs of reduction rows that hold weights: `k * k` taps of `in_c / 2` (rounded up) pairs.
+    fn pair_rows(&self) -> usize {
+        self.k * self.k * self.in_c.div_ceil(2)
     }
 }
 
@@ -178,23 +196,278 @@ const TILE_CONFIG: TileConfig = {
     c
 };
 
-/// Per-thread buffer of [`gemm_bf16`]: the current span of columns in VNNI layout.
-pub type Bf16Scratch = Vec<u16>;
+/// One image's input to a convolution, rounded to bf16 once for the whole layer and laid out
+/// so that every row of its im2col matrix is made of runs of contiguous bf16 pairs: pairs of
+/// channels `(2 cp, 2 cp + 1)` (the even channel in the low half of each 32-bit pair, zero for
+/// the missing channel of an odd count), each channel pair's plane zero-padded by the
+/// convolution's padding on every side, and each padded row split into its `stride_x` phases
+/// (`phase[q] = row[q * stride_x + r]`, zeros past the row). Reduction row `(tap (ky, kx), cp)`
+/// of output position `(oy, ox)` is then the pair at [`PackedImage::tap_offsets`]`[tap * pairs +
+/// cp] + oy * stride_y * row_len + ox`: a tap shifts a whole output row by a constant, so the
+/// im2col columns of a span of positions are copies of runs ([`pack_span`]).
+///
+/// The pairs are kept in an `f32` buffer from [`crate::nn::buffers`] (one pair per float, as
+/// bits), so that each layer reuses the memory an earlier one freed.
+pub struct PackedImage {
+    data: Vec<f32>,
+    g: ConvGeometry,
+    /// Pairs per padded row: `stride_x * phase_len`.
+    row_len: usize,
+    /// Offset of each reduction row's pair at output position (0, 0), in the order of
+    /// [`PackedBf16`]'s rows.
+    tap_offsets: Vec<usize>,
+}
 
-/// `out[o * out_stride + j] = bias[o] + sum_k weight[o, k] * cols[k * cols_stride + j]` for
-/// `o` in `rows`, `j` in `0..t`, with bf16 products and f32 sums, on [`kernel`]'s instructions.
+impl PackedImage {
+    /// Packs `image` (`in_c x in_h x in_w` floats) for the convolution `g`. `None` where the
+    /// length disagrees with `g`, `g` is not consistent, or the CPU lacks AVX-512F (which every
+    /// bf16 kernel's CPU has).
+    pub fn new(image: &[f32], g: &ConvGeometry) -> Option<Self> {
+        use rayon::prelude::*;
+        if !is_x86_feature_detected!("avx512f")
+            || !g.is_consistent()
+            || image.len() != g.in_c.checked_mul(g.in_h)?.checked_mul(g.in_w)?
+        {
+            return None;
+        }
+        let sx = g.stride[1];
+        let (padded_h, padded_w) = (g.in_h + 2 * g.pad, g.in_w + 2 * g.pad);
+        let phase_len = padded_w.div_ceil(sx);
+        let row_len = sx.checked_mul(phase_len)?;
+        let plane = padded_h.checked_mul(row_len)?;
+        let pairs = g.in_c.div_ceil(2);
+        let len = pairs.checked_mul(plane)?;
+        let mut data = crate::nn::buffers::buffer(len);
+        data.reserve(len);
+        let in_plane = g.in_h * g.in_w;
+        {
+            let per_pair = 2 * in_plane + plane;
+            data.spare_capacity_mut()[..len]
+                .par_chunks_mut(plane.max(1))
+                .enumerate()
+                .with_min_len(((1 << 16) / per_pair.max(1)).max(1))
+                .for_each_init(Vec::new, |row, (cp, dst)| {
+                    let channel = |c: usize| image.get(c * in_plane..(c + 1) * in_plane);
+                    let (even, odd) = (channel(2 * cp).unwrap_or(&[]), channel(2 * cp + 1));
+                    // SAFETY: AVX-512F was checked above.
+                    unsafe { pack_plane(even, odd, g, (phase_len, row_len), dst, row) };
+                });
+        }
+        // SAFETY: the planes above wrote all `len` values.
+        unsafe { data.set_len(len) };
+        let tap_offsets = (0..g.k * g.k)
+            .flat_map(|tap| {
+                let (ky, kx) = (tap / g.k, tap % g.k);
+                let at = ky * row_len + (kx % sx) * phase_len + kx / sx;
+                (0..pairs).map(move |cp| cp * plane + at)
+            })
+            .collect();
+        Some(Self {
+            data,
+            g: *g,
+            row_len,
+            tap_offsets,
+        })
+    }
+
+    /// The pairs, as bits.
+    fn pairs(&self) -> &[u32] {
+        // SAFETY: f32 and u32 have one size and alignment, and every bit pattern is a u32.
+        unsafe { std::slice::from_raw_parts(self.data.as_ptr().cast::<u32>(), self.data.len()) }
+    }
+
+    /// Returns the buffer to [`crate::nn::buffers`].
+    pub fn give_back(self) {
+        crate::nn::buffers::give_back(self.data);
+    }
+}
+
+/// Writes one channel pair's padded, phase-split plane of a [`PackedImage`] (`dst`, `padded_h
+/// x row_len` pairs) from the channels' planes `even` and `odd` (`in_h x in_w`; `odd` `None`
+/// past an odd channel count); `row` is scratch.
 ///
 /// # Safety
-/// [`available`] must have returned true. `cols` holds `weight.depth()` rows of at least `t`
-/// floats at stride `cols_stride`; `rows.end <= weight.rows() <= bias.len()`; `out` points to
-/// memory this call may write at `o * out_stride + j` for those `o` and `j`.
+/// The CPU must support AVX-512F.
+#[target_feature(enable = "avx512f")]
+unsafe fn pack_plane(
+    even: &[f32],
+    odd: Option<&[f32]>,
+    g: &ConvGeometry,
+    (phase_len, row_len): (usize, usize),
+    dst: &mut [MaybeUninit<f32>],
+    row: &mut Vec<u32>,
+) {
+    let (w, pad, sx) = (g.in_w, g.pad, g.stride[1]);
+    // The padded row (its padding stays zero, each row writes its interior), and 32 pairs of
+    // zeros for the stride-2 split's last two vectors.
+    row.clear();
+    row.resize(row_len + 32, 0);
+    for (y, dst) in dst.chunks_exact_mut(row_len).enumerate() {
+        let source = y
+            .checked_sub(pad)
+            .filter(|&iy| iy < g.in_h)
+            .map(|iy| iy * w..(iy + 1) * w);
+        let Some(source) = source else {
+            dst.fill(MaybeUninit::new(0.0));
+            continue;
+        };
+        let (e, o) = (&even[source.clone()], odd.map(|odd| &odd[source]));
+        if sx == 1 {
+            // SAFETY: `dst` is `row_len` = padded_w pairs; AVX-512F (the caller).
+            let dst =
+                unsafe { std::slice::from_raw_parts_mut(dst.as_mut_ptr().cast::<u32>(), row_len) };
+            dst[..pad].fill(0);
+            dst[pad + w..].fill(0);
+            // SAFETY: as above.
+            unsafe { round_pairs(e, o, &mut dst[pad..pad + w]) };
+            continue;
+        }
+        // SAFETY: AVX-512F (the caller); the row holds padded_w >= pad + w pairs.
+        unsafe { round_pairs(e, o, &mut row[pad..pad + w]) };
+        // SAFETY: as above; `dst` is `row_len` pairs.
+        let dst =
+            unsafe { std::slice::from_raw_parts_mut(dst.as_mut_ptr().cast::<u32>(), row_len) };
+        let (phase0, phase1) = dst.split_at_mut(phase_len);
+        if sx == 2 {
+            let (even_lanes, odd_lanes) = (
+                _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30),
+                _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31),
+            );
+            for q in (0..phase_len).step_by(16) {
+                let mask: __mmask16 = (1u32 << (phase_len - q).min(16)).wrapping_sub(1) as u16;
+                // SAFETY: the row holds row_len + 32 >= 2 * q + 32 pairs; the masked stores
+                // write lanes q.. < phase_len of each phase.
+                unsafe {
+                    let a = _mm512_loadu_si512(row.as_ptr().add(2 * q).cast());
+                    let b = _mm512_loadu_si512(row.as_ptr().add(2 * q + 16).cast());
+                    let (p0, p1) = (
+                        _mm512_permutex2var_epi32(a, even_lanes, b),
+                        _mm512_permutex2var_epi32(a, odd_lanes, b),
+                    );
+                    _mm512_mask_storeu_epi32(phase0.as_mut_ptr().add(q).cast(), mask, p0);
+                    _mm512_mask_storeu_epi32(phase1.as_mut_ptr().add(q).cast(), mask, p1);
+                }
+            }
+        } else {
+            for (i, d) in dst.iter_mut().enumerate() {
+                let (phase, q) = (i / phase_len, i % phase_len);
+                *d = row[q * sx + phase];
+            }
+        }
+    }
+}
+
+/// `dst[j] = bf16(even[j]) | bf16(odd[j]) << 16` (`odd` zero when `None`), 16 pairs per step,
+/// each rounded as [`bf16`] does (to nearest even, on the bits).
+///
+/// # Safety
+/// The CPU must support AVX-512F. (Slicing checks the lengths: `dst` as long as `even`, `odd`
+/// too.)
+#[target_feature(enable = "avx512f")]
+unsafe fn round_pairs(even: &[f32], odd: Option<&[f32]>, dst: &mut [u32]) {
+    let n = even.len();
+    let (dst, odd) = (&mut dst[..n], odd.map(|o| &o[..n]));
+    let half = _mm512_set1_epi32(0x7fff);
+    let one = _mm512_set1_epi32(1);
+    let high = _mm512_set1_epi32(0xffff_0000_u32 as i32);
+    // bits + 0x7fff + ((bits >> 16) & 1): the bf16 of a lane is the top half of the sum.
+    let round = |v: __m512i| {
+        _mm512_add_epi32(
+            v,
+            _mm512_add_epi32(half, _mm512_and_si512(_mm512_srli_epi32(v, 16), one)),
+        )
+    };
+    for j in (0..n).step_by(16) {
+        let mask: __mmask16 = (1u32 << (n - j).min(16)).wrapping_sub(1) as u16;
+        // SAFETY: the masked loads and store touch lanes j..min(j + 16, n) of slices of n.
+        unsafe {
+            let e = _mm512_maskz_loadu_epi32(mask, even.as_ptr().add(j).cast());
+            let o = match odd {
+                Some(odd) => _mm512_maskz_loadu_epi32(mask, odd.as_ptr().add(j).cast()),
+                None => _mm512_setzero_si512(),
+            };
+            let pairs = _mm512_or_si512(
+                _mm512_srli_epi32(round(e), 16),
+                _mm512_and_si512(round(o), high),
+            );
+            _mm512_mask_storeu_epi32(dst.as_mut_ptr().add(j).cast(), mask, pairs);
+        }
+    }
+}
+
+/// Copies the im2col columns of output positions `p..p + span` of `image` into `packed`:
+/// reduction pair row `r`, column `j` at `packed[r * SPAN + j]`, for `r` below the image's pair
+/// rows; the rows from there to the end of `packed` are zeroed (AMX's reduction, padded to 32).
+/// The columns past `span` are left as they are (the kernels do not store their sums).
+///
+/// # Safety
+/// The CPU must support AVX-512F; `span <= SPAN`. (Slicing checks the rest.)
+#[target_feature(enable = "avx512f")]
+unsafe fn pack_span(image: &PackedImage, p: usize, span: usize, packed: &mut [u32]) {
+    let g = &image.g;
+    // Runs of positions within one output row: (first column j, length, offset of the run).
+    let mut runs = [(0usize, 0usize, 0usize); SPAN];
+    let (mut count, mut j) = (0, 0);
+    while j < span {
+        let (oy, ox) = ((p + j) / g.out_w, (p + j) % g.out_w);
+        let len = (g.out_w - ox).min(span - j);
+        runs[count] = (j, len, oy * g.stride[0] * image.row_len + ox);
+        count += 1;
+        j += len;
+    }
+    let pairs = image.pairs();
+    let (filled, zeros) = packed.split_at_mut(image.tap_offsets.len() * SPAN);
+    zeros.fill(0);
+    for (dst, &tap) in filled.chunks_exact_mut(SPAN).zip(&image.tap_offsets) {
+        for &(j, len, at) in &runs[..count] {
+            let (src, dst) = (&pairs[tap + at..tap + at + len], &mut dst[j..j + len]);
+            for i in (0..len).step_by(16) {
+                let mask: __mmask16 = (1u32 << (len - i).min(16)).wrapping_sub(1) as u16;
+                // SAFETY: the masked load and store touch lanes i..min(i + 16, len) of slices
+                // of len.
+                unsafe {
+                    let v = _mm512_maskz_loadu_epi32(mask, src.as_ptr().add(i).cast());
+                    _mm512_mask_storeu_epi32(dst.as_mut_ptr().add(i).cast(), mask, v);
+                }
+            }
+        }
+    }
+}
+
+/// Per-thread buffer of [`gemm_bf16`]: the current span of im2col columns, in bf16 pairs.
+pub type Bf16Scratch = Vec<u32>;
+
+/// The im2col matrix of a [`gemm_bf16`].
+#[derive(Clone, Copy)]
+pub enum Columns<'a> {
+    /// Rows of f32 columns `stride` floats apart, rounded span by span as they are used: the
+    /// input of a 1x1 convolution with stride 1 and no padding, whose columns are the image.
+    Matrix {
+        /// The rows.
+        cols: &'a [f32],
+        /// Floats from one row to the next.
+        stride: usize,
+    },
+    /// The columns of a packed image's convolution, copied span by span ([`pack_span`]).
+    Image(&'a PackedImage),
+}
+
+/// `out[o * out_stride + j] = bias[o] + sum_k weight[o, k] * columns[k][p0 + j]` for `o` in
+/// `rows`, `j` in `0..t`: a convolution with bf16 products and f32 sums, on [`kernel`]'s
+/// instructions. Nothing is done where there is no bf16 kernel or the weights are not those
+/// of the image's convolution, or not a 1x1 convolution's for a matrix.
+///
+/// # Safety
+/// `rows.end <= weight.rows <= bias.len()`; `out` points to memory this call may write at `o *
+/// out_stride + j` for those `o` and `j`; `p0 + t` is at most the number of columns: a
+/// [`Columns::Image`]'s `out_h * out_w`, or those of each of a [`Columns::Matrix`]'s `in_c`
+/// rows (slicing checks that the rows are there).
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn gemm_bf16(
     weight: &PackedBf16,
     rows: std::ops::Range<usize>,
-    cols: &[f32],
-    cols_stride: usize,
-    t: usize,
+    columns: Columns,
+    (p0, t): (usize, usize),
     bias: &[f32],
     out: *mut f32,
     out_stride: usize,
@@ -203,13 +476,20 @@ pub unsafe fn gemm_bf16(
     let Some(kernel) = kernel() else {
         return;
     };
+    let fits = match columns {
+        Columns::Image(image) => weight.fits(&image.g),
+        Columns::Matrix { .. } => weight.k == 1,
+    };
+    if !fits {
+        return;
+    }
     // SAFETY: (the caller guarantees) the operands; `kernel` is supported here.
     unsafe {
         gemm_bf16_on(
             kernel,
             weight,
             rows,
-            (cols, cols_stride, t),
+            (columns, p0, t),
             bias,
             (out, out_stride),
             packed,
@@ -225,24 +505,24 @@ unsafe fn gemm_bf16_on(
     kernel: Kernel,
     weight: &PackedBf16,
     rows: std::ops::Range<usize>,
-    (cols, cols_stride, t): (&[f32], usize, usize),
+    (columns, p0, t): (Columns, usize, usize),
     bias: &[f32],
     (out, out_stride): (*mut f32, usize),
     packed: &mut Bf16Scratch,
 ) {
-    let (depth, k_pad) = (weight.depth, weight.k_pad);
-    // Pairs of k rows, each SPAN columns of (k, k + 1) bf16 pairs: 4 * SPAN bytes per row.
-    // AMX reads whole 32-deep tiles; AVX-512 only the pairs that hold k < depth (a 1x1
-    // convolution from 8 channels: 4 pair rows, not 16).
+    let k_pad = weight.k_pad;
+    // Pair rows of k, each SPAN columns of (k, k + 1) bf16 pairs. AMX reads whole 32-deep
+    // tiles; AVX-512 only the pairs that hold weights (a 1x1 convolution from 8 channels: 4
+    // pair rows, not 16).
     let pair_rows = match kernel {
         Kernel::Amx => k_pad / 2,
-        Kernel::Avx512 => depth.div_ceil(2),
+        Kernel::Avx512 => weight.pair_rows(),
     };
-    // Grown, never cleared: `pack_span` writes every value the block kernels read.
-    if packed.len() < pair_rows * 2 * SPAN {
-        packed.resize(pair_rows * 2 * SPAN, 0);
+    // Grown, never cleared: the packing writes every value the block kernels use.
+    if packed.len() < pair_rows * SPAN {
+        packed.resize(pair_rows * SPAN, 0);
     }
-    let packed = &mut packed[..pair_rows * 2 * SPAN];
+    let packed = &mut packed[..pair_rows * SPAN];
     let mut c_block = [[0f32; BLOCK]; BLOCK];
     if kernel == Kernel::Amx {
         // SAFETY: AMX is usable (the caller checked `is_supported`); the config is a valid
@@ -251,8 +531,17 @@ unsafe fn gemm_bf16_on(
     }
     for j0 in (0..t).step_by(SPAN) {
         let span = (t - j0).min(SPAN);
-        // SAFETY: both kernels' CPUs have AVX-512F.
-        unsafe { pack_span(cols, cols_stride, depth, j0, span, packed) };
+        // SAFETY: both kernels' CPUs have AVX-512F; span <= SPAN; packed holds pair_rows
+        // rows of SPAN pairs.
+        unsafe {
+            match columns {
+                Columns::Matrix { cols, stride } => {
+                    pack_matrix_span(cols, stride, weight.in_c, p0 + j0, span, packed)
+                }
+                Columns::Image(image) => pack_span(image, p0 + j0, span, packed),
+            }
+        };
+        let columns = packed.as_ptr().cast::<u16>();
         for o0 in (rows.start..rows.end).step_by(BLOCK) {
             for half in 0..SPAN / BLOCK {
                 if half * BLOCK >= span {
@@ -266,7 +555,7 @@ unsafe fn gemm_bf16_on(
                 let (a, b) = unsafe {
                     (
                         weight.data.as_ptr().add(o0 * k_pad),
-                        packed.as_ptr().add(half * BLOCK * 2),
+                        columns.add(half * BLOCK * 2),
                     )
                 };
                 // Rows o0.. and columns j0 + half * 32.. of `out`.
@@ -311,22 +600,22 @@ unsafe fn gemm_bf16_on(
     }
 }
 
-/// Rounds columns `j0..j0 + span` of `cols` to bf16 pairs: `packed[(k / 2) * 2 * SPAN + 2 * j
-/// + k % 2] = cols[k][j0 + j]`, zeros past `depth` and `span`; 16 pairs per step, each rounded
-/// as [`bf16`] does (to nearest even, on the bits).
+/// Rounds columns `j0..j0 + span` of `cols` to bf16 pairs: pair `packed[(k / 2) * SPAN + j]`
+/// holds `cols[k][j0 + j]` (in its low half for even `k`), zeros past `depth` and `span`; 16
+/// pairs per step, each rounded as [`bf16`] does (to nearest even, on the bits).
 ///
 /// # Safety
 /// The CPU must support AVX-512F; `packed` holds `SPAN` pairs for each pair of k rows it packs
-/// (a multiple of `2 * SPAN` u16, at least `depth.div_ceil(2)` pairs of rows), `span <= SPAN`
-/// (slicing checks `cols`).
+/// (a multiple of `SPAN`, at least `depth.div_ceil(2)` rows of them), `span <= SPAN` (slicing
+/// checks `cols`).
 #[target_feature(enable = "avx512f")]
-unsafe fn pack_span(
+unsafe fn pack_matrix_span(
     cols: &[f32],
     stride: usize,
     depth: usize,
     j0: usize,
     span: usize,
-    packed: &mut [u16],
+    packed: &mut [u32],
 ) {
     let half = _mm512_set1_epi32(0x7fff);
     let one = _mm512_set1_epi32(1);
@@ -339,7 +628,7 @@ unsafe fn pack_span(
         )
     };
     let written = span.div_ceil(16) * 16;
-    for (pair, dst) in packed.chunks_exact_mut(2 * SPAN).enumerate() {
+    for (pair, dst) in packed.chunks_exact_mut(SPAN).enumerate() {
         let k = 2 * pair;
         let row = |k: usize| (k < depth).then(|| &cols[k * stride + j0..k * stride + j0 + span]);
         let Some(even) = row(k) else {
@@ -351,8 +640,8 @@ unsafe fn pack_span(
             let lanes = (span - j).min(16);
             let mask: __mmask16 = (1u32 << lanes).wrapping_sub(1) as u16;
             // SAFETY: the masked loads read lanes j..j + lanes of rows of `span` floats
-            // (masked-off lanes are not accessed); the store writes 16 pairs at 2 * j <= 2 *
-            // (SPAN - 16) of the 2 * SPAN u16 of `dst`.
+            // (masked-off lanes are not accessed); the store writes 16 pairs at j <= SPAN - 16
+            // of the SPAN of `dst`.
             unsafe {
                 let e = _mm512_maskz_loadu_epi32(mask, even.as_ptr().add(j).cast());
                 let o = match odd {
@@ -364,10 +653,10 @@ unsafe fn pack_span(
                     _mm512_srli_epi32(round(e), 16),
                     _mm512_and_si512(round(o), high),
                 );
-                _mm512_storeu_si512(dst.as_mut_ptr().add(2 * j).cast(), pairs);
+                _mm512_storeu_si512(dst.as_mut_ptr().add(j).cast(), pairs);
             }
         }
-        dst[2 * written..].fill(0);
+        dst[written..].fill(0);
     }
 }
 
@@ -531,71 +820,109 @@ unsafe fn block_rows_avx512<const R: usize, const V: usize>(
 mod tests {
     use super::*;
 
-    /// Each kernel this CPU runs against a scalar product of the same bf16-rounded operands
-    /// (sums in f64), on sizes that are not multiples of the blocks (rows, depth, columns and
-    /// the 16-lane steps of the packing), and against each other.
+    /// bf16 rounded back to f32.
+    fn round(x: f32) -> f32 {
+        f32::from_bits(u32::from(bf16(x)) << 16)
+    }
+
+    /// Each kernel this CPU runs (from the packed image, and from the f32 matrix for 1x1
+    /// convolutions with stride 1 and no padding) against a direct convolution of the same bf16-rounded operands (sums in f64), on geometries that
+    /// are not multiples of the blocks (rows, channel pairs, odd channel counts, spans across
+    /// output rows, strides 1-3, padding, a 1-wide map), a range of rows and of positions, and
+    /// against each other.
     #[test]
-    fn bf16_gemm_equals_the_bf16_product() {
+    fn bf16_gemm_equals_the_bf16_convolution() {
         let kernels: Vec<Kernel> = Kernel::ALL
             .into_iter()
             .filter(|k| k.is_supported())
             .collect();
         assert_eq!(kernel(), kernels.first().copied());
-        let round = |x: f32| f32::from_bits(u32::from(bf16(x)) << 16);
-        for (rows, depth, t, stride) in [
-            (5, 7, 3, 3),
-            (40, 75, 100, 130),
-            (64, 64, 64, 64),
-            (33, 1, 17, 20),
-            (9, 96, 129, 129),
-            (4, 136, 40, 45),
+        for (in_c, h, w, out_c, k, stride, pad, (p0, t)) in [
+            (7, 1, 3, 5, 1, 1, 0, (0, 3)),
+            (75, 10, 13, 40, 1, 1, 0, (5, 100)),
+            (64, 8, 8, 64, 1, 1, 0, (0, 64)),
+            (1, 1, 20, 33, 1, 1, 0, (2, 17)),
+            (96, 11, 13, 9, 1, 1, 0, (0, 129)),
+            (136, 5, 9, 4, 1, 1, 0, (3, 40)),
+            (5, 9, 11, 12, 3, 1, 1, (0, 99)),
+            (32, 13, 13, 40, 3, 1, 1, (20, 130)),
+            (9, 17, 16, 17, 3, 2, 1, (1, 70)),
+            (3, 12, 11, 6, 5, 3, 2, (0, 16)),
+            (4, 7, 1, 3, 3, 1, 1, (0, 7)),
+            (16, 9, 9, 8, 1, 2, 0, (0, 25)),
         ] {
-            let w = crate::darknet::random::uniform_f32(1, rows * depth);
-            let cols = crate::darknet::random::uniform_f32(2, depth * stride);
-            let bias: Vec<f32> = (0..rows).map(|o| o as f32 * 0.01).collect();
-            let packed = PackedBf16::new(&w, rows, depth).unwrap_or_else(|| unreachable!());
-            let mut results = Vec::new();
-            for &kernel in &kernels {
-                let mut out = vec![f32::NAN; rows * t];
-                // Stale values in the scratch must not leak into the products.
-                let mut scratch = vec![0x3f80; 7];
-                // SAFETY: the kernel is supported; sizes as documented.
-                unsafe {
-                    gemm_bf16_on(
-                        kernel,
-                        &packed,
-                        1..rows,
-                        (&cols, stride, t),
-                        &bias,
-                        (out.as_mut_ptr(), t),
-                        &mut scratch,
-                    );
-                }
-                for o in 0..rows {
-                    for j in 0..t {
-                        let got = out[o * t + j];
-                        if o == 0 {
-                            assert!(
-                                got.is_nan(),
-                                "row 0 is outside the range and stays untouched"
-                            );
-                            continue;
+            let g = ConvGeometry::new(in_c, h, w, out_c, k, [stride, stride], pad)
+                .unwrap_or_else(|| unreachable!());
+            let n = g.out_h * g.out_w;
+            assert!(p0 + t <= n);
+            let x = crate::darknet::random::uniform_f32(1, in_c * h * w);
+            let wt = crate::darknet::random::uniform_f32(2, out_c * in_c * k * k);
+            let bias: Vec<f32> = (0..out_c).map(|o| o as f32 * 0.01).collect();
+            let weight = PackedBf16::new(&wt, out_c, in_c, k).unwrap_or_else(|| unreachable!());
+            let image = PackedImage::new(&x, &g).unwrap_or_else(|| unreachable!());
+            assert!(weight.fits(&image.g));
+            let exact = |o: usize, p: usize| -> f64 {
+                let (oy, ox) = (p / g.out_w, p % g.out_w);
+                let mut sum = f64::from(bias[o]);
+                for c in 0..in_c {
+                    for ky in 0..k {
+                        for kx in 0..k {
+                            let iy = (oy * stride + ky).checked_sub(pad).filter(|&y| y < h);
+                            let ix = (ox * stride + kx).checked_sub(pad).filter(|&x| x < w);
+                            if let (Some(iy), Some(ix)) = (iy, ix) {
+                                sum += f64::from(round(wt[((o * in_c + c) * k + ky) * k + kx]))
+                                    * f64::from(round(x[(c * h + iy) * w + ix]));
+                            }
                         }
-                        let exact: f64 = (0..depth)
-                            .map(|k| {
-                                f64::from(round(w[o * depth + k]))
-                                    * f64::from(round(cols[k * stride + j]))
-                            })
-                            .sum::<f64>()
-                            + f64::from(bias[o]);
-                        assert!(
-                            (f64::from(got) - exact).abs() < 1e-4 * exact.abs().max(1.0),
-                            "{kernel:?} {rows}x{depth}x{t}: out[{o}][{j}] = {got}, expected {exact}"
-                        );
                     }
                 }
-                results.push(out);
+                sum
+            };
+            let mut results = Vec::new();
+            for &kernel in &kernels {
+                let matrix = (k == 1 && stride == 1 && pad == 0).then_some(Columns::Matrix {
+                    cols: &x,
+                    stride: h * w,
+                });
+                for columns in [Some(Columns::Image(&image)), matrix].into_iter().flatten() {
+                    let mut out = vec![f32::NAN; out_c * t];
+                    // Stale values in the scratch must not leak into the products.
+                    let mut scratch = vec![0x3f80_3f80; 7];
+                    // SAFETY: the kernel is supported; sizes as documented.
+                    unsafe {
+                        gemm_bf16_on(
+                            kernel,
+                            &weight,
+                            1..out_c,
+                            (columns, p0, t),
+                            &bias,
+                            (out.as_mut_ptr(), t),
+                            &mut scratch,
+                        );
+                    }
+                    let from = match columns {
+                        Columns::Matrix { .. } => "matrix",
+                        Columns::Image(_) => "image",
+                    };
+                    let case = format!("{kernel:?} from the {from} {g:?}");
+                    for o in 0..out_c {
+                        for j in 0..t {
+                            let got = out[o * t + j];
+                            if o == 0 {
+                                assert!(got.is_nan(), "row 0 is outside the range: {case}");
+                                continue;
+                            }
+                            let exact = exact(o, p0 + j);
+                            assert!(
+                                (f64::from(got) - exact).abs() < 1e-4 * exact.abs().max(1.0),
+                                "{case}: out[{o}][{j}] = {got}, expected {exact}"
+                            );
+                        }
+                    }
+                    results.push(out);
+                }
             }
+            image.give_back();
             for pair in results.windows(2) {
                 let worst = pair[0]
                     .iter()
@@ -603,15 +930,81 @@ mod tests {
                     .skip(t)
                     .map(|(a, b)| (a - b).abs())
                     .fold(0f32, f32::max);
-                assert!(
-                    worst < 1e-4,
-                    "AMX against AVX-512 {rows}x{depth}x{t}: {worst}"
-                );
+                assert!(worst < 1e-4, "kernels disagree on {g:?}: {worst}");
             }
         }
     }
 
-    /// The vector packing rounds every lane as the scalar [`bf16`] does, pairs and zeros where
+    /// Every pair of a packed image (its planes, padding, phases and slack) is the scalar
+    /// [`bf16`] rounding of the input value it stands for, or zero; also in a buffer that held
+    /// other values before (from a pool).
+    #[test]
+    fn image_packing_matches_the_scalar_rounding() {
+        if !is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let pool = std::sync::Arc::new(crate::nn::buffers::BufferPool::new());
+        for (in_c, h, w, k, stride, pad) in [
+            (5, 6, 37, 3, 1, 1),
+            (3, 7, 40, 3, 2, 1),
+            (4, 5, 9, 5, 3, 2),
+            (2, 4, 20, 1, 1, 0),
+            (1, 3, 1, 3, 2, 1),
+        ] {
+            let g = ConvGeometry::new(in_c, h, w, 8, k, [stride, stride], pad)
+                .unwrap_or_else(|| unreachable!());
+            let mut x = crate::darknet::random::uniform_f32(3, in_c * h * w);
+            // Ties, signs, zeros and extremes among the random values.
+            let special = [1.0 + 1.0 / 256.0, -2.5, 0.0, -0.0, f32::MAX, 1e-40, -1e-40];
+            for (v, s) in x.iter_mut().step_by(5).zip(special) {
+                *v = s;
+            }
+            let image = pool.install(|| {
+                // A stale buffer for the image to reuse.
+                crate::nn::buffers::give_back(vec![f32::from_bits(0xdead_beef); 1 << 17]);
+                PackedImage::new(&x, &g).unwrap_or_else(|| unreachable!())
+            });
+            let (padded_h, padded_w) = (h + 2 * pad, w + 2 * pad);
+            let phase_len = padded_w.div_ceil(stride);
+            let pairs = image.pairs();
+            let planes = in_c.div_ceil(2) * padded_h * stride * phase_len;
+            assert_eq!(pairs.len(), planes);
+            for (i, &pair) in pairs.iter().enumerate() {
+                let value = |c: usize| -> u32 {
+                    let (cp, rest) = (
+                        i / (planes / in_c.div_ceil(2)),
+                        i % (planes / in_c.div_ceil(2)),
+                    );
+                    let (y, in_row) = (rest / (stride * phase_len), rest % (stride * phase_len));
+                    let (phase, q) = (in_row / phase_len, in_row % phase_len);
+                    let (iy, ix) = (y.checked_sub(pad), (q * stride + phase).checked_sub(pad));
+                    match (i < planes, 2 * cp + c < in_c, iy, ix) {
+                        (true, true, Some(iy), Some(ix)) if iy < h && ix < w => {
+                            u32::from(bf16(x[((2 * cp + c) * h + iy) * w + ix]))
+                        }
+                        _ => 0,
+                    }
+                };
+                assert_eq!(pair, value(0) | value(1) << 16, "pair {i} of {g:?}");
+            }
+            // Every reduction row's tap offset points at its tap's value of position (0, 0).
+            for (r, &at) in image.tap_offsets.iter().enumerate() {
+                let (tap, cp) = (r / in_c.div_ceil(2), r % in_c.div_ceil(2));
+                let (ky, kx) = (tap / k, tap % k);
+                let (iy, ix) = (ky.checked_sub(pad), kx.checked_sub(pad));
+                let expected = match (iy, ix) {
+                    (Some(iy), Some(ix)) if iy < h && ix < w => {
+                        u32::from(bf16(x[((2 * cp) * h + iy) * w + ix]))
+                    }
+                    _ => 0,
+                };
+                assert_eq!(pairs[at] & 0xffff, expected, "tap {tap} pair {cp} of {g:?}");
+            }
+            image.give_back();
+        }
+    }
+
+    /// The matrix packing rounds every lane as the scalar [`bf16`] does, pairs and zeros where
     /// documented (odd depths, spans that are not a multiple of 16, stale scratch).
     #[test]
     fn packing_matches_the_scalar_rounding() {
@@ -624,9 +1017,9 @@ mod tests {
         cols[..6].copy_from_slice(&[1.0 + 1.0 / 256.0, -2.5, 0.0, -0.0, f32::MAX, 1e-40]);
         for (j0, span) in [(0, 64), (3, 17), (64, 26), (10, 1)] {
             let k_pad = 32;
-            let mut packed = vec![0xabcd_u16; k_pad * SPAN];
-            // SAFETY: AVX-512F checked; packed holds k_pad * SPAN, span <= SPAN.
-            unsafe { pack_span(&cols, stride, depth, j0, span, &mut packed) };
+            let mut packed = vec![0xabcd_abcd_u32; k_pad / 2 * SPAN];
+            // SAFETY: AVX-512F checked; packed holds k_pad / 2 rows of SPAN, span <= SPAN.
+            unsafe { pack_matrix_span(&cols, stride, depth, j0, span, &mut packed) };
             for k in 0..k_pad {
                 for j in 0..SPAN {
                     let expected = if k < depth && j < span {
@@ -635,7 +1028,7 @@ mod tests {
                         0
                     };
                     assert_eq!(
-                        packed[(k / 2) * 2 * SPAN + 2 * j + k % 2],
+                        (packed[(k / 2) * SPAN + j] >> (16 * (k % 2))) as u16,
                         expected,
                         "k {k} j {j} (j0 {j0}, span {span})"
                     );

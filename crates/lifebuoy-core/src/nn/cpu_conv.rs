@@ -11,7 +11,8 @@
 //! avoids the NHWC round trip, the small per-tile GEMMs and the separate bias and activation
 //! passes of a generic convolution, which dominate darknet networks' time on CPU. Stride-1 3x3
 //! convolutions on large enough maps go to the Winograd kernel of `cpu_winograd` instead, on
-//! x86-64 CPUs with AVX2 and FMA.
+//! x86-64 CPUs with AVX2 and FMA. In [`crate::nn::Precision::Bf16`] the tiles run the bf16
+//! kernels of `cpu_bf16` on an image packed once per layer (no f32 columns, no Winograd).
 
 use std::mem::MaybeUninit;
 
@@ -34,13 +35,8 @@ pub enum ReducedWeights {}
 
 #[cfg(not(target_arch = "x86_64"))]
 impl ReducedWeights {
-    /// Output channels (never called: there is no value).
-    pub fn rows(&self) -> usize {
-        match *self {}
-    }
-
-    /// Reduction length (never called: there is no value).
-    pub fn depth(&self) -> usize {
+    /// Whether these are weights of `g` (never called: there is no value).
+    pub fn fits(&self, _: &ConvGeometry) -> bool {
         match *self {}
     }
 }
@@ -54,7 +50,7 @@ fn reduced_available() -> bool {
 }
 
 /// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
-type TileScratch = (Vec<f32>, Vec<f32>, Vec<u16>);
+type TileScratch = (Vec<f32>, Vec<f32>, Vec<u32>);
 
 thread_local! {
     /// Each thread's [`TileScratch`], kept from one convolution to the next (a tile's columns
@@ -128,7 +124,7 @@ impl ConvGeometry {
 
     /// Whether this is the geometry [`ConvGeometry::new`] gives for its own inputs (the output
     /// size follows from the rest, nothing overflows). The kernels check it once per call.
-    fn is_consistent(&self) -> bool {
+    pub(super) fn is_consistent(&self) -> bool {
         Self::new(
             self.in_c,
             self.in_h,
@@ -388,7 +384,7 @@ pub(super) fn partition(
 }
 
 /// One tile: `out[rows, p0..p0+t] = act(bias + weight · cols)` for image `x`, output channels
-/// `rows`.
+/// `rows`, in f32.
 ///
 /// # Safety
 /// `g` must be consistent ([`ConvGeometry::is_consistent`]), `x` hold `in_c * in_h * in_w`
@@ -405,8 +401,7 @@ unsafe fn tile(
     out: OutPtr,
     (p0, t): (usize, usize),
     rows: std::ops::Range<usize>,
-    (cols, phases, packed): &mut TileScratch,
-    reduced: Option<&ReducedWeights>,
+    (cols, phases, _): &mut TileScratch,
 ) {
     let n = g.out_h * g.out_w;
     let depth = g.depth();
@@ -417,97 +412,119 @@ unsafe fn tile(
         gather(x, g, p0, t, cols, phases);
         (cols.as_ptr(), t as isize)
     };
-    // Whether the GEMM wrote the bare sums, and the bias is added with the activation.
-    let bias_pending = match reduced
-        .filter(|w| w.rows() == g.out_c && w.depth() == depth && reduced_available())
-    {
-        #[cfg(target_arch = "x86_64")]
-        Some(w16) => {
-            let rhs_len = (depth - 1) * rhs_rs as usize + t;
-            // SAFETY: `cpu_bf16::available()` was checked in the match guard; rhs holds depth rows
-            // of t floats at stride rhs_rs (x from p0 for 1x1 convs, else the gathered cols);
-            // the caller owns rows `rows`, columns p0..p0 + t of `out`, and the kernel writes
-            // all of them.
-            unsafe {
-                crate::nn::cpu_bf16::gemm_bf16(
-                    w16,
-                    rows.clone(),
-                    std::slice::from_raw_parts(rhs, rhs_len),
-                    rhs_rs as usize,
-                    t,
-                    bias,
-                    out.0.add(p0),
-                    n,
-                    packed,
-                );
-            }
-            false
+    #[cfg(target_arch = "x86_64")]
+    if g.is_pointwise() && pointwise_direct(depth) {
+        // SAFETY: `pointwise_direct` checked AVX2 and FMA; rhs is x from p0, depth rows of
+        // n floats (x holds in_c * n), of which the kernel reads columns 0..t; the caller
+        // owns rows `rows`, columns p0..p0 + t of `out` (row stride n), all of which the
+        // kernel writes; weight holds out_c rows of depth and bias out_c.
+        unsafe {
+            pointwise_avx2(
+                std::slice::from_raw_parts(rhs, (depth - 1) * n + t),
+                n,
+                (depth, t),
+                weight,
+                bias,
+                activation,
+                out.0.add(p0),
+                n,
+                rows.clone(),
+            );
         }
-        #[cfg(target_arch = "x86_64")]
-        _ if g.is_pointwise() && pointwise_direct(depth) => {
-            let _ = &packed;
-            // SAFETY: `pointwise_direct` checked AVX2 and FMA; rhs is x from p0, depth rows of
-            // n floats (x holds in_c * n), of which the kernel reads columns 0..t; the caller
-            // owns rows `rows`, columns p0..p0 + t of `out` (row stride n), all of which the
-            // kernel writes; weight holds out_c rows of depth and bias out_c.
-            unsafe {
-                pointwise_avx2(
-                    std::slice::from_raw_parts(rhs, (depth - 1) * n + t),
-                    n,
-                    (depth, t),
-                    weight,
-                    bias,
-                    activation,
-                    out.0.add(p0),
-                    n,
-                    rows.clone(),
-                );
-            }
-            return;
+        return;
+    }
+    // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with
+    // row stride rhs_rs, dst rows x t with row stride n; all in bounds by construction
+    // of the geometry. The output may not be initialised yet (see `conv_into`): with
+    // `read_dst = false` the GEMM only writes it (alpha is then 0, and every path of
+    // gemm 0.19 tests alpha for 0 before reading dst), so no bias fill comes first.
+    unsafe {
+        gemm::gemm(
+            rows.len(),
+            t,
+            depth,
+            out.0.add(rows.start * n + p0),
+            1,
+            n as isize,
+            false,
+            weight[rows.start * depth..].as_ptr(),
+            1,
+            depth as isize,
+            rhs,
+            1,
+            rhs_rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+    // SAFETY: (the caller guarantees) rows `rows` of the tile, written by the GEMM above.
+    unsafe { finish_rows(out, n, (p0, t), rows, Some(bias), activation) };
+}
+
+/// `row = act(row + bias[o])` (no bias when `None`: the kernel added it) for rows `rows` of
+/// columns `p0..p0 + t` of an output at row stride `n`.
+///
+/// # Safety
+/// Those rows and columns of `out` are initialised and this thread's alone.
+unsafe fn finish_rows(
+    out: OutPtr,
+    n: usize,
+    (p0, t): (usize, usize),
+    rows: std::ops::Range<usize>,
+    bias: Option<&[f32]>,
+    activation: Activation,
+) {
+    if bias.is_none() && activation == Activation::Linear {
+        return;
+    }
+    for o in rows {
+        // SAFETY: (the caller guarantees) row o of the tile.
+        let row = unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
+        match bias {
+            Some(bias) => activate_slice_biased(row, bias[o], activation),
+            None => activate_slice(row, activation),
         }
-        _ => {
-            let _ = &packed;
-            // SAFETY: lhs is rows of the out_c x depth weight (row-major), rhs depth x t with
-            // row stride rhs_rs, dst rows x t with row stride n; all in bounds by construction
-            // of the geometry. The output may not be initialised yet (see `conv_into`): with
-            // `read_dst = false` the GEMM only writes it (alpha is then 0, and every path of
-            // gemm 0.19 tests alpha for 0 before reading dst), so no bias fill comes first.
-            unsafe {
-                gemm::gemm(
-                    rows.len(),
-                    t,
-                    depth,
-                    out.0.add(rows.start * n + p0),
-                    1,
-                    n as isize,
-                    false,
-                    weight[rows.start * depth..].as_ptr(),
-                    1,
-                    depth as isize,
-                    rhs,
-                    1,
-                    rhs_rs,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
-            true
-        }
-    };
-    if bias_pending || activation != Activation::Linear {
-        for o in rows {
-            // SAFETY: (the caller guarantees) row o of the tile, written by the GEMM above.
-            let row = unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
-            if bias_pending {
-                activate_slice_biased(row, bias[o], activation);
-            } else {
-                activate_slice(row, activation);
-            }
-        }
+    }
+}
+
+/// One tile of the bf16 convolution `g` of `columns` (see [`tile`]): the kernel adds the bias.
+///
+/// # Safety
+/// [`reduced_available`] and `weight.fits(g)` (else the output is not written); `columns` are
+/// `g`'s (a packed image of `g`, or the input image of a pointwise `g`), `bias` holds `out_c`
+/// floats; the rest as [`tile`]'s.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_bf16(
+    columns: crate::nn::cpu_bf16::Columns,
+    g: &ConvGeometry,
+    weight: &ReducedWeights,
+    bias: &[f32],
+    activation: Activation,
+    out: OutPtr,
+    (p0, t): (usize, usize),
+    rows: std::ops::Range<usize>,
+    packed: &mut Vec<u32>,
+) {
+    let n = g.out_h * g.out_w;
+    // SAFETY: (the caller guarantees) a bf16 kernel, the weights' shape, the tile in the
+    // output and its rows and columns owned by this job, all of which the kernel writes.
+    unsafe {
+        crate::nn::cpu_bf16::gemm_bf16(
+            weight,
+            rows.clone(),
+            columns,
+            (p0, t),
+            bias,
+            out.0.add(p0),
+            n,
+            packed,
+        );
+        finish_rows(out, n, (p0, t), rows, None, activation);
     }
 }
 
@@ -715,17 +732,23 @@ pub fn conv_into(
     activation: Activation,
     reduced: Option<&ReducedWeights>,
 ) -> Option<Vec<f32>> {
-    // Stride-1 3x3 convolutions in f32 by Winograd's F(2x2, 3x3) where it applies.
     #[cfg(target_arch = "x86_64")]
-    if reduced
-        .filter(|w| w.rows() == g.out_c && w.depth() == g.depth() && reduced_available())
-        .is_none()
-        && let Some(out) =
-            crate::nn::cpu_winograd::conv_into(input, batch, g, weight, bias, activation)
     {
-        return Some(out);
+        if let Some(reduced) = reduced.filter(|w| w.fits(g) && reduced_available()) {
+            let sizes = checked_sizes(input, batch, g, weight, bias)?;
+            if let Some(out) = conv_bf16(input, batch, g, (reduced, bias, activation), sizes) {
+                return Some(out);
+            }
+        }
+        // Stride-1 3x3 convolutions in f32 by Winograd's F(2x2, 3x3) where it applies.
+        if let Some(out) =
+            crate::nn::cpu_winograd::conv_into(input, batch, g, weight, bias, activation)
+        {
+            return Some(out);
+        }
     }
-    im2col_into(input, batch, g, (weight, bias, activation, reduced))
+    let _ = reduced;
+    im2col_into(input, batch, g, (weight, bias, activation))
 }
 
 /// [`conv_into`] by im2col + GEMM (no Winograd): the operands checked the same way.
@@ -754,59 +777,137 @@ pub(super) fn conv_im2col(
     bias: &[f32],
     activation: Activation,
 ) -> Option<Vec<f32>> {
-    im2col_into(input, batch, g, (weight, bias, activation, None))
+    im2col_into(input, batch, g, (weight, bias, activation))
 }
 
-/// A convolution's weights, bias, activation and reduced-precision weights.
-type ConvOperands<'a> = (&'a [f32], &'a [f32], Activation, Option<&'a ReducedWeights>);
+/// A convolution's weights, bias and activation.
+type ConvOperands<'a> = (&'a [f32], &'a [f32], Activation);
 
-/// [`conv_into`] in tiles of output positions (see the module doc), for operands whose
-/// `sizes` [`checked_sizes`] gave (at least one output float).
+/// [`conv_into`] in f32, in tiles of output positions (see the module doc), for operands
+/// whose `sizes` [`checked_sizes`] gave (at least one output float).
 fn conv_tiles(
     input: &[f32],
     batch: usize,
     g: &ConvGeometry,
-    (weight, bias, activation, reduced): ConvOperands,
-    (n, in_len, out_len, total): (usize, usize, usize, usize),
+    (weight, bias, activation): ConvOperands,
+    sizes: (usize, usize, usize, usize),
 ) -> Vec<f32> {
-    // Not zeroed: every element is written by exactly one job's GEMM (the jobs' rows and
-    // tiles partition the output) before anything reads it. Zeroing took ~4% of a small
-    // network's time, single-threaded.
+    let in_len = sizes.1;
+    let job = |b: usize, out, tile_range, rows, scratch: &mut TileScratch| {
+        let x = &input[b * in_len..(b + 1) * in_len];
+        // SAFETY: (run_tiles guarantees) the job's part of image b's output; x, weight and
+        // bias have the geometry's lengths (checked by the caller).
+        unsafe {
+            tile(
+                x, g, weight, bias, activation, out, tile_range, rows, scratch,
+            )
+        };
+    };
+    // SAFETY: `tile` writes all of its rows and columns.
+    unsafe { run_tiles(g, batch, sizes, tile_positions(g), job) }
+}
+
+/// [`conv_into`] in bf16 (for operands whose `sizes` [`checked_sizes`] gave, and weights that
+/// fit `g`, on a CPU with a bf16 kernel): each image packed once
+/// ([`crate::nn::cpu_bf16::PackedImage`]) and its tiles' columns copied from it, or, for a
+/// pointwise `g`, the columns rounded from the image itself tile by tile. `None` where an image
+/// cannot be packed (a CPU without AVX-512F, which no bf16 kernel's CPU is).
+#[cfg(target_arch = "x86_64")]
+fn conv_bf16(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    (weight, bias, activation): (&ReducedWeights, &[f32], Activation),
+    sizes: (usize, usize, usize, usize),
+) -> Option<Vec<f32>> {
+    use crate::nn::cpu_bf16::{Columns, PackedImage};
+    let (n, in_len) = (sizes.0, sizes.1);
+    let images: Vec<PackedImage> = if g.is_pointwise() {
+        Vec::new()
+    } else {
+        input
+            .chunks_exact(in_len.max(1))
+            .take(batch)
+            .filter_map(|x| PackedImage::new(x, g))
+            .collect()
+    };
+    let out = (g.is_pointwise() || images.len() == batch).then(|| {
+        let job = |b: usize, out, tile_range, rows, scratch: &mut TileScratch| {
+            let columns = match images.get(b) {
+                Some(image) => Columns::Image(image),
+                None => Columns::Matrix {
+                    cols: &input[b * in_len..(b + 1) * in_len],
+                    stride: n,
+                },
+            };
+            // SAFETY: (run_tiles guarantees) the job's part of image b's output; the caller
+            // checked the bf16 kernel, the weights' shape and the bias's length; the columns
+            // are g's (a pointwise g's are its input).
+            unsafe {
+                tile_bf16(
+                    columns,
+                    g,
+                    weight,
+                    bias,
+                    activation,
+                    out,
+                    tile_range,
+                    rows,
+                    &mut scratch.2,
+                )
+            };
+        };
+        // SAFETY: `tile_bf16` writes all of its rows and columns (the caller checked the
+        // kernel and the weights).
+        unsafe { run_tiles(g, batch, sizes, tile_positions(g), job) }
+    });
+    for image in images {
+        image.give_back();
+    }
+    out
+}
+
+/// Runs `job(image, output of that image, (p0, t), rows, scratch)` for every tile of
+/// [`partition`] (tiles of at most `max_t` positions) over `batch` images of a convolution's
+/// output (`sizes` from [`checked_sizes`], at least one output float), on rayon's threads,
+/// each with its thread's [`TileScratch`]; returns the output. The jobs' rows and columns
+/// partition the output.
+///
+/// # Safety
+/// Each job must write all of its rows and columns of the output (and nothing else of it):
+/// the output is returned as initialised.
+unsafe fn run_tiles(
+    g: &ConvGeometry,
+    batch: usize,
+    (n, _, out_len, total): (usize, usize, usize, usize),
+    max_t: usize,
+    job: impl Fn(usize, OutPtr, (usize, usize), std::ops::Range<usize>, &mut TileScratch) + Sync,
+) -> Vec<f32> {
+    // Not zeroed: every element is written by exactly one job before anything reads it.
+    // Zeroing took ~4% of a small network's time, single-threaded.
     let mut out = buffer(total);
     let threads = rayon::current_num_threads().max(1);
-    let Partition { t, tiles, splits } = partition(n, g.out_c, batch, threads, tile_positions(g));
+    let Partition { t, tiles, splits } = partition(n, g.out_c, batch, threads, max_t);
     let base = OutPtr(out.as_mut_ptr());
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
-    (0..jobs).into_par_iter().for_each(|job| {
-        let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
+    (0..jobs).into_par_iter().for_each(|j| {
+        let (b, rest) = (j / (tiles * splits), j % (tiles * splits));
         let (i, s) = (rest / splits, rest % splits);
         let rows = s * block..((s + 1) * block).min(g.out_c);
         if rows.is_empty() {
             return;
         }
         let p0 = i * t;
-        let x = &input[b * in_len..(b + 1) * in_len];
-        // SAFETY: image b's output starts at b * out_len < total (checked lengths above);
-        // this job writes rows `rows` of columns p0..p0+t only, disjoint from every other
-        // job; x, weight and bias have the geometry's lengths (checked above). A tile
-        // runs no rayon work, so the thread's scratch is borrowed once at a time.
-        TILE_SCRATCH.with_borrow_mut(|scratch| unsafe {
-            tile(
-                x,
-                g,
-                weight,
-                bias,
-                activation,
-                base.offset(b * out_len),
-                (p0, t.min(n - p0)),
-                rows,
-                scratch,
-                reduced,
-            );
+        // A job runs no rayon work, so the thread's scratch is borrowed once at a time.
+        TILE_SCRATCH.with_borrow_mut(|scratch| {
+            // SAFETY: image b's output starts at b * out_len < total; this job owns rows
+            // `rows` of columns p0..p0 + t of it only, disjoint from every other job.
+            let out = unsafe { base.offset(b * out_len) };
+            job(b, out, (p0, t.min(n - p0)), rows, scratch)
         });
     });
-    // SAFETY: the jobs above initialised all `batch * out_len` floats (see the allocation).
+    // SAFETY: the jobs above initialised all `batch * out_len` floats (the caller guarantees).
     unsafe { out.set_len(total) };
     out
 }
@@ -830,7 +931,7 @@ fn via_image_columns(
     input: &[f32],
     batch: usize,
     g: &ConvGeometry,
-    (weight, bias, activation, reduced): ConvOperands,
+    (weight, bias, activation): ConvOperands,
 ) -> Option<Vec<f32>> {
     let (n, depth) = (g.out_h * g.out_w, g.depth());
     let len = depth.checked_mul(n)?;
@@ -847,7 +948,7 @@ fn via_image_columns(
         .for_each_init(Vec::new, |phases, (block, plane)| {
             gather_channel(plane, g, 0, n, block, phases);
         });
-    let out = conv_into(&cols, 1, &flat, weight, bias, activation, reduced);
+    let out = conv_into(&cols, 1, &flat, weight, bias, activation, None);
     crate::nn::buffers::give_back(cols);
     out
 }
@@ -1604,7 +1705,7 @@ mod tests {
         // Reduced weights of another shape are ignored (the f32 weights serve).
         #[cfg(target_arch = "x86_64")]
         {
-            let other = ReducedWeights::new(&[0.25; 6], 2, 3).unwrap_or_else(|| unreachable!());
+            let other = ReducedWeights::new(&[0.25; 6], 2, 3, 1).unwrap_or_else(|| unreachable!());
             let with = conv_into(
                 &input,
                 1,
@@ -1694,7 +1795,7 @@ mod tests {
             let (input, weight, bias) = (v(1, b * cin * h * w), v(2, cout * g.depth()), v(3, cout));
             let sizes =
                 checked_sizes(&input, b, &g, &weight, &bias).unwrap_or_else(|| unreachable!());
-            let operands = (weight.as_slice(), bias.as_slice(), Activation::Leaky, None);
+            let operands = (weight.as_slice(), bias.as_slice(), Activation::Leaky);
             let case = format!("{b} x {cin}->{cout} k{k} s{s} {h}x{w}");
             let Some(columns) = via_image_columns(&input, b, &g, operands) else {
                 assert!(!applies, "{case}: not taken");
@@ -2037,8 +2138,8 @@ mod tests {
                     ),
                     act,
                 );
-                let packed = ReducedWeights::new(&w_values, cout, cin * k * k)
-                    .unwrap_or_else(|| unreachable!());
+                let packed =
+                    ReducedWeights::new(&w_values, cout, cin, k).unwrap_or_else(|| unreachable!());
                 let Ok(ours) =
                     conv_block(x_rounded, &weight, &bias, [s, s], pad, act, Some(&packed))
                 else {
