@@ -2085,6 +2085,8 @@ mod tests {
             (1, 1, 9, 3, 2, 0, 20, 20, Activation::Linear),
             // More output channels than positions: the image's columns at once.
             (1, 256, 40, 3, 1, 1, 6, 6, Activation::Leaky),
+            // A pointwise conv over tiles of 2048 positions.
+            (1, 6, 8, 1, 1, 0, 64, 64, Activation::Leaky),
             (1, 40, 64, 3, 2, 1, 13, 11, Activation::Mish),
         ] {
             let x = rnd(1, [b, cin, h, w]);
