@@ -216,6 +216,8 @@ pub struct PackedImage {
     /// Offset of each reduction row's pair at output position (0, 0), in the order of
     /// [`PackedBf16`]'s rows.
     tap_offsets: Vec<usize>,
+    /// The largest of `tap_offsets`.
+    max_tap_offset: usize,
 }
 
 impl PackedImage {
@@ -261,12 +263,14 @@ impl PackedImage {
                 let at = ky * row_len + (kx % sx) * phase_len + kx / sx;
                 (0..pairs).map(move |cp| cp * plane + at)
             })
-            .collect();
+            .collect::<Vec<usize>>();
+        let max_tap_offset = tap_offsets.iter().copied().max().unwrap_or(0);
         Some(Self {
             data,
             g: *g,
             row_len,
             tap_offsets,
+            max_tap_offset,
         })
     }
 
@@ -416,18 +420,27 @@ unsafe fn pack_span(image: &PackedImage, p: usize, span: usize, packed: &mut [u3
         j += len;
     }
     let pairs = image.pairs();
+    // Every run of every reduction row lies inside the image (checked once, not per copy; the
+    // runs' offsets grow with j).
+    let end = runs[..count].last().map_or(0, |&(_, len, at)| at + len);
+    assert!(image.max_tap_offset + end <= pairs.len());
     let (filled, zeros) = packed.split_at_mut(image.tap_offsets.len() * SPAN);
     zeros.fill(0);
     for (dst, &tap) in filled.chunks_exact_mut(SPAN).zip(&image.tap_offsets) {
         for &(j, len, at) in &runs[..count] {
-            let (src, dst) = (&pairs[tap + at..tap + at + len], &mut dst[j..j + len]);
-            for i in (0..len).step_by(16) {
-                let mask: __mmask16 = (1u32 << (len - i).min(16)).wrapping_sub(1) as u16;
-                // SAFETY: the masked load and store touch lanes i..min(i + 16, len) of slices
-                // of len.
-                unsafe {
-                    let v = _mm512_maskz_loadu_epi32(mask, src.as_ptr().add(i).cast());
-                    _mm512_mask_storeu_epi32(dst.as_mut_ptr().add(i).cast(), mask, v);
+            // SAFETY: pairs tap + at.. + len are in the image (the assertion above); the
+            // destination's j + len <= span <= SPAN.
+            unsafe {
+                let (src, dst) = (pairs.as_ptr().add(tap + at), dst.as_mut_ptr().add(j));
+                let mut i = 0;
+                while i + 16 <= len {
+                    _mm512_storeu_si512(dst.add(i).cast(), _mm512_loadu_si512(src.add(i).cast()));
+                    i += 16;
+                }
+                if i < len {
+                    let mask: __mmask16 = (1u32 << (len - i)).wrapping_sub(1) as u16;
+                    let v = _mm512_maskz_loadu_epi32(mask, src.add(i).cast());
+                    _mm512_mask_storeu_epi32(dst.add(i).cast(), mask, v);
                 }
             }
         }
