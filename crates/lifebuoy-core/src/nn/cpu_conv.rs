@@ -967,6 +967,15 @@ struct DepthwiseScratch {
     layout: Option<ConvGeometry>,
 }
 
+thread_local! {
+    /// Each thread's [`DepthwiseScratch`], kept from one plane and layer to the next, as the
+    /// conv tiles' scratch is (one per rayon task, `for_each_init`, allocated and zeroed its
+    /// bordered plane every few planes: yolo-fastest-1.1's depthwise layers at 320 took 0.87-1.00
+    /// of their time with this one, eight alternating fresh-process rounds on the Zen 4 VM).
+    static DEPTHWISE_SCRATCH: std::cell::RefCell<DepthwiseScratch> =
+        std::cell::RefCell::new(DepthwiseScratch::default());
+}
+
 /// Floats of slack after the padded plane: a register block of [`depthwise_rows_avx512`]
 /// reads fewer than one vector (16 floats) past the end of the last row's outputs.
 const PLANE_SLACK: usize = 64;
@@ -1381,11 +1390,13 @@ pub fn depthwise_into(
     out.spare_capacity_mut()[..total]
         .par_chunks_mut(out_len.max(1))
         .enumerate()
-        .for_each_init(DepthwiseScratch::default, |scratch, (plane, dst)| {
+        .for_each(|(plane, dst)| {
             let c = plane % channels;
             let src = &input[plane * in_len..(plane + 1) * in_len];
             let w = &weight[c * k * k..(c + 1) * k * k];
-            depthwise_plane(src, g, w, bias[c], dst, scratch);
+            // A plane runs no rayon work, so the thread's scratch is borrowed once at a time.
+            DEPTHWISE_SCRATCH
+                .with_borrow_mut(|scratch| depthwise_plane(src, g, w, bias[c], dst, scratch));
             // SAFETY: `depthwise_plane` wrote every element of `dst`.
             activate_slice(unsafe { dst.assume_init_mut() }, activation);
         });
