@@ -1117,10 +1117,10 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
 /// more go in strips of two rows, blocks of 2 x 4 vectors (an odd last row in blocks of
 /// 1 x 8); narrower rows stack several rows in a block (1 vector wide: 8 rows; 2: 4; 3-5: 2),
 /// so a 10- or 20-column map keeps as many chains busy as a wide one. Full vectors are stored
-/// directly, a partial last one through a stack buffer.
+/// directly, a partial last one with a masked store (AVX-512) or through a stack buffer (AVX2).
 macro_rules! depthwise_rows_simd {
     ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:literal,
-     $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident) => {
+     $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident, $store_first:ident) => {
         $(#[$doc])*
         ///
         /// # Safety
@@ -1220,12 +1220,8 @@ macro_rules! depthwise_rows_simd {
                             // SAFETY: columns ox..ox + LANES of this output row exist.
                             unsafe { $storeu(out.as_mut_ptr().add(ox).cast(), *a) };
                         } else {
-                            let mut lanes = [0.0f32; LANES];
-                            // SAFETY: `lanes` holds LANES floats.
-                            unsafe { $storeu(lanes.as_mut_ptr(), *a) };
-                            for (o, v) in out[ox..ox + n].iter_mut().zip(lanes) {
-                                *o = MaybeUninit::new(v);
-                            }
+                            // SAFETY: the CPU features (the kernel's); n < LANES lanes.
+                            unsafe { $store_first(&mut out[ox..ox + n], *a) };
                         }
                     }
                 }
@@ -1341,17 +1337,48 @@ macro_rules! depthwise_rows_simd {
     };
 }
 
+/// The first `dst.len()` (< 16) lanes of `v` into `dst`, by a masked store.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store_first_avx512(dst: &mut [MaybeUninit<f32>], v: std::arch::x86_64::__m512) {
+    use std::arch::x86_64::*;
+    let mask: __mmask16 = (1u32 << dst.len().min(16)).wrapping_sub(1) as u16;
+    // SAFETY: the mask keeps the store to the dst.len() floats of `dst`.
+    unsafe { _mm512_mask_storeu_ps(dst.as_mut_ptr().cast(), mask, v) };
+}
+
+/// The first `dst.len()` (< 8) lanes of `v` into `dst`, through a stack buffer.
+///
+/// # Safety
+/// The CPU must support AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn store_first_avx2(dst: &mut [MaybeUninit<f32>], v: std::arch::x86_64::__m256) {
+    use std::arch::x86_64::*;
+    let mut lanes = [0.0f32; 8];
+    // SAFETY: `lanes` holds 8 floats.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
+    for (o, v) in dst.iter_mut().zip(lanes) {
+        *o = MaybeUninit::new(v);
+    }
+}
+
 depthwise_rows_simd!(
     /// [`DepthwiseRows`] with AVX-512: 16-column registers.
     depthwise_rows_avx512, "avx512f", 16,
-    _mm512_set1_ps, _mm512_loadu_ps, _mm512_fmadd_ps, _mm512_storeu_ps
+    _mm512_set1_ps, _mm512_loadu_ps, _mm512_fmadd_ps, _mm512_storeu_ps, store_first_avx512
 );
 
 depthwise_rows_simd!(
     /// [`DepthwiseRows`] with AVX2 and FMA (CPUs without AVX-512: AMD Zen 1-3, Intel before
     /// Skylake-SP and its client chips): 8-column registers.
     depthwise_rows_avx2, "avx2,fma", 8,
-    _mm256_set1_ps, _mm256_loadu_ps, _mm256_fmadd_ps, _mm256_storeu_ps
+    _mm256_set1_ps, _mm256_loadu_ps, _mm256_fmadd_ps, _mm256_storeu_ps, store_first_avx2
 );
 
 /// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
