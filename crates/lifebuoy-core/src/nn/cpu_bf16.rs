@@ -614,8 +614,8 @@ unsafe fn gemm_bf16_on(
 }
 
 /// Rounds columns `j0..j0 + span` of `cols` to bf16 pairs: pair `packed[(k / 2) * SPAN + j]`
-/// holds `cols[k][j0 + j]` (in its low half for even `k`), zeros past `depth` and `span`; 16
-/// pairs per step, each rounded as [`bf16`] does (to nearest even, on the bits).
+/// holds `cols[k][j0 + j]` (in its low half for even `k`), zeros past `depth` and `span`, a row
+/// of pairs at a time ([`round_pairs`]).
 ///
 /// # Safety
 /// The CPU must support AVX-512F; `packed` holds `SPAN` pairs for each pair of k rows it packs
@@ -630,17 +630,6 @@ unsafe fn pack_matrix_span(
     span: usize,
     packed: &mut [u32],
 ) {
-    let half = _mm512_set1_epi32(0x7fff);
-    let one = _mm512_set1_epi32(1);
-    let high = _mm512_set1_epi32(0xffff_0000_u32 as i32);
-    // bits + 0x7fff + ((bits >> 16) & 1): the bf16 of a lane is the top half of the sum.
-    let round = |v: __m512i| {
-        _mm512_add_epi32(
-            v,
-            _mm512_add_epi32(half, _mm512_and_si512(_mm512_srli_epi32(v, 16), one)),
-        )
-    };
-    let written = span.div_ceil(16) * 16;
     for (pair, dst) in packed.chunks_exact_mut(SPAN).enumerate() {
         let k = 2 * pair;
         let row = |k: usize| (k < depth).then(|| &cols[k * stride + j0..k * stride + j0 + span]);
@@ -648,28 +637,9 @@ unsafe fn pack_matrix_span(
             dst.fill(0);
             continue;
         };
-        let odd = row(k + 1);
-        for j in (0..span).step_by(16) {
-            let lanes = (span - j).min(16);
-            let mask: __mmask16 = (1u32 << lanes).wrapping_sub(1) as u16;
-            // SAFETY: the masked loads read lanes j..j + lanes of rows of `span` floats
-            // (masked-off lanes are not accessed); the store writes 16 pairs at j <= SPAN - 16
-            // of the SPAN of `dst`.
-            unsafe {
-                let e = _mm512_maskz_loadu_epi32(mask, even.as_ptr().add(j).cast());
-                let o = match odd {
-                    Some(odd) => _mm512_maskz_loadu_epi32(mask, odd.as_ptr().add(j).cast()),
-                    None => _mm512_setzero_si512(),
-                };
-                // Zeroed lanes round to 0 in both halves.
-                let pairs = _mm512_or_si512(
-                    _mm512_srli_epi32(round(e), 16),
-                    _mm512_and_si512(round(o), high),
-                );
-                _mm512_storeu_si512(dst.as_mut_ptr().add(j).cast(), pairs);
-            }
-        }
-        dst[written..].fill(0);
+        // SAFETY: AVX-512F (the caller); `dst` holds SPAN >= span pairs.
+        unsafe { round_pairs(even, row(k + 1), &mut dst[..span]) };
+        dst[span..].fill(0);
     }
 }
 
