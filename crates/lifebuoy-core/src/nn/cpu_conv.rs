@@ -33,20 +33,10 @@ pub use crate::nn::cpu_bf16::PackedBf16 as ReducedWeights;
 #[derive(Debug)]
 pub enum ReducedWeights {}
 
-#[cfg(not(target_arch = "x86_64"))]
-impl ReducedWeights {
-    /// Whether these are weights of `g` (never called: there is no value).
-    pub fn fits(&self, _: &ConvGeometry) -> bool {
-        match *self {}
-    }
-}
-
 /// Whether [`ReducedWeights`] can be used on this CPU (AMX or AVX-512 BF16).
+#[cfg(target_arch = "x86_64")]
 fn reduced_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return crate::nn::cpu_bf16::available();
-    #[cfg(not(target_arch = "x86_64"))]
-    return false;
+    crate::nn::cpu_bf16::available()
 }
 
 /// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
