@@ -859,9 +859,9 @@ fn conv_bf16(
 
 /// Runs `job(image, output of that image, (p0, t), rows, scratch)` for every tile of
 /// [`partition`] (tiles of at most `max_t` positions) over `batch` images of a convolution's
-/// output (`sizes` from [`checked_sizes`], at least one output float), on rayon's threads,
-/// each with its thread's [`TileScratch`]; returns the output. The jobs' rows and columns
-/// partition the output.
+/// output (`sizes` from [`checked_sizes`]), on rayon's threads, each with its thread's
+/// [`TileScratch`]; returns the output (empty, with no job run, when it has no float). The
+/// jobs' rows and columns partition the output.
 ///
 /// # Safety
 /// Each job must write all of its rows and columns of the output (and nothing else of it):
@@ -873,6 +873,9 @@ unsafe fn run_tiles(
     max_t: usize,
     job: impl Fn(usize, OutPtr, (usize, usize), std::ops::Range<usize>, &mut TileScratch) + Sync,
 ) -> Vec<f32> {
+    if total == 0 {
+        return Vec::new();
+    }
     // Not zeroed: every element is written by exactly one job before anything reads it.
     // Zeroing took ~4% of a small network's time, single-threaded.
     let mut out = buffer(total);
