@@ -22,7 +22,7 @@ use rayon::prelude::*;
 
 use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, recycle};
-use crate::nn::cpu::{activate_slice, activate_slice_biased};
+use crate::nn::cpu::{activate_slice, activate_slice_biased, leaky_slice};
 
 /// A conv block's weights in reduced precision ([`crate::nn::Precision::Bf16`]); uninhabited
 /// where there is no bf16 kernel (off x86-64).
@@ -973,20 +973,29 @@ thread_local! {
 /// reads fewer than one vector (16 floats) past the end of the last row's outputs.
 const PLANE_SLACK: usize = 64;
 
-/// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written). The
-/// input is copied once into a zero-bordered `(h + 2p) x (w + 2p)` scratch plane whose rows are split into their `stride_x`
-/// phases, so that each kernel tap of an output row is one contiguous multiply-add: output
+/// Whether the depthwise kernels apply `activation` as they store (leaky), and what is then
+/// left to apply in a pass of its own (`Linear`: nothing).
+fn fused_leaky(activation: Activation) -> (bool, Activation) {
+    match activation {
+        Activation::Leaky => (true, Activation::Linear),
+        other => (false, other),
+    }
+}
+
+/// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written), and
+/// leaky where asked (`w` is the weights, the bias and whether to apply darknet's leaky). The
+/// input is copied once into a zero-bordered `(h + 2p) x (w + 2p)` scratch plane whose rows
+/// are split into their `stride_x` phases, so that each kernel tap of an output row is one contiguous multiply-add: output
 /// column `ox` of tap `(ky, kx)` reads row `oy * stride_y + ky`, phase `kx % stride_x`, at
 /// `ox + kx / stride_x`.
 fn depthwise_plane(
     src: &[f32],
     g: &ConvGeometry,
-    w: &[f32],
-    bias: f32,
+    w: (&[f32], f32, bool),
     dst: &mut [MaybeUninit<f32>],
     scratch: &mut DepthwiseScratch,
 ) {
-    let rows = prepare_depthwise_plane(src, g, w, bias, scratch);
+    let rows = prepare_depthwise_plane(src, g, w, scratch);
     run_rows(&rows, dst);
 }
 
@@ -1014,8 +1023,7 @@ fn run_rows(rows: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
 fn prepare_depthwise_plane<'a>(
     src: &[f32],
     g: &ConvGeometry,
-    w: &[f32],
-    bias: f32,
+    (w, bias, leaky): (&[f32], f32, bool),
     scratch: &'a mut DepthwiseScratch,
 ) -> DepthwiseRows<'a> {
     let DepthwiseScratch {
@@ -1059,6 +1067,7 @@ fn prepare_depthwise_plane<'a>(
         out_w: g.out_w,
         out_h: g.out_h,
         bias,
+        leaky,
     }
 }
 
@@ -1083,6 +1092,9 @@ struct DepthwiseRows<'a> {
     out_w: usize,
     out_h: usize,
     bias: f32,
+    /// Darknet's leaky activation applied as the outputs are stored (as [`leaky_slice`]
+    /// computes it, bit for bit), instead of in a second pass over the plane.
+    leaky: bool,
 }
 
 /// [`DepthwiseRows`] in portable code: each output row accumulates its taps in place.
@@ -1096,6 +1108,9 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
             for (a, v) in acc.iter_mut().zip(&r.plane[start..start + r.out_w]) {
                 *a += weight * v;
             }
+        }
+        if r.leaky {
+            leaky_slice(acc);
         }
     }
 }
@@ -1113,7 +1128,8 @@ fn depthwise_rows(r: &DepthwiseRows, dst: &mut [MaybeUninit<f32>]) {
 /// directly, a partial last one with a masked store (AVX-512) or through a stack buffer (AVX2).
 macro_rules! depthwise_rows_simd {
     ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:literal,
-     $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident, $store_first:ident) => {
+     $set1:ident, $loadu:ident, $fmadd:ident, $storeu:ident, $store_first:ident,
+     $leaky:ident) => {
         $(#[$doc])*
         ///
         /// # Safety
@@ -1206,15 +1222,16 @@ macro_rules! depthwise_rows_simd {
                 }
                 for (i, row) in acc.iter().enumerate() {
                     let out = &mut dst[(oy + i) * r.out_w..(oy + i + 1) * r.out_w];
-                    for (j, a) in row.iter().enumerate() {
+                    for (j, &a) in row.iter().enumerate() {
+                        let a = if r.leaky { $leaky(a) } else { a };
                         let ox = (first + j) * LANES;
                         let n = (r.out_w - ox).min(LANES);
                         if n == LANES {
                             // SAFETY: columns ox..ox + LANES of this output row exist.
-                            unsafe { $storeu(out.as_mut_ptr().add(ox).cast(), *a) };
+                            unsafe { $storeu(out.as_mut_ptr().add(ox).cast(), a) };
                         } else {
                             // SAFETY: the CPU features (the kernel's); n < LANES lanes.
-                            unsafe { $store_first(&mut out[ox..ox + n], *a) };
+                            unsafe { $store_first(&mut out[ox..ox + n], a) };
                         }
                     }
                 }
@@ -1361,17 +1378,42 @@ unsafe fn store_first_avx2(dst: &mut [MaybeUninit<f32>], v: std::arch::x86_64::_
     }
 }
 
+/// Darknet's leaky on 16 lanes as [`leaky_slice`] computes it: `v` times 1 where `v > 0`,
+/// else times 0.1 (NaN too).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn leaky_avx512(v: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, _mm512_setzero_ps());
+    let factor = _mm512_mask_blend_ps(positive, _mm512_set1_ps(0.1), _mm512_set1_ps(1.0));
+    _mm512_mul_ps(v, factor)
+}
+
+/// [`leaky_avx512`] on 8 lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+fn leaky_avx2(v: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(v, _mm256_setzero_ps());
+    let factor = _mm256_blendv_ps(_mm256_set1_ps(0.1), _mm256_set1_ps(1.0), positive);
+    _mm256_mul_ps(v, factor)
+}
+
 depthwise_rows_simd!(
     /// [`DepthwiseRows`] with AVX-512: 16-column registers.
     depthwise_rows_avx512, "avx512f", 16,
-    _mm512_set1_ps, _mm512_loadu_ps, _mm512_fmadd_ps, _mm512_storeu_ps, store_first_avx512
+    _mm512_set1_ps, _mm512_loadu_ps, _mm512_fmadd_ps, _mm512_storeu_ps, store_first_avx512,
+    leaky_avx512
 );
 
 depthwise_rows_simd!(
     /// [`DepthwiseRows`] with AVX2 and FMA (CPUs without AVX-512: AMD Zen 1-3, Intel before
     /// Skylake-SP and its client chips): 8-column registers.
     depthwise_rows_avx2, "avx2,fma", 8,
-    _mm256_set1_ps, _mm256_loadu_ps, _mm256_fmadd_ps, _mm256_storeu_ps, store_first_avx2
+    _mm256_set1_ps, _mm256_loadu_ps, _mm256_fmadd_ps, _mm256_storeu_ps, store_first_avx2,
+    leaky_avx2
 );
 
 /// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
@@ -1406,6 +1448,8 @@ pub fn depthwise_into(
     if total == 0 {
         return Some(Vec::new());
     }
+    // Leaky goes into the kernel's stores; any other activation takes a pass over the plane.
+    let (leaky, activation) = fused_leaky(activation);
     let mut out = buffer(total);
     out.spare_capacity_mut()[..total]
         .par_chunks_mut(out_len.max(1))
@@ -1415,8 +1459,9 @@ pub fn depthwise_into(
             let src = &input[plane * in_len..(plane + 1) * in_len];
             let w = &weight[c * k * k..(c + 1) * k * k];
             // A plane runs no rayon work, so the thread's scratch is borrowed once at a time.
-            DEPTHWISE_SCRATCH
-                .with_borrow_mut(|scratch| depthwise_plane(src, g, w, bias[c], dst, scratch));
+            DEPTHWISE_SCRATCH.with_borrow_mut(|scratch| {
+                depthwise_plane(src, g, (w, bias[c], leaky), dst, scratch)
+            });
             // SAFETY: `depthwise_plane` wrote every element of `dst`.
             activate_slice(unsafe { dst.assume_init_mut() }, activation);
         });
@@ -1562,6 +1607,7 @@ pub fn few_channels_into(
     let phase_len = pw.div_ceil(sx);
     let row_len = sx * phase_len;
     let blocks = g.out_h.div_ceil(FEW_CHANNELS_ROWS);
+    let (leaky, activation) = fused_leaky(activation);
     let mut out = buffer(total);
     let base = OutPtr(out.as_mut_ptr());
     (0..batch * blocks).into_par_iter().for_each_init(
@@ -1618,6 +1664,7 @@ pub fn few_channels_into(
                     out_w: g.out_w,
                     out_h: rows,
                     bias: bias[o],
+                    leaky,
                 };
                 // SAFETY: image b, channel o, rows r0..r0 + rows of the output: inside it
                 // (checked lengths above) and written by this job alone (jobs are distinct
@@ -1907,12 +1954,18 @@ mod tests {
             shapes.push((3, [1, 1], 1, 11, w));
             shapes.push((3, [2, 2], 1, 2 * 11 + 1, 2 * w));
         }
-        for (k, s, pad, h, w) in shapes {
+        // Every other shape with leaky applied in the stores (the random inputs and weights
+        // are signed, so both of its sides are taken).
+        for (case, (k, s, pad, h, w)) in shapes.into_iter().enumerate() {
+            let leaky = case % 2 == 1;
             let g = ConvGeometry::new(1, h, w, 1, k, s, pad).unwrap_or_else(|| unreachable!());
-            let src = crate::darknet::random::uniform_f32(3, h * w);
+            let src: Vec<f32> = crate::darknet::random::uniform_f32(3, h * w)
+                .iter()
+                .map(|v| v - 0.5)
+                .collect();
             let weight = crate::darknet::random::uniform_f32(4, k * k);
             let mut scratch = DepthwiseScratch::default();
-            let rows = prepare_depthwise_plane(&src, &g, &weight, 0.25, &mut scratch);
+            let rows = prepare_depthwise_plane(&src, &g, (&weight, -0.25, leaky), &mut scratch);
             let n = g.out_h * g.out_w;
             // Both start as NaN (initialised), so a missed element fails the comparison.
             let values = |v: Vec<MaybeUninit<f32>>| -> Vec<f32> {
@@ -1923,24 +1976,31 @@ mod tests {
             depthwise_rows(&rows, &mut portable);
             let portable = values(portable);
             // What the SIMD kernels compute, one output at a time: bias, then the taps
-            // column by column (kx, then ky), fused.
+            // column by column (kx, then ky), fused; then darknet's leaky (x times 1 or 0.1).
             #[cfg(target_arch = "x86_64")]
             let fused: Vec<u32> = (0..n)
                 .map(|i| {
                     let (oy, ox) = (i / g.out_w, i % g.out_w);
                     let at = |offset: usize| rows.plane[oy * rows.row_step + offset + ox];
-                    (0..k * k)
+                    let sum = (0..k * k)
                         .map(|t| rows.taps[(t % k) * k + t / k])
-                        .fold(rows.bias, |a, (offset, w)| w.mul_add(at(offset), a))
-                        .to_bits()
+                        .fold(rows.bias, |a, (offset, w)| w.mul_add(at(offset), a));
+                    let slope = if leaky && sum <= 0.0 { 0.1 } else { 1.0 };
+                    (sum * slope).to_bits()
                 })
                 .collect();
+            #[cfg(target_arch = "x86_64")]
+            if leaky {
+                assert!(
+                    fused.iter().any(|&v| f32::from_bits(v) < 0.0),
+                    "k{k} s{s:?}"
+                );
+            }
             let mut simd = vec![MaybeUninit::new(f32::NAN); n];
             depthwise_plane(
                 &src,
                 &g,
-                &weight,
-                0.25,
+                (&weight, -0.25, leaky),
                 &mut simd,
                 &mut DepthwiseScratch::default(),
             );
