@@ -1043,13 +1043,22 @@ fn prepare_depthwise_plane<'a>(
         row.resize(pw, 0.0);
         *layout = Some(*g);
     }
-    for (y, line) in src.chunks_exact(g.in_w.max(1)).take(g.in_h).enumerate() {
-        let padded = &mut plane[(y + p) * row_len..(y + p + 1) * row_len];
-        if sx == 1 {
-            padded[p..p + g.in_w].copy_from_slice(line);
-        } else {
+    if sx == 1 {
+        copy_rows(
+            src,
+            (g.in_h, g.in_w),
+            &mut plane[p * row_len + p..],
+            row_len,
+        );
+    } else {
+        for (y, line) in src.chunks_exact(g.in_w.max(1)).take(g.in_h).enumerate() {
             row[p..p + g.in_w].copy_from_slice(line);
-            split_phases(row, sx, phase_len, padded);
+            split_phases(
+                row,
+                sx,
+                phase_len,
+                &mut plane[(y + p) * row_len..(y + p + 1) * row_len],
+            );
         }
     }
     taps.clear();
@@ -1068,6 +1077,47 @@ fn prepare_depthwise_plane<'a>(
         out_h: g.out_h,
         bias,
         leaky,
+    }
+}
+
+/// Rows `src[y * w..(y + 1) * w]` to `dst[y * stride..]` for `y < h` (slicing checks both),
+/// with vector moves rather than a `memcpy` call per row: a depthwise plane's rows are short
+/// (10-160 floats in yolo-fastest-1.1), and the calls had taken 5-7% of its forward pass in
+/// `perf` on the Zen 4 VM (this copy: 0.97-0.99 of the single-thread pass, both orders).
+fn copy_rows(src: &[f32], (h, w): (usize, usize), dst: &mut [f32], stride: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        #[target_feature(enable = "avx512f")]
+        fn wide(src: &[f32], (h, w): (usize, usize), dst: &mut [f32], stride: usize) {
+            use std::arch::x86_64::*;
+            let src = &src[..h * w];
+            for y in 0..h {
+                let from = &src[y * w..(y + 1) * w];
+                let to = &mut dst[y * stride..y * stride + w];
+                let mut x = 0;
+                while x + 16 <= w {
+                    // SAFETY: 16 floats at x of both rows (x + 16 <= w).
+                    unsafe {
+                        let v = _mm512_loadu_ps(from.as_ptr().add(x));
+                        _mm512_storeu_ps(to.as_mut_ptr().add(x), v);
+                    }
+                    x += 16;
+                }
+                if x < w {
+                    let mask: __mmask16 = ((1u32 << (w - x)) - 1) as u16;
+                    // SAFETY: the mask keeps both to the w - x < 16 floats left in the rows.
+                    unsafe {
+                        let v = _mm512_maskz_loadu_ps(mask, from.as_ptr().add(x));
+                        _mm512_mask_storeu_ps(to.as_mut_ptr().add(x), mask, v);
+                    }
+                }
+            }
+        }
+        // SAFETY: the CPU supports AVX-512F (checked just above).
+        return unsafe { wide(src, (h, w), dst, stride) };
+    }
+    for (y, line) in src.chunks_exact(w.max(1)).take(h).enumerate() {
+        dst[y * stride..y * stride + w].copy_from_slice(line);
     }
 }
 
