@@ -190,26 +190,94 @@ fn tap_phase(
     )
 }
 
-/// `phases[r * phase_len + q] = row[q * stride + r]`.
-#[inline(always)]
-fn split_phases(row: &[f32], stride: usize, phase_len: usize, phases: &mut [f32]) {
-    if stride == 2 {
-        let (even, odd) = phases.split_at_mut(phase_len);
-        for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
-            *e = pair[0];
-            *o = pair[1];
+/// The `stride` phases of a row that has `pad` zeros before `line` (padded column `i + pad`
+/// holds `line[i]`): `phases[r * phase_len + q] = line[q * stride + r - pad]` for the columns
+/// that hold the line's values; the padding positions are left as they are (zero in the
+/// callers' buffers). `phase_len` is at least `(line.len() + pad).div_ceil(stride)` (slicing
+/// checks it).
+fn split_phases(line: &[f32], pad: usize, stride: usize, phase_len: usize, phases: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if stride == 2 && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above).
+        return unsafe { split_halves_avx512(line, pad, phase_len, phases) };
+    }
+    split_phases_portable(line, pad, stride, phase_len, phases);
+}
+
+/// [`split_phases`] in portable code, a phase at a time.
+fn split_phases_portable(
+    line: &[f32],
+    pad: usize,
+    stride: usize,
+    phase_len: usize,
+    phases: &mut [f32],
+) {
+    for r in 0..stride {
+        // The line's first column in phase r: (i0 + pad) % stride == r.
+        let i0 = (r + stride - pad % stride) % stride;
+        let start = (r * phase_len + (i0 + pad) / stride).min((r + 1) * phase_len);
+        let values = line.iter().skip(i0).step_by(stride);
+        for (d, v) in phases[start..(r + 1) * phase_len].iter_mut().zip(values) {
+            *d = *v;
         }
-        if row.len() % 2 == 1 {
-            even[row.len() / 2] = row[row.len() - 1];
-        }
+    }
+}
+
+/// [`split_phases`] for stride 2 with AVX-512: 32 columns at a time are two loads, two
+/// permutes (the even and the odd columns) and two stores. The scalar split of a row of
+/// pairs had taken more time than the stride-2 depthwise convs' arithmetic (yolo-fastest-1.1's
+/// 160 x 160 planes).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn split_halves_avx512(line: &[f32], pad: usize, phase_len: usize, phases: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let n = line.len();
+    let (first, second) = phases.split_at_mut(phase_len);
+    // Line column i + 2m (i even) is padded column i + 2m + pad: phase pad % 2, position
+    // i / 2 + m + pad / 2; column i + 2m + 1 is in the other phase at i / 2 + m + (pad + 1) / 2.
+    let (even, odd) = if pad.is_multiple_of(2) {
+        (first, second)
     } else {
-        for r in 0..stride.min(row.len()) {
-            for (d, v) in phases[r * phase_len..(r + 1) * phase_len]
-                .iter_mut()
-                .zip(row[r..].iter().step_by(stride))
-            {
-                *d = *v;
-            }
+        (second, first)
+    };
+    let even = &mut even[pad / 2..pad / 2 + n.div_ceil(2)];
+    let odd = &mut odd[pad.div_ceil(2)..pad.div_ceil(2) + n / 2];
+    let pick_even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let pick_odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let mut i = 0;
+    while i + 32 <= n {
+        // SAFETY: line[i..i + 32] exists, and even[i / 2..] and odd[i / 2..] hold at least 16
+        // floats each ((n - i).div_ceil(2) and (n - i) / 2 of them, i even).
+        unsafe {
+            let a = _mm512_loadu_ps(line.as_ptr().add(i));
+            let b = _mm512_loadu_ps(line.as_ptr().add(i + 16));
+            _mm512_storeu_ps(
+                even.as_mut_ptr().add(i / 2),
+                _mm512_permutex2var_ps(a, pick_even, b),
+            );
+            _mm512_storeu_ps(
+                odd.as_mut_ptr().add(i / 2),
+                _mm512_permutex2var_ps(a, pick_odd, b),
+            );
+        }
+        i += 32;
+    }
+    if i < n {
+        let left = n - i;
+        let lanes = |count: usize| -> __mmask16 { ((1u32 << count.min(16)) - 1) as u16 };
+        // SAFETY: the masks keep the loads to line[i..n] and the stores to the halves' columns
+        // of those: even[i / 2..] holds left.div_ceil(2) floats, odd[i / 2..] left / 2 (at
+        // most one past its end when that is 0).
+        unsafe {
+            let a = _mm512_maskz_loadu_ps(lanes(left), line.as_ptr().add(i));
+            let b = _mm512_maskz_loadu_ps(
+                lanes(left.saturating_sub(16)),
+                line.as_ptr().wrapping_add(i + 16),
+            );
+            let e = _mm512_permutex2var_ps(a, pick_even, b);
+            let o = _mm512_permutex2var_ps(a, pick_odd, b);
+            _mm512_mask_storeu_ps(even.as_mut_ptr().add(i / 2), lanes(left.div_ceil(2)), e);
+            _mm512_mask_storeu_ps(odd.as_mut_ptr().add(i / 2), lanes(left / 2), o);
         }
     }
 }
@@ -257,7 +325,7 @@ fn gather_channel(
                 .filter(|&iy| iy < g.in_h);
             let src = iy.map(|iy| &plane[iy * g.in_w..(iy + 1) * g.in_w]);
             if let (true, Some(src)) = (sx > 1, src) {
-                split_phases(src, sx, phase_len, phases);
+                split_phases(src, 0, sx, phase_len, phases);
             }
             for kx in 0..k {
                 let r = ky * k + kx;
@@ -951,8 +1019,6 @@ fn via_image_columns(
 struct DepthwiseScratch {
     /// The padded, phase-split plane (plus slack).
     plane: Vec<f32>,
-    /// One padded input row.
-    row: Vec<f32>,
     /// The taps: (offset in the plane from an output row's start, weight).
     taps: Vec<(usize, f32)>,
     /// The geometry `plane` and `row` were laid out for: their zero borders are still zero
@@ -1028,7 +1094,6 @@ fn prepare_depthwise_plane<'a>(
 ) -> DepthwiseRows<'a> {
     let DepthwiseScratch {
         plane,
-        row,
         taps,
         layout,
     } = scratch;
@@ -1039,8 +1104,6 @@ fn prepare_depthwise_plane<'a>(
     if *layout != Some(*g) {
         plane.clear();
         plane.resize(ph * row_len + PLANE_SLACK, 0.0);
-        row.clear();
-        row.resize(pw, 0.0);
         *layout = Some(*g);
     }
     if sx == 1 {
@@ -1052,13 +1115,8 @@ fn prepare_depthwise_plane<'a>(
         );
     } else {
         for (y, line) in src.chunks_exact(g.in_w.max(1)).take(g.in_h).enumerate() {
-            row[p..p + g.in_w].copy_from_slice(line);
-            split_phases(
-                row,
-                sx,
-                phase_len,
-                &mut plane[(y + p) * row_len..(y + p + 1) * row_len],
-            );
+            let padded = &mut plane[(y + p) * row_len..(y + p + 1) * row_len];
+            split_phases(line, p, sx, phase_len, padded);
         }
     }
     taps.clear();
@@ -1625,7 +1683,6 @@ const FEW_CHANNELS_ROWS: usize = 8;
 #[derive(Default)]
 struct FewChannelsScratch {
     rows: Vec<f32>,
-    row: Vec<f32>,
     taps: Vec<(usize, f32)>,
 }
 
@@ -1669,15 +1726,9 @@ pub fn few_channels_into(
             // Padded input rows r0 * sy .. (r0 + rows - 1) * sy + k of each channel.
             let local = (rows - 1) * sy + k;
             let region = local * row_len;
-            let FewChannelsScratch {
-                rows: buf,
-                row,
-                taps,
-            } = scratch;
+            let FewChannelsScratch { rows: buf, taps } = scratch;
             buf.clear();
             buf.resize(g.in_c * region + PLANE_SLACK, 0.0);
-            row.clear();
-            row.resize(pw, 0.0);
             let x = &input[b * in_len..(b + 1) * in_len];
             for c in 0..g.in_c {
                 for ly in 0..local {
@@ -1689,8 +1740,7 @@ pub fn few_channels_into(
                     if sx == 1 {
                         dst[p..p + g.in_w].copy_from_slice(line);
                     } else {
-                        row[p..p + g.in_w].copy_from_slice(line);
-                        split_phases(row, sx, phase_len, dst);
+                        split_phases(line, p, sx, phase_len, dst);
                     }
                 }
             }
@@ -1979,6 +2029,42 @@ mod tests {
         // Two jobs per thread where the channels allow it.
         let p = partition(400, 136, 1, 2, 1024);
         assert!(p.splits >= 4, "{p:?}");
+    }
+
+    #[test]
+    fn phase_splits_follow_their_definition() {
+        // Every stride-2 tail length of the AVX-512 split (0-31 columns past whole chunks of
+        // 32), odd and even pads, and the portable split for strides 1-3, into buffers
+        // holding a sentinel that the padding positions must keep.
+        for stride in 1..=3 {
+            for pad in 0..=3usize {
+                for n in (0..=70usize).chain([159, 160, 161]) {
+                    let line: Vec<f32> = (0..n).map(|i| i as f32 + 1.0).collect();
+                    let phase_len = (n + 2 * pad).div_ceil(stride).max(1);
+                    let sentinel = -7.0;
+                    let expected: Vec<f32> = (0..stride * phase_len)
+                        .map(|at| {
+                            let (r, q) = (at / phase_len, at % phase_len);
+                            (q * stride + r)
+                                .checked_sub(pad)
+                                .filter(|&i| i < n)
+                                .map_or(sentinel, |i| line[i])
+                        })
+                        .collect();
+                    let mut phases = vec![sentinel; stride * phase_len];
+                    split_phases(&line, pad, stride, phase_len, &mut phases);
+                    assert_eq!(phases, expected, "stride {stride} pad {pad} n {n}");
+                    // The portable split as well (the dispatch above takes the AVX-512 one
+                    // for stride 2 where the CPU has it).
+                    let mut portable = vec![sentinel; stride * phase_len];
+                    split_phases_portable(&line, pad, stride, phase_len, &mut portable);
+                    assert_eq!(
+                        portable, expected,
+                        "portable, stride {stride} pad {pad} n {n}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
