@@ -1041,7 +1041,7 @@ const PLANE_SLACK: usize = 64;
 
 /// Whether the depthwise kernels apply `activation` as they store (leaky), and what is then
 /// left to apply in a pass of its own (`Linear`: nothing).
-fn fused_leaky(activation: Activation) -> (bool, Activation) {
+pub(super) fn fused_leaky(activation: Activation) -> (bool, Activation) {
     match activation {
         Activation::Leaky => (true, Activation::Linear),
         other => (false, other),
@@ -1491,7 +1491,7 @@ unsafe fn store_first_avx2(dst: &mut [MaybeUninit<f32>], v: std::arch::x86_64::_
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn leaky_avx512(v: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+pub(super) fn leaky_avx512(v: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, _mm512_setzero_ps());
     let factor = _mm512_mask_blend_ps(positive, _mm512_set1_ps(0.1), _mm512_set1_ps(1.0));
@@ -1524,14 +1524,34 @@ depthwise_rows_simd!(
     leaky_avx2
 );
 
-/// Depthwise convolution (`groups = in_c = out_c`), one channel plane per task, bias and
-/// activation fused. `geometry` describes one plane (`in_c = out_c = 1`); `input` is
-/// `planes` planes of `in_h x in_w`, plane `p` of channel `p % channels`; `weight` is
-/// `[channels, 1, k, k]` and `bias` `[channels]`.
+/// Depthwise convolution (`groups = in_c = out_c`), bias and activation fused: on blocks of 16
+/// channels where the CPU has AVX-512 and the layer enough channels to fill them
+/// ([`super::cpu_depthwise_blocked`]), else one channel plane per task
+/// ([`depthwise_planes_into`]; both give the same sums). `geometry` describes one plane
+/// (`in_c = out_c = 1`); `input` is `planes` planes of `in_h x in_w`, plane `p` of channel
+/// `p % channels`; `weight` is `[channels, 1, k, k]` and `bias` `[channels]`.
 ///
 /// `None`, before any work, when the slices' lengths disagree with the geometry, `planes` is
 /// not a multiple of the channels, or the geometry is not one [`ConvGeometry::new`] gives.
 pub fn depthwise_into(
+    input: &[f32],
+    planes: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+) -> Option<Vec<f32>> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(out) =
+        super::cpu_depthwise_blocked::depthwise_into(input, planes, g, weight, bias, activation)
+    {
+        return Some(out);
+    }
+    depthwise_planes_into(input, planes, g, weight, bias, activation)
+}
+
+/// [`depthwise_into`] one channel plane per task.
+pub(super) fn depthwise_planes_into(
     input: &[f32],
     planes: usize,
     g: &ConvGeometry,
@@ -2255,6 +2275,10 @@ mod tests {
             // Rows narrower than the stride (a fuzzer find: the phase length underflowed).
             (1, 4, 3, [3, 3], 1, 4, 1, Activation::Leaky),
             (1, 2, 5, [4, 4], 2, 3, 2, Activation::Linear),
+            // Channels enough for the blocked kernel (whole blocks of 16 and a partial one).
+            (2, 24, 3, [1, 1], 1, 10, 10, Activation::Leaky),
+            (1, 16, 3, [2, 2], 1, 21, 19, Activation::Relu),
+            (1, 45, 5, [1, 1], 2, 7, 20, Activation::Mish),
         ] {
             let v = |seed, n: usize| {
                 crate::darknet::random::uniform_f32(seed, n)

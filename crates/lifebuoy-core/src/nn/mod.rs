@@ -13,6 +13,8 @@ mod cpu;
 mod cpu_bf16;
 #[cfg(feature = "flex")]
 mod cpu_conv;
+#[cfg(all(feature = "flex", target_arch = "x86_64"))]
+mod cpu_depthwise_blocked;
 #[cfg(feature = "flex")]
 mod cpu_ops;
 #[cfg(all(feature = "flex", target_arch = "x86_64"))]
