@@ -385,6 +385,9 @@ fn tile_positions(g: &ConvGeometry) -> usize {
     t.min(n).max(1)
 }
 
+/// The smallest tile [`partition`] cuts a map into to give every thread a job.
+const MIN_SPLIT_TILE: usize = 128;
+
 /// How [`conv_into`] divides a convolution into jobs: tiles of `t` output positions
 /// (`tiles` of them per image) and `splits` blocks of output channels per tile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -427,10 +430,20 @@ pub(super) fn partition(
         t = even;
         tiles = n.div_ceil(t);
     }
+    let most = out_c.div_ceil(16).max(1);
+    // Fewer jobs than threads even with the channels in blocks of 16: smaller tiles, of at
+    // least MIN_SPLIT_TILE positions (a 1x1 projection to 16 channels of a 40 x 40 map was one
+    // 1600-position tile where L2 allows 2048, and ran on one of two threads).
+    if images * tiles * most < threads {
+        let wanted = threads.div_ceil(images * most).min(n / MIN_SPLIT_TILE);
+        if wanted > tiles {
+            t = equal(wanted);
+            tiles = n.div_ceil(t);
+        }
+    }
     let mut splits = 1;
     if images * tiles < 2 * threads {
         let jobs = |s: usize| images * tiles * s;
-        let most = out_c.div_ceil(16).max(1);
         let enough = jobs(most) >= 2 * threads;
         let slowest = |s: usize| jobs(s).div_ceil(threads) * out_c.div_ceil(s).next_multiple_of(8);
         splits = (1..=most)
@@ -2034,6 +2047,12 @@ mod tests {
         // The cases that motivated it, on two threads.
         let p = partition(1600, 16, 1, 2, 1024);
         assert_eq!((p.t, p.tiles, p.splits), (800, 2, 1));
+        // Also where one tile would hold the map (L2 of 1 MiB: 2048 positions), and with
+        // channels too few to split; not below 128 positions a tile.
+        let p = partition(1600, 16, 1, 2, 2048);
+        assert_eq!((p.t, p.tiles, p.splits), (800, 2, 1));
+        assert_eq!(partition(1600, 8, 1, 4, 2048).tiles, 4);
+        assert_eq!(partition(200, 16, 1, 2, 2048).tiles, 1);
         assert_eq!(partition(100, 48, 1, 2, 1024).splits, 2);
         // Plenty of tiles: no channel blocks, and a tile count the threads share evenly.
         assert_eq!(partition(25600, 24, 1, 2, 1024).splits, 1);
