@@ -7,6 +7,8 @@
 //! picked at run time, with a portable fallback; `exp` is a polynomial (Cephes `expf`, relative
 //! error below 2e-7) that vectorises.
 
+use std::mem::MaybeUninit;
+
 use burn::tensor::{DType, Tensor, TensorData};
 
 use crate::darknet::Activation;
@@ -75,51 +77,30 @@ pub fn max_pool<const D: usize>(
         return Err(x);
     };
     let (oh, ow) = (oh / stride[0] + 1, ow / stride[1] + 1);
-    let offset = padding / 2;
-    // The window of output index `i` along an axis of length `n`: input `lo..hi`.
-    let window = |i: usize, s: usize, n: usize| {
-        let start = i * s;
-        (
-            start.saturating_sub(offset).min(n),
-            (start + size).saturating_sub(offset).min(n),
-        )
+    let pool = Pool {
+        size,
+        stride,
+        padding,
+        input: [h, w],
+        output: [oh, ow],
+    };
+    let Some(total) = planes.checked_mul(oh).and_then(|n| n.checked_mul(ow)) else {
+        return Err(x);
     };
     let device = x.device();
     let data = x.into_data();
     let Ok(input) = data.as_slice::<f32>() else {
         unreachable!("checked f32 above")
     };
-    let mut out = crate::nn::buffers::buffer(planes * oh * ow);
-    out.resize(planes * oh * ow, 0.0);
-    out.par_chunks_mut(oh * ow)
+    let mut out = crate::nn::buffers::buffer(total);
+    out.spare_capacity_mut()[..total]
+        .par_chunks_mut(oh * ow)
         .zip(input.par_chunks(h * w))
         .for_each_init(Vec::new, |acc: &mut Vec<f32>, (out_plane, in_plane)| {
-            acc.resize(w, 0.0);
-            for (i, dst) in out_plane.chunks_exact_mut(ow).enumerate() {
-                // Rows: acc[x] = max over the window's rows of in[y][x] (f32::MIN if none).
-                let (lo, hi) = window(i, stride[0], h);
-                acc.fill(f32::MIN);
-                for row in in_plane.chunks_exact(w).take(hi).skip(lo) {
-                    for (a, v) in acc.iter_mut().zip(row) {
-                        *a = a.max(*v);
-                    }
-                }
-                // Columns: dst[j] = max of acc over the window's columns. The common 2 x 2,
-                // stride 2 window on an even width is pairs of acc.
-                if size == 2 && stride[1] == 2 && offset == 0 && 2 * ow <= w {
-                    for (d, pair) in dst.iter_mut().zip(acc.chunks_exact(2)) {
-                        *d = pair[0].max(pair[1]);
-                    }
-                    continue;
-                }
-                for (j, d) in dst.iter_mut().enumerate() {
-                    let (lo, hi) = window(j, stride[1], w);
-                    *d = acc
-                        .get(lo..hi)
-                        .map_or(f32::MIN, |win| win.iter().copied().fold(f32::MIN, f32::max));
-                }
-            }
+            pool.plane(in_plane, out_plane, acc)
         });
+    // SAFETY: `Pool::plane` wrote every element of each of the planes' outputs.
+    unsafe { out.set_len(total) };
     if let Ok(v) = data.into_bytes().try_into_vec::<f32>() {
         crate::nn::buffers::give_back(v);
     }
@@ -127,6 +108,100 @@ pub fn max_pool<const D: usize>(
     shape[2] = oh;
     shape[3] = ow;
     Ok(Tensor::from_data(TensorData::new(out, shape), &device))
+}
+
+/// The geometry of one [`max_pool`] (`size`, `stride` `[y, x]`, total `padding` per axis,
+/// `padding / 2` of it before), and its planes.
+struct Pool {
+    size: usize,
+    stride: [usize; 2],
+    padding: usize,
+    input: [usize; 2],
+    output: [usize; 2],
+}
+
+impl Pool {
+    /// One plane, with the widest SIMD this CPU has (the loops below vectorise).
+    fn plane(&self, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            fn wide(p: &Pool, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
+                p.plane_body(src, dst, acc)
+            }
+            #[target_feature(enable = "avx2")]
+            fn narrow(p: &Pool, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
+                p.plane_body(src, dst, acc)
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F (checked just above).
+                return unsafe { wide(self, src, dst, acc) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe { narrow(self, src, dst, acc) };
+            }
+        }
+        self.plane_body(src, dst, acc)
+    }
+
+    /// [`Pool::plane`]: for each output row, `acc` = the max over the window's input rows of
+    /// each column (whole rows at a time), then output column `j` the max of `acc` over its
+    /// window's columns clipped to the row, in increasing column order from `f32::MIN` (with
+    /// stride 1, one pass over the row per window offset).
+    #[inline(always)]
+    fn plane_body(&self, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
+        let ([h, w], [_, ow]) = (self.input, self.output);
+        let (size, offset) = (self.size, self.padding / 2);
+        // The window of output index `i` along an axis of length `n`: input `lo..hi`.
+        let window = |i: usize, s: usize, n: usize| {
+            let start = i * s;
+            (
+                start.saturating_sub(offset).min(n),
+                (start + size).saturating_sub(offset).min(n),
+            )
+        };
+        acc.resize(w, 0.0);
+        for (i, out_row) in dst.chunks_exact_mut(ow).enumerate() {
+            let (lo, hi) = window(i, self.stride[0], h);
+            acc.fill(f32::MIN);
+            for row in src.chunks_exact(w).take(hi).skip(lo) {
+                for (a, v) in acc.iter_mut().zip(row.iter()) {
+                    *a = a.max(*v);
+                }
+            }
+            // The common 2 x 2, stride 2 window on an even width: pairs of acc.
+            if size == 2 && self.stride[1] == 2 && offset == 0 && 2 * ow <= w {
+                for (d, pair) in out_row.iter_mut().zip(acc.chunks_exact(2)) {
+                    *d = MaybeUninit::new(pair[0].max(pair[1]));
+                }
+                continue;
+            }
+            if self.stride[1] != 1 {
+                for (j, d) in out_row.iter_mut().enumerate() {
+                    let (lo, hi) = window(j, self.stride[1], w);
+                    let best = acc[lo..hi].iter().copied().fold(f32::MIN, f32::max);
+                    *d = MaybeUninit::new(best);
+                }
+                continue;
+            }
+            out_row.fill(MaybeUninit::new(f32::MIN));
+            // SAFETY: initialised just above.
+            let out_row = unsafe { out_row.assume_init_mut() };
+            // Column x = j + shift - offset of acc, for the j where it is inside the row (only
+            // the shifts for which some are: a window far larger than the row costs nothing).
+            for shift in offset.saturating_sub(ow)..size.min(offset + w) {
+                let first = offset.saturating_sub(shift).min(ow);
+                let end = (offset + w - shift).min(ow);
+                if first < end {
+                    let from = first + shift - offset;
+                    for (d, v) in out_row[first..end].iter_mut().zip(&acc[from..]) {
+                        *d = d.max(*v);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// `a * b + c`, fused (one rounding) when `FMA`: the kernels' SIMD builds have FMA units,
@@ -338,6 +413,8 @@ mod tests {
             (8, 8, 2, 2, 2),
             (5, 7, 3, 3, 0),
             (6, 6, 4, 2, 3),
+            (3, 20, 7, 1, 6),
+            (1, 17, 1, 1, 0),
         ] {
             let values: Vec<f32> = crate::darknet::random::uniform_f32(9, 2 * 3 * h * w)
                 .iter()
@@ -364,6 +441,21 @@ mod tests {
                 reference.into_data().try_into_vec::<f32>().unwrap()
             );
         }
+    }
+
+    #[test]
+    fn max_pool_windows_far_larger_than_the_map_are_cheap() {
+        // A window and padding of 2^40 around a 3 x 4 map: every output is the max of the
+        // whole map, computed without a pass per window offset or a buffer of the window.
+        let device = crate::cpu_device();
+        let values: Vec<f32> = (0..12).map(|v| v as f32 - 3.0).collect();
+        let x = Tensor::<4>::from_data(TensorData::new(values, [1, 1, 3, 4]), &device);
+        let Ok(y) = max_pool(x, 1 << 40, [1, 1], 1 << 40) else {
+            panic!("flex tensor")
+        };
+        assert_eq!(y.dims(), [1, 1, 4, 5]);
+        let y = y.into_data().try_into_vec::<f32>().unwrap_or_default();
+        assert!(y.iter().all(|&v| v == 8.0), "{y:?}");
     }
 
     #[test]
