@@ -1711,6 +1711,129 @@ const FEW_CHANNELS: usize = 4;
 /// Output rows per job of [`few_channels_into`].
 const FEW_CHANNELS_ROWS: usize = 8;
 
+/// Output channels per register block of [`few_channels_rows_avx512`].
+const FEW_CHANNELS_BLOCK: usize = 4;
+
+/// A job's padded input rows for [`few_channels_rows_avx512`]: output row `oy`, column `ox` of
+/// a channel with weights `w` is `bias + sum(w[t] * plane[oy * row_step + offsets[t] + ox])`
+/// over the taps `t` (`in_c x k x k`, taken in `(c, kx, ky)` order as the plane kernel takes
+/// them), for `oy < rows`, `ox < out_w`; every such index is below `plane.len() -
+/// PLANE_SLACK`.
+#[cfg(target_arch = "x86_64")]
+struct FewChannelsRows<'a> {
+    plane: &'a [f32],
+    offsets: &'a [usize],
+    k: usize,
+    rows: usize,
+    out_w: usize,
+    row_step: usize,
+    leaky: bool,
+}
+
+/// [`FewChannelsRows`] for [`FEW_CHANNELS_BLOCK`] output channels at once: a register block
+/// is those channels by up to 4 vectors of 16 columns of one row, so each input vector is
+/// loaded once for all of them (the plane kernel, a channel at a time, loaded one or two
+/// vectors per multiply-add: YOLOv4-tiny's first layer, 3 -> 32 channels at stride 2, ran at
+/// about half the multiply-add rate on the Zen 4 VM). The sums are the plane kernel's, bit for
+/// bit (bias, then the taps in `(c, kx, ky)` order, fused; leaky in the store).
+///
+/// # Safety
+/// The CPU must support AVX-512F; `weights` hold `offsets.len()` floats each; `out` points to
+/// channel 0's row 0 of the block, and channel `i`'s rows are `channel_stride * i` floats
+/// further: `rows` rows of `out_w` writable floats each.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn few_channels_rows_avx512(
+    r: &FewChannelsRows,
+    (weights, bias): ([&[f32]; FEW_CHANNELS_BLOCK], [f32; FEW_CHANNELS_BLOCK]),
+    out: OutPtr,
+    channel_stride: usize,
+) {
+    use std::arch::x86_64::*;
+    const OC: usize = FEW_CHANNELS_BLOCK;
+    let k = r.k;
+    let depth = r.offsets.len();
+    for w in weights {
+        assert!(w.len() >= depth);
+    }
+    // The taps in (c, kx, ky) order.
+    let order: Vec<usize> = (0..depth)
+        .map(|i| {
+            let (c, kx, ky) = (i / (k * k), i / k % k, i % k);
+            c * k * k + ky * k + kx
+        })
+        .collect();
+
+    /// One block: columns `x0..x0 + 16 * G` (the last vector partial where the row ends).
+    ///
+    /// # Safety
+    /// As the caller's, with `x0 + 16 * (G - 1) < out_w`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn block<const G: usize>(
+        r: &FewChannelsRows,
+        order: &[usize],
+        (weights, bias): ([&[f32]; OC], [f32; OC]),
+        (out, channel_stride): (OutPtr, usize),
+        (oy, x0): (usize, usize),
+    ) {
+        let mut acc: [[__m512; G]; OC] = std::array::from_fn(|o| [_mm512_set1_ps(bias[o]); G]);
+        let row = oy * r.row_step + x0;
+        for &t in order {
+            // SAFETY: (the caller guarantees) row oy, tap t, columns x0.. + 16 * G: below
+            // plane.len() - PLANE_SLACK for the columns under out_w, fewer than 16 floats past
+            // them in the last vector.
+            let from = unsafe { r.plane.as_ptr().add(row + r.offsets[t]) };
+            // SAFETY: as above, vector j.
+            let x: [__m512; G] =
+                std::array::from_fn(|j| unsafe { _mm512_loadu_ps(from.add(16 * j)) });
+            for (acc, w) in acc.iter_mut().zip(weights) {
+                let w = _mm512_set1_ps(w[t]);
+                for (a, x) in acc.iter_mut().zip(x) {
+                    *a = _mm512_fmadd_ps(w, x, *a);
+                }
+            }
+        }
+        for (o, acc) in acc.iter().enumerate() {
+            for (j, &a) in acc.iter().enumerate() {
+                let a = if r.leaky { leaky_avx512(a) } else { a };
+                let ox = x0 + 16 * j;
+                let n = (r.out_w - ox).min(16);
+                // SAFETY: (the caller guarantees) channel o's row oy holds out_w floats; the
+                // mask keeps the store to the n of them from ox.
+                unsafe {
+                    let to = out.0.add(o * channel_stride + oy * r.out_w + ox);
+                    if n == 16 {
+                        _mm512_storeu_ps(to, a);
+                    } else {
+                        _mm512_mask_storeu_ps(to, ((1u32 << n) - 1) as u16, a);
+                    }
+                }
+            }
+        }
+    }
+
+    let vectors = r.out_w.div_ceil(16);
+    for oy in 0..r.rows {
+        let mut v = 0;
+        while v < vectors {
+            let x0 = 16 * v;
+            let pass = (weights, bias);
+            let at = (out, channel_stride);
+            // SAFETY: (all arms) vectors v.. of the row exist (x0 + 16 * (G - 1) < out_w).
+            unsafe {
+                match vectors - v {
+                    1 => block::<1>(r, &order, pass, at, (oy, x0)),
+                    2 => block::<2>(r, &order, pass, at, (oy, x0)),
+                    3 => block::<3>(r, &order, pass, at, (oy, x0)),
+                    _ => block::<4>(r, &order, pass, at, (oy, x0)),
+                }
+            }
+            v += 4;
+        }
+    }
+}
+
 /// Per-thread buffers of [`few_channels_into`]: a block's padded input rows of every channel,
 /// one padded input row, one output channel's taps.
 #[derive(Default)]
@@ -1723,7 +1846,8 @@ struct FewChannelsScratch {
 /// does it, summed over the channels: each job lays out the padded, phase-split input rows
 /// that [`FEW_CHANNELS_ROWS`] output rows read (all channels, one after the other), and every
 /// output channel's rows are then `bias + sum(weight * shifted input row)` over its
-/// `in_c * k * k` taps, accumulated in registers. A GEMM over such a layer has a reduction of
+/// `in_c * k * k` taps, accumulated in registers (four channels at once with AVX-512,
+/// [`few_channels_rows_avx512`]). A GEMM over such a layer has a reduction of
 /// only 27 (3 x 3 x 3) and spends its time packing columns: on the 2-core AMD VM YOLOv4's
 /// first layer at 416 took 7.9 ms that way. Same contract as [`conv_into`] (`None` before any
 /// work when the operands disagree with the geometry).
@@ -1777,7 +1901,55 @@ pub fn few_channels_into(
                     }
                 }
             }
-            for o in 0..g.out_c {
+            // Output channels before this one are done (by blocks of four, with AVX-512).
+            #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
+            let mut first_scalar = 0;
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // Four output channels at a time: each input vector loaded once for the four.
+                let offsets: Vec<usize> = (0..g.depth())
+                    .map(|t| {
+                        let (c, ky, kx) = (t / (k * k), t / k % k, t % k);
+                        c * region + ky * row_len + (kx % sx) * phase_len + kx / sx
+                    })
+                    .collect();
+                let job = FewChannelsRows {
+                    plane: buf,
+                    offsets: &offsets,
+                    k,
+                    rows,
+                    out_w: g.out_w,
+                    row_step: sy * row_len,
+                    leaky,
+                };
+                while first_scalar + FEW_CHANNELS_BLOCK <= g.out_c {
+                    let o0 = first_scalar;
+                    let weights: [&[f32]; FEW_CHANNELS_BLOCK] = std::array::from_fn(|i| {
+                        &weight[(o0 + i) * g.depth()..(o0 + i + 1) * g.depth()]
+                    });
+                    let biases: [f32; FEW_CHANNELS_BLOCK] = std::array::from_fn(|i| bias[o0 + i]);
+                    // SAFETY: AVX-512F (checked above); image b, channels o0..o0 + 4, rows
+                    // r0..r0 + rows of the output are inside it (checked lengths above) and
+                    // this job's alone (jobs are distinct (image, row block) pairs).
+                    unsafe {
+                        few_channels_rows_avx512(
+                            &job,
+                            (weights, biases),
+                            base.offset(b * out_len + o0 * n + r0 * g.out_w),
+                            n,
+                        );
+                        for i in 0..FEW_CHANNELS_BLOCK {
+                            let rows_written = std::slice::from_raw_parts_mut(
+                                base.offset(b * out_len + (o0 + i) * n + r0 * g.out_w).0,
+                                rows * g.out_w,
+                            );
+                            activate_slice(rows_written, activation);
+                        }
+                    }
+                    first_scalar += FEW_CHANNELS_BLOCK;
+                }
+            }
+            for o in first_scalar..g.out_c {
                 let w = &weight[o * g.depth()..(o + 1) * g.depth()];
                 taps.clear();
                 taps.extend((0..g.depth()).map(|t| {
@@ -2353,6 +2525,9 @@ mod tests {
             (2, 3, 32, 3, 1, 1, 41, 37, Activation::Mish),
             (1, 3, 16, 3, 2, 1, 50, 33, Activation::Leaky),
             (1, 1, 9, 3, 2, 0, 20, 20, Activation::Linear),
+            // Rows of more than one register block of 4 vectors (75 and 150 columns).
+            (1, 3, 12, 3, 2, 1, 10, 150, Activation::Leaky),
+            (1, 3, 5, 3, 1, 1, 3, 150, Activation::Relu),
             // More output channels than positions: the image's columns at once.
             (1, 256, 40, 3, 1, 1, 6, 6, Activation::Leaky),
             // A pointwise conv over tiles of 2048 positions.
