@@ -2243,6 +2243,55 @@ mod tests {
     }
 
     #[test]
+    fn few_channel_blocks_equal_the_plane_kernel_bit_for_bit() {
+        // Five output channels: 0-3 go through the four-channel register blocks where the CPU
+        // has AVX-512, channel 4 through the plane kernel. Rotating the channels puts each one
+        // through the other path; its outputs must not change in a single bit.
+        for (cin, k, s, pad, h, w, act) in [
+            (3, 3, 2, 1, 19, 150, Activation::Leaky),
+            (3, 3, 1, 1, 9, 37, Activation::Linear),
+            (1, 5, 1, 2, 7, 70, Activation::Leaky),
+        ] {
+            let g =
+                ConvGeometry::new(cin, h, w, 5, k, [s, s], pad).unwrap_or_else(|| unreachable!());
+            let v = |seed, n: usize| -> Vec<f32> {
+                crate::darknet::random::uniform_f32(seed, n)
+                    .iter()
+                    .map(|x| x - 0.5)
+                    .collect()
+            };
+            let (x, weight, bias) = (v(1, cin * h * w), v(2, 5 * cin * k * k), v(3, 5));
+            let depth = cin * k * k;
+            let n = g.out_h * g.out_w;
+            let run = |rotation: usize| {
+                let channel = |o: usize| (o + rotation) % 5;
+                let w: Vec<f32> = (0..5)
+                    .flat_map(|o| weight[channel(o) * depth..(channel(o) + 1) * depth].to_vec())
+                    .collect();
+                let b: Vec<f32> = (0..5).map(|o| bias[channel(o)]).collect();
+                let out =
+                    few_channels_into(&x, 1, &g, &w, &b, act).unwrap_or_else(|| unreachable!());
+                // Back in the original channel order.
+                let mut original = vec![0.0f32; 5 * n];
+                for o in 0..5 {
+                    original[channel(o) * n..(channel(o) + 1) * n]
+                        .copy_from_slice(&out[o * n..(o + 1) * n]);
+                }
+                original
+            };
+            let plain = run(0);
+            for rotation in 1..5 {
+                let rotated = run(rotation);
+                let differ = plain
+                    .iter()
+                    .zip(&rotated)
+                    .position(|(a, b)| a.to_bits() != b.to_bits());
+                assert_eq!(differ, None, "{cin} channels k{k} s{s} rotation {rotation}");
+            }
+        }
+    }
+
+    #[test]
     fn phase_splits_follow_their_definition() {
         // Every stride-2 tail length of the AVX-512 split (0-31 columns past whole chunks of
         // 32), odd and even pads, and the portable split for strides 1-3, into buffers
