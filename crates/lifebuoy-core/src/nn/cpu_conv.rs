@@ -1712,6 +1712,7 @@ const FEW_CHANNELS: usize = 4;
 const FEW_CHANNELS_ROWS: usize = 8;
 
 /// Output channels per register block of [`few_channels_rows_avx512`].
+#[cfg(target_arch = "x86_64")]
 const FEW_CHANNELS_BLOCK: usize = 4;
 
 /// A job's padded input rows for [`few_channels_rows_avx512`]: output row `oy`, column `ox` of
