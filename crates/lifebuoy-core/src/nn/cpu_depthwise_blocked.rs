@@ -33,9 +33,7 @@ const MIN_JOBS: usize = 8;
 const PIXELS: usize = 8;
 
 /// Per-thread buffers: the padded input band and the band's output rows, a register (16
-/// channels) per pixel. Registers keep every load and store 64-byte aligned: with `f32`
-/// buffers each pixel's load had split two cache lines, and the layer had run at half the
-/// rate of its multiply-adds.
+/// channels) per pixel (so every pixel is one aligned 64-byte load or store).
 #[derive(Default)]
 struct Scratch {
     band: Vec<__m512>,
