@@ -1563,6 +1563,32 @@ pub fn depthwise_into(
     depthwise_planes_into(input, planes, g, weight, bias, activation)
 }
 
+/// Whether depthwise operands fit `g`, as [`depthwise_into`]'s contract asks: a consistent
+/// one-plane geometry, at least one channel, `planes` a multiple of the channels, and slices of
+/// `planes` input planes and `channels` kernels.
+pub(super) fn depthwise_operands_fit(
+    input: &[f32],
+    planes: usize,
+    g: &ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+) -> bool {
+    let channels = bias.len();
+    // After the geometry's check: its sizes do not overflow then.
+    let lengths = || {
+        Some((
+            planes.checked_mul(g.in_h * g.in_w)?,
+            channels.checked_mul(g.k * g.k)?,
+        ))
+    };
+    g.is_consistent()
+        && g.in_c == 1
+        && g.out_c == 1
+        && channels > 0
+        && planes.is_multiple_of(channels)
+        && lengths().is_some_and(|(x, w)| input.len() == x && weight.len() == w)
+}
+
 /// [`depthwise_into`] one channel plane per task.
 pub(super) fn depthwise_planes_into(
     input: &[f32],
@@ -1572,20 +1598,13 @@ pub(super) fn depthwise_planes_into(
     bias: &[f32],
     activation: Activation,
 ) -> Option<Vec<f32>> {
+    if !depthwise_operands_fit(input, planes, g, weight, bias) {
+        return None;
+    }
     let k = g.k;
     let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
     let channels = bias.len();
     let total = planes.checked_mul(out_len)?;
-    if !g.is_consistent()
-        || g.in_c != 1
-        || g.out_c != 1
-        || channels == 0
-        || !planes.is_multiple_of(channels)
-        || input.len() != planes.checked_mul(in_len)?
-        || weight.len() != channels.checked_mul(k * k)?
-    {
-        return None;
-    }
     if total == 0 {
         return Some(Vec::new());
     }

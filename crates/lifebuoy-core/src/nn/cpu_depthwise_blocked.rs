@@ -20,7 +20,9 @@ use rayon::prelude::*;
 use crate::darknet::Activation;
 use crate::nn::buffers::buffer;
 use crate::nn::cpu::activate_slice;
-use crate::nn::cpu_conv::{ConvGeometry, OutPtr, fused_leaky, leaky_avx512};
+use crate::nn::cpu_conv::{
+    ConvGeometry, OutPtr, depthwise_operands_fit, fused_leaky, leaky_avx512,
+};
 
 /// Channels per block: one AVX-512 register of f32.
 const LANES: usize = 16;
@@ -74,17 +76,10 @@ pub(super) fn depthwise_into(
     activation: Activation,
 ) -> Option<Vec<f32>> {
     let channels = bias.len();
-    let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
-    if !applies(channels, g)
-        || !g.is_consistent()
-        || g.in_c != 1
-        || g.out_c != 1
-        || !planes.is_multiple_of(channels)
-        || input.len() != planes.checked_mul(in_len)?
-        || weight.len() != channels.checked_mul(g.k * g.k)?
-    {
+    if !applies(channels, g) || !depthwise_operands_fit(input, planes, g, weight, bias) {
         return None;
     }
+    let (in_len, out_len) = (g.in_h * g.in_w, g.out_h * g.out_w);
     let total = planes.checked_mul(out_len)?;
     if total == 0 {
         return Some(Vec::new());
