@@ -1034,7 +1034,7 @@ struct DepthwiseScratch {
     plane: Vec<f32>,
     /// The taps: (offset in the plane from an output row's start, weight).
     taps: Vec<(usize, f32)>,
-    /// The geometry `plane` and `row` were laid out for: their zero borders are still zero
+    /// The geometry `plane` was laid out for: its zero borders are still zero
     /// when the next plane has the same one, and only the interior is copied.
     layout: Option<ConvGeometry>,
 }
@@ -1064,9 +1064,9 @@ pub(super) fn fused_leaky(activation: Activation) -> (bool, Activation) {
 /// One depthwise plane, `dst = bias + conv(src, w)` (every element of `dst` is written), and
 /// leaky where asked (`w` is the weights, the bias and whether to apply darknet's leaky). The
 /// input is copied once into a zero-bordered `(h + 2p) x (w + 2p)` scratch plane whose rows
-/// are split into their `stride_x` phases, so that each kernel tap of an output row is one contiguous multiply-add: output
-/// column `ox` of tap `(ky, kx)` reads row `oy * stride_y + ky`, phase `kx % stride_x`, at
-/// `ox + kx / stride_x`.
+/// are split into their `stride_x` phases, so that each kernel tap of an output row is one
+/// contiguous multiply-add: output column `ox` of tap `(ky, kx)` reads row `oy * stride_y +
+/// ky`, phase `kx % stride_x`, at `ox + kx / stride_x`.
 fn depthwise_plane(
     src: &[f32],
     g: &ConvGeometry,
@@ -1540,7 +1540,7 @@ depthwise_rows_simd!(
 /// Depthwise convolution (`groups = in_c = out_c`), bias and activation fused: on blocks of 16
 /// channels where the CPU has AVX-512 and the layer enough channels to fill them
 /// ([`super::cpu_depthwise_blocked`]), else one channel plane per task
-/// ([`depthwise_planes_into`]; both give the same sums). `geometry` describes one plane
+/// ([`depthwise_planes_into`]; the same sums, in another order). `geometry` describes one plane
 /// (`in_c = out_c = 1`); `input` is `planes` planes of `in_h x in_w`, plane `p` of channel
 /// `p % channels`; `weight` is `[channels, 1, k, k]` and `bias` `[channels]`.
 ///
@@ -1735,15 +1735,13 @@ const FEW_CHANNELS_ROWS: usize = 8;
 const FEW_CHANNELS_BLOCK: usize = 4;
 
 /// A job's padded input rows for [`few_channels_rows_avx512`]: output row `oy`, column `ox` of
-/// a channel with weights `w` is `bias + sum(w[t] * plane[oy * row_step + offsets[t] + ox])`
-/// over the taps `t` (`in_c x k x k`, taken in `(c, kx, ky)` order as the plane kernel takes
-/// them), for `oy < rows`, `ox < out_w`; every such index is below `plane.len() -
-/// PLANE_SLACK`.
+/// a channel with weights `w` is `bias + sum(w[t] * plane[oy * row_step + offset + ox])` over
+/// the `(offset, t)` of `taps`, in that order (`(c, kx, ky)`, as the plane kernel takes them),
+/// for `oy < rows`, `ox < out_w`; every such index is below `plane.len() - PLANE_SLACK`.
 #[cfg(target_arch = "x86_64")]
 struct FewChannelsRows<'a> {
     plane: &'a [f32],
-    offsets: &'a [usize],
-    k: usize,
+    taps: &'a [(usize, usize)],
     rows: usize,
     out_w: usize,
     row_step: usize,
@@ -1758,7 +1756,7 @@ struct FewChannelsRows<'a> {
 /// bit (bias, then the taps in `(c, kx, ky)` order, fused; leaky in the store).
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `weights` hold `offsets.len()` floats each; `out` points to
+/// The CPU must support AVX-512F; `weights` hold every tap's `t`; `out` points to
 /// channel 0's row 0 of the block, and channel `i`'s rows are `channel_stride * i` floats
 /// further: `rows` rows of `out_w` writable floats each.
 #[cfg(target_arch = "x86_64")]
@@ -1771,18 +1769,10 @@ unsafe fn few_channels_rows_avx512(
 ) {
     use std::arch::x86_64::*;
     const OC: usize = FEW_CHANNELS_BLOCK;
-    let k = r.k;
-    let depth = r.offsets.len();
+    let depth = r.taps.iter().map(|&(_, t)| t + 1).max().unwrap_or(0);
     for w in weights {
         assert!(w.len() >= depth);
     }
-    // The taps in (c, kx, ky) order.
-    let order: Vec<usize> = (0..depth)
-        .map(|i| {
-            let (c, kx, ky) = (i / (k * k), i / k % k, i % k);
-            c * k * k + ky * k + kx
-        })
-        .collect();
 
     /// One block: columns `x0..x0 + 16 * G` (the last vector partial where the row ends).
     ///
@@ -1792,18 +1782,17 @@ unsafe fn few_channels_rows_avx512(
     #[inline]
     unsafe fn block<const G: usize>(
         r: &FewChannelsRows,
-        order: &[usize],
         (weights, bias): ([&[f32]; OC], [f32; OC]),
         (out, channel_stride): (OutPtr, usize),
         (oy, x0): (usize, usize),
     ) {
         let mut acc: [[__m512; G]; OC] = std::array::from_fn(|o| [_mm512_set1_ps(bias[o]); G]);
         let row = oy * r.row_step + x0;
-        for &t in order {
-            // SAFETY: (the caller guarantees) row oy, tap t, columns x0.. + 16 * G: below
+        for &(offset, t) in r.taps {
+            // SAFETY: (the caller guarantees) row oy, this tap, columns x0.. + 16 * G: below
             // plane.len() - PLANE_SLACK for the columns under out_w, fewer than 16 floats past
             // them in the last vector.
-            let from = unsafe { r.plane.as_ptr().add(row + r.offsets[t]) };
+            let from = unsafe { r.plane.as_ptr().add(row + offset) };
             // SAFETY: as above, vector j.
             let x: [__m512; G] =
                 std::array::from_fn(|j| unsafe { _mm512_loadu_ps(from.add(16 * j)) });
@@ -1843,10 +1832,10 @@ unsafe fn few_channels_rows_avx512(
             // SAFETY: (all arms) vectors v.. of the row exist (x0 + 16 * (G - 1) < out_w).
             unsafe {
                 match vectors - v {
-                    1 => block::<1>(r, &order, pass, at, (oy, x0)),
-                    2 => block::<2>(r, &order, pass, at, (oy, x0)),
-                    3 => block::<3>(r, &order, pass, at, (oy, x0)),
-                    _ => block::<4>(r, &order, pass, at, (oy, x0)),
+                    1 => block::<1>(r, pass, at, (oy, x0)),
+                    2 => block::<2>(r, pass, at, (oy, x0)),
+                    3 => block::<3>(r, pass, at, (oy, x0)),
+                    _ => block::<4>(r, pass, at, (oy, x0)),
                 }
             }
             v += 4;
@@ -1855,7 +1844,7 @@ unsafe fn few_channels_rows_avx512(
 }
 
 /// Per-thread buffers of [`few_channels_into`]: a block's padded input rows of every channel,
-/// one padded input row, one output channel's taps.
+/// one output channel's taps.
 #[derive(Default)]
 struct FewChannelsScratch {
     rows: Vec<f32>,
@@ -1906,6 +1895,11 @@ pub fn few_channels_into(
             let FewChannelsScratch { rows: buf, taps } = scratch;
             buf.clear();
             buf.resize(g.in_c * region + PLANE_SLACK, 0.0);
+            // Where tap t = (c, ky, kx) of an output row's column 0 reads the job's rows.
+            let offset = |t: usize| {
+                let (c, ky, kx) = (t / (k * k), t / k % k, t % k);
+                c * region + ky * row_len + (kx % sx) * phase_len + kx / sx
+            };
             let x = &input[b * in_len..(b + 1) * in_len];
             for c in 0..g.in_c {
                 for ly in 0..local {
@@ -1927,16 +1921,17 @@ pub fn few_channels_into(
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // Four output channels at a time: each input vector loaded once for the four.
-                let offsets: Vec<usize> = (0..g.depth())
-                    .map(|t| {
-                        let (c, ky, kx) = (t / (k * k), t / k % k, t % k);
-                        c * region + ky * row_len + (kx % sx) * phase_len + kx / sx
+                // The taps in (c, kx, ky) order.
+                let ordered: Vec<(usize, usize)> = (0..g.depth())
+                    .map(|i| {
+                        let (c, kx, ky) = (i / (k * k), i / k % k, i % k);
+                        let t = c * k * k + ky * k + kx;
+                        (offset(t), t)
                     })
                     .collect();
                 let job = FewChannelsRows {
                     plane: buf,
-                    offsets: &offsets,
-                    k,
+                    taps: &ordered,
                     rows,
                     out_w: g.out_w,
                     row_step: sy * row_len,
@@ -1972,13 +1967,7 @@ pub fn few_channels_into(
             for o in first_scalar..g.out_c {
                 let w = &weight[o * g.depth()..(o + 1) * g.depth()];
                 taps.clear();
-                taps.extend((0..g.depth()).map(|t| {
-                    let (c, ky, kx) = (t / (k * k), t / k % k, t % k);
-                    (
-                        c * region + ky * row_len + (kx % sx) * phase_len + kx / sx,
-                        w[t],
-                    )
-                }));
+                taps.extend((0..g.depth()).map(|t| (offset(t), w[t])));
                 let spec = DepthwiseRows {
                     plane: buf,
                     taps,
