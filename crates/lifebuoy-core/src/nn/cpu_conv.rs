@@ -388,13 +388,28 @@ fn tile_positions(g: &ConvGeometry) -> usize {
 /// The smallest tile [`partition`] cuts a map into to give every thread a job.
 const MIN_SPLIT_TILE: usize = 128;
 
-/// How [`conv_into`] divides a convolution into jobs: tiles of `t` output positions
-/// (`tiles` of them per image) and `splits` blocks of output channels per tile.
+/// How [`conv_into`] divides a convolution into jobs: `tiles` tiles of at most `t` output
+/// positions per image ([`Partition::tile`]) and `splits` blocks of output channels per tile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Partition {
     pub(super) t: usize,
     pub(super) tiles: usize,
     pub(super) splits: usize,
+    /// Output positions per image.
+    n: usize,
+}
+
+impl Partition {
+    /// The first position and the length of tile `i < tiles`: the map's blocks of 16 positions
+    /// shared out as evenly as they go, so the tiles are whole blocks (but the map's last
+    /// position) and within one block of each other. Tiles of one length `t` with the rest in
+    /// the last one had left a 26 x 26 map as seven tiles of 96 positions and one of 4, whose
+    /// jobs two threads took four apiece (384 positions against 292).
+    pub(super) fn tile(&self, i: usize) -> (usize, usize) {
+        let blocks = self.n.div_ceil(16);
+        let edge = |i: usize| (i * blocks / self.tiles.max(1) * 16).min(self.n);
+        (edge(i), edge(i + 1) - edge(i))
+    }
 }
 
 /// The jobs of a convolution over `n` output positions and `out_c` channels, `batch` images,
@@ -451,7 +466,13 @@ pub(super) fn partition(
             .min_by_key(|&s| (slowest(s), s))
             .unwrap_or(1);
     }
-    Partition { t, tiles, splits }
+    let t = n.div_ceil(16).div_ceil(tiles).saturating_mul(16).min(n);
+    Partition {
+        t,
+        tiles,
+        splits,
+        n,
+    }
 }
 
 /// One tile: `out[rows, p0..p0+t] = act(bias + weight · cols)` for image `x`, output channels
@@ -961,7 +982,8 @@ unsafe fn run_tiles(
     // Zeroing took ~4% of a small network's time, single-threaded.
     let mut out = buffer(total);
     let threads = rayon::current_num_threads().max(1);
-    let Partition { t, tiles, splits } = partition(n, g.out_c, batch, threads, max_t);
+    let part = partition(n, g.out_c, batch, threads, max_t);
+    let (tiles, splits) = (part.tiles, part.splits);
     let base = OutPtr(out.as_mut_ptr());
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
@@ -972,13 +994,13 @@ unsafe fn run_tiles(
         if rows.is_empty() {
             return;
         }
-        let p0 = i * t;
+        let (p0, len) = part.tile(i);
         // A job runs no rayon work, so the thread's scratch is borrowed once at a time.
         TILE_SCRATCH.with_borrow_mut(|scratch| {
             // SAFETY: image b's output starts at b * out_len < total; this job owns rows
-            // `rows` of columns p0..p0 + t of it only, disjoint from every other job.
+            // `rows` of columns p0..p0 + len of it only, disjoint from every other job.
             let out = unsafe { base.offset(b * out_len) };
-            job(b, out, (p0, t.min(n - p0)), rows, scratch)
+            job(b, out, (p0, len), rows, scratch)
         });
     });
     // SAFETY: the jobs above initialised all `batch * out_len` floats (the caller guarantees).
@@ -2210,13 +2232,23 @@ mod tests {
                         let case = format!(
                             "n {n} c {out_c} b {batch} threads {threads} max {max_t}: {p:?}"
                         );
-                        // Every position in exactly one tile, none empty, none above max_t
-                        // (save where the rounding to 16 needs it).
-                        assert!(p.tiles * p.t >= n && (p.tiles - 1) * p.t < n, "{case}");
+                        // Every position in exactly one tile, in order, none empty, none
+                        // above t, nor t above max_t (save where the rounding to 16 needs
+                        // it); all but the last whole blocks of 16, all within 16 positions of
+                        // each other, and t the longest rounded up to a block.
                         assert!(p.t <= max_t.max(16).next_multiple_of(16), "{case}");
-                        // Tiles within 16 positions of each other, except the last.
-                        let last = n - (p.tiles - 1) * p.t;
-                        assert!(p.tiles == 1 || last + 16 * p.tiles >= p.t, "{case}");
+                        let mut next = 0;
+                        let (mut shortest, mut longest) = (usize::MAX, 0);
+                        for i in 0..p.tiles {
+                            let (p0, len) = p.tile(i);
+                            assert!(p0 == next && len >= 1 && len <= p.t, "{case}: tile {i}");
+                            assert!(i + 1 == p.tiles || len % 16 == 0, "{case}: tile {i}");
+                            next = p0 + len;
+                            (shortest, longest) = (shortest.min(len), longest.max(len));
+                        }
+                        assert_eq!(next, n, "{case}");
+                        assert!(longest <= p.t && p.t < longest + 16, "{case}");
+                        assert!(longest - shortest <= 16, "{case}");
                         assert!(
                             p.splits >= 1 && p.splits <= out_c.div_ceil(16).max(1),
                             "{case}"
@@ -2243,12 +2275,18 @@ mod tests {
             Partition {
                 t: 800,
                 tiles: 8,
-                splits: 1
+                splits: 1,
+                n: 6400
             }
         );
         // Two jobs per thread where the channels allow it.
         let p = partition(400, 136, 1, 2, 1024);
         assert!(p.splits >= 4, "{p:?}");
+        // A 26 x 26 map in tiles of at most 112 (a 3x3 conv from 128 channels): eight tiles
+        // of 80 or 96 positions, no runt at the end.
+        let p = partition(676, 256, 1, 2, 112);
+        assert_eq!((p.t, p.tiles), (96, 8), "{p:?}");
+        assert_eq!((p.tile(0), p.tile(7)), ((0, 80), (592, 84)), "{p:?}");
     }
 
     #[test]

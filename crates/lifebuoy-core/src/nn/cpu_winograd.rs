@@ -480,7 +480,7 @@ pub(crate) fn conv_into(
     let max_tiles = (l2 / 2 / (4 * XI * g.in_c)).clamp(NR, 1024) / NR * NR;
     let threads = rayon::current_num_threads().max(1);
     let part = partition(tiles_per_image, g.out_c, batch, threads, max_tiles);
-    let (t, tiles, splits) = (part.t, part.tiles, part.splits);
+    let (tiles, splits) = (part.tiles, part.splits);
     // Channel blocks of whole register blocks.
     let block = g.out_c.div_ceil(splits).next_multiple_of(MR);
     let u_rows = g.out_c.div_ceil(MR) * MR;
@@ -493,12 +493,8 @@ pub(crate) fn conv_into(
         if rows.is_empty() {
             return;
         }
-        let q0 = q * t;
-        let range = TileRange {
-            q0,
-            tn: t.min(tiles_per_image - q0),
-            tw,
-        };
+        let (q0, tn) = part.tile(q);
+        let range = TileRange { q0, tn, tw };
         let x = &input[b * in_len..(b + 1) * in_len];
         // SAFETY: `applies` checked AVX2 and FMA; image b's output starts at
         // b * out_len < total, and this job alone writes its tiles in channels `rows`.
