@@ -899,6 +899,25 @@ fn conv_tiles(
     unsafe { run_tiles(g, batch, sizes, tile_positions(g), job) }
 }
 
+/// Output positions per tile of a bf16 convolution `g`, for [`partition`] on `threads`
+/// threads: at most the f32 path's ([`tile_positions`]), and no more than two tiles per thread
+/// need, so that the channels are split only where those tiles would be under 128 positions
+/// (13 x 13 maps, which then are one tile). Every job rounds (1x1) or copies (k x k) its own
+/// columns, once for each block of channels its tile is split into, and the bf16 kernels pack
+/// them 64 positions at a time whatever the tile. The f32 tiles had split a 52 x 52 1x1 conv
+/// to 128 channels into two tiles of two channel blocks, each block rounding its tile's 1352
+/// positions of input, and a 13 x 13 3x3 conv into three tiles (64, 64 and 41 positions) of
+/// two channel blocks.
+#[cfg(target_arch = "x86_64")]
+fn bf16_tile_positions(g: &ConvGeometry, threads: usize) -> usize {
+    let n = g.out_h * g.out_w;
+    let per_job = n.div_ceil(2 * threads.max(1));
+    if per_job < 128 {
+        return n;
+    }
+    per_job.next_multiple_of(16).min(tile_positions(g))
+}
+
 /// [`conv_into`] in bf16 (for operands whose `sizes` [`checked_sizes`] gave, and weights that
 /// fit `g`, on a CPU with a bf16 kernel): each image packed once
 /// ([`crate::nn::cpu_bf16::PackedImage`]) and its tiles' columns copied from it, or, for a
@@ -949,9 +968,11 @@ fn conv_bf16(
                 )
             };
         };
+        let threads = rayon::current_num_threads();
+        let max_t = bf16_tile_positions(g, threads);
         // SAFETY: `tile_bf16` writes all of its rows and columns (the caller checked the
         // kernel and the weights).
-        unsafe { run_tiles(g, batch, sizes, tile_positions(g), job) }
+        unsafe { run_tiles(g, batch, sizes, max_t, job) }
     });
     for image in images {
         image.give_back();
@@ -2287,6 +2308,27 @@ mod tests {
         let p = partition(676, 256, 1, 2, 112);
         assert_eq!((p.t, p.tiles), (96, 8), "{p:?}");
         assert_eq!((p.tile(0), p.tile(7)), ((0, 80), (592, 84)), "{p:?}");
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn bf16_tiles_split_the_map_before_the_channels() {
+        let conv = |c: usize, hw: usize, k: usize| {
+            ConvGeometry::new(c, hw, hw, c, k, [1, 1], k / 2).unwrap_or_else(|| unreachable!())
+        };
+        // 13 x 13: one tile, whose channels partition() splits for the threads.
+        assert_eq!(bf16_tile_positions(&conv(512, 13, 3), 2), 169);
+        let p = partition(169, 512, 1, 2, 169);
+        assert_eq!((p.tiles, p.splits), (1, 4), "{p:?}");
+        // 52 x 52 1x1 to 128 channels: two tiles per thread and no channel blocks.
+        let t = bf16_tile_positions(&conv(128, 52, 1), 2);
+        assert_eq!(t, 688);
+        let p = partition(2704, 128, 1, 2, t);
+        assert_eq!((p.tiles, p.splits), (4, 1), "{p:?}");
+        // Never above the f32 tiles (208 x 208: the L2-sized ones).
+        let g = conv(64, 208, 1);
+        assert_eq!(bf16_tile_positions(&g, 2), tile_positions(&g));
+        assert_eq!(bf16_tile_positions(&g, 1), tile_positions(&g));
     }
 
     #[test]
