@@ -114,16 +114,18 @@ pub struct DarknetNetwork {
 
 /// How a forward pass on the CPU backend uses rayon's threads.
 ///
-/// By default a pass runs on rayon's global pool (`RAYON_NUM_THREADS` threads, else one per
-/// core) and, on the CPU backend, keeps that pool's other workers spinning between layers
-/// (see [`ExecutionPolicy::spin_between_layers`]). A board that also runs the autopilot link can
-/// give the network a pool of its own, e.g. two of four cores:
+/// By default a pass on the CPU backend runs on a pool of the crate's own, as many workers as
+/// rayon's global pool has (`RAYON_NUM_THREADS`, else one per core), each bound to one CPU
+/// (see [`ExecutionPolicy::pin_threads`]), and keeps that pool's other workers spinning between
+/// layers (see [`ExecutionPolicy::spin_between_layers`]). A board that also runs the autopilot
+/// link can give the network a pool of its own, e.g. two of four cores ([`crate::pinned_thread_pool`]
+/// binds its workers the same way; a `rayon::ThreadPoolBuilder` pool leaves them free):
 ///
 /// ```no_run
 /// # fn demo(net: &mut lifebuoy_core::DarknetNetwork) -> Result<(), Box<dyn std::error::Error>> {
 /// use std::sync::Arc;
 /// use lifebuoy_core::ExecutionPolicy;
-/// let pool = lifebuoy_core::rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
+/// let pool = lifebuoy_core::pinned_thread_pool(2)?;
 /// net.set_execution(ExecutionPolicy {
 ///     thread_pool: Some(Arc::new(pool)),
 ///     ..ExecutionPolicy::default()
@@ -132,9 +134,19 @@ pub struct DarknetNetwork {
 /// ```
 #[derive(Debug, Clone)]
 pub struct ExecutionPolicy {
-    /// The pool a pass runs on; `None`: the caller's pool (rayon's global one, or the pool of
-    /// the rayon job that calls `forward`).
+    /// The pool a pass runs on; `None`: the crate's pinned pool where
+    /// [`Self::pin_threads`] says so (CPU backend, `forward` called from outside any rayon
+    /// pool), else the caller's pool (rayon's global one, or the pool of the rayon job that
+    /// calls `forward`).
     pub thread_pool: Option<Arc<rayon::ThreadPool>>,
+    /// With no [`Self::thread_pool`], whether a pass on the CPU backend runs on the crate's
+    /// pool of workers bound one to a CPU ([`crate::pinned_thread_pool`], built at the first
+    /// such pass) instead of rayon's global pool, whose workers the scheduler may leave two to
+    /// a CPU. On the 2-core Zen 4 VM, with 20 ms between passes (a camera's frame period),
+    /// yolo-fastest-1.1's whole passes took 0.90-0.93 of the time they took on the global pool
+    /// (alternating processes), yolov4-tiny's the same time; the figures behind it are in the
+    /// README. A pass called from inside a rayon pool stays on that pool.
+    pub pin_threads: bool,
     /// Whether the pool's other workers spin (running any pending rayon work, yielding the CPU
     /// between looks) between the layers of a pass instead of going to sleep. It saves the two
     /// futex calls and context switch that wake a sleeping worker for each layer's kernel, at
@@ -149,6 +161,7 @@ impl Default for ExecutionPolicy {
     fn default() -> Self {
         Self {
             thread_pool: None,
+            pin_threads: true,
             spin_between_layers: true,
         }
     }
@@ -329,12 +342,20 @@ impl DarknetNetwork {
         Ok((heads, times))
     }
 
-    /// `f` on the policy's thread pool, or on the caller's.
-    fn on_pool<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
-        match &self.execution.thread_pool {
-            Some(pool) => pool.install(f),
-            None => f(),
+    /// `f` on the policy's thread pool, else (on the CPU backend, called from outside rayon)
+    /// on the crate's pinned pool if the policy pins, else on the caller's.
+    fn on_pool<R: Send>(&self, cpu: bool, f: impl FnOnce() -> R + Send) -> R {
+        if let Some(pool) = &self.execution.thread_pool {
+            return pool.install(f);
         }
+        if cpu
+            && self.execution.pin_threads
+            && rayon::current_thread_index().is_none()
+            && let Some(pool) = crate::affinity::default_pool()
+        {
+            return pool.install(f);
+        }
+        f()
     }
 
     /// A pass as [`Self::run_inner`] runs it, on one of the pool's workers with the others
@@ -350,8 +371,9 @@ impl DarknetNetwork {
         // thread and blocking it on a latch once per layer (two cross-thread wake-ups per
         // layer, which dominated small networks).
         // Large buffers freed by the layers are reused through the network's pool.
-        let spin = self.execution.spin_between_layers && crate::nn::is_cpu_tensor(&input);
-        self.on_pool(|| {
+        let cpu = crate::nn::is_cpu_tensor(&input);
+        let spin = self.execution.spin_between_layers && cpu;
+        self.on_pool(cpu, || {
             let done = AtomicBool::new(false);
             let done = &done;
             rayon::scope(|scope| {
@@ -614,6 +636,7 @@ mod tests {
                 net.set_execution(ExecutionPolicy {
                     thread_pool: Some(pool.clone()),
                     spin_between_layers,
+                    ..ExecutionPolicy::default()
                 });
                 assert_eq!(
                     heads(&net, 4),

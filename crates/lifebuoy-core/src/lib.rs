@@ -11,12 +11,13 @@
 // fused kernels hand their input tensor back on `Err` for the fallback path: neither is on a
 // hot path, so their size is not boxed away.
 #![allow(clippy::result_large_err)]
-// The CPU kernels are the only unsafe code of the project: every unsafe operation sits in its
-// own block with the reason it is sound.
+// The CPU kernels (and the two affinity calls of `affinity`) are the only unsafe code of the
+// project: every unsafe operation sits in its own block with the reason it is sound.
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 /// The Darknet file formats (`lifebuoy-darknet`): cfg, typed layers, weights, names.
 pub use lifebuoy_darknet as darknet;
+mod affinity;
 pub mod decode;
 pub mod detector;
 pub mod error;
@@ -26,6 +27,7 @@ pub mod npy;
 pub mod preprocess;
 pub mod yolov4;
 
+pub use affinity::pinned_thread_pool;
 pub use detector::{DetectConfig, Detector, ImageCandidates, YoloNetwork};
 pub use error::{CfgError, Error, InputError, Result, WeightsError};
 pub use graph::{DarknetNetwork, ExecutionPolicy};
