@@ -251,7 +251,8 @@ impl DarknetNetwork {
     /// [`Precision::F32`].
     ///
     /// In bf16 the first convolution (raw pixels in) and the convolutions feeding the `[yolo]`
-    /// layers (box regression out) stay f32, as do depthwise and grouped ones: together a few
+    /// layers (box regression out) stay f32, as do depthwise and grouped ones and those to fewer
+    /// than [`crate::nn::conv::BF16_MIN_OUT_CHANNELS`] channels (where bf16 is slower): together a few
     /// percent of the arithmetic, and the layers the detections are most sensitive to. On the
     /// shared models this kept every darknet box at IoU >= 0.979 instead of 0.64 (see the
     /// README's accuracy table).
@@ -508,13 +509,13 @@ mod tests {
 
     /// Every layer kind that takes buffers from the pool, on maps large enough to be pooled.
     const CFG: &str = "[net]\nwidth=128\nheight=128\nchannels=3\n\
-        [convolutional]\nfilters=8\nsize=3\nstride=1\npad=1\nactivation=mish\n\
-        [convolutional]\nfilters=8\nsize=1\nstride=1\npad=1\nactivation=linear\n\
+        [convolutional]\nfilters=32\nsize=3\nstride=1\npad=1\nactivation=mish\n\
+        [convolutional]\nfilters=32\nsize=1\nstride=1\npad=1\nactivation=linear\n\
         [shortcut]\nfrom=-2\nactivation=leaky\n\
         [route]\nlayers=-1,-3\n\
         [route]\nlayers=-1\ngroups=2\ngroup_id=1\n\
         [maxpool]\nsize=2\nstride=2\n\
-        [convolutional]\nbatch_normalize=1\nfilters=16\nsize=3\nstride=1\npad=1\nactivation=leaky\n\
+        [convolutional]\nbatch_normalize=1\nfilters=32\nsize=3\nstride=1\npad=1\nactivation=leaky\n\
         [upsample]\nstride=2\n\
         [route]\nlayers=-1,-5\n\
         [convolutional]\nfilters=18\nsize=1\nstride=1\npad=1\nactivation=linear\n\
@@ -548,11 +549,15 @@ mod tests {
         let other = heads(&net, 2);
         assert_ne!(other, first);
         assert_eq!(heads(&net, 1), first);
-        // Later frames take from the pool what they give back: it does not grow.
+        // From the second frame on, frames take from the pool what they give back: it does not
+        // grow. (The first frame may leave a buffer fewer: the pass takes some before it gives
+        // any back. With this cfg, 2 buffers after the first frame, 3 after every later one.)
+        let steady = net.buffers.held();
+        assert!(steady.0 <= after_first.0 + 1);
         for seed in 3..8 {
             heads(&net, seed);
             let (count, bytes) = net.buffers.held();
-            assert!(count <= after_first.0 && bytes <= after_first.1);
+            assert!(count <= steady.0 && bytes <= steady.1);
         }
         // And a fresh network (empty pool) gives the same numbers.
         let fresh = DarknetNetwork {
@@ -583,7 +588,7 @@ mod tests {
         let reduced = heads(&net, 1);
         let worst = lifebuoy_test_support::max_rel_diff(&reduced[0], &exact[0]);
         // Two bf16 layers: inputs and weights rounded to 8 bits of mantissa (2^-9 relative
-        // each), sums of up to 72 products in f32.
+        // each), sums of up to 288 products in f32.
         assert!(worst < 2e-2, "bf16 heads differ from f32 by {worst}");
         if effective == Precision::Bf16 {
             assert!(worst > 0.0, "bf16 must change the arithmetic");

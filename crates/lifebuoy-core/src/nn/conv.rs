@@ -151,11 +151,19 @@ pub struct ConvBlock {
     bf16: Option<std::sync::Arc<crate::nn::cpu_bf16::PackedBf16>>,
 }
 
+/// Fewest output channels a convolution runs in bf16 with. A bf16 convolution rounds its
+/// input to bf16 once per job, work that its output channels share: under 32 of them that cost
+/// as much as the bf16 products saved. On the Zen 4 VM (AVX-512 BF16, per layer, f32 and bf16
+/// passes alternating) yolo-fastest-1.1's 1x1 projections to 4-24 channels took 1.06-1.52x
+/// their f32 time in bf16, its expansions to 32-96 channels 0.74-0.87x.
+pub const BF16_MIN_OUT_CHANNELS: usize = 32;
+
 impl ConvBlock {
     /// Sets the arithmetic of this block's fused CPU convolution and returns the one in effect:
-    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16 (and an ungrouped, undilated block on
-    /// flex), otherwise the block stays [`Precision::F32`]. The bf16 weights are a copy taken
-    /// now: call this again after changing the weights.
+    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16, an ungrouped, undilated block on flex and
+    /// at least [`BF16_MIN_OUT_CHANNELS`] output channels, otherwise the block stays
+    /// [`Precision::F32`]. The bf16 weights are a copy taken now: call this again after
+    /// changing the weights.
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
         #[cfg(all(feature = "flex", target_arch = "x86_64"))]
         {
@@ -167,7 +175,9 @@ impl ConvBlock {
             {
                 let [out_c, in_c, k, k2] = self.conv.weight.dims();
                 let weight = self.conv.weight.val().into_data();
-                if let Ok(values) = weight.as_slice::<f32>() {
+                if let (Ok(values), true) =
+                    (weight.as_slice::<f32>(), out_c >= BF16_MIN_OUT_CHANNELS)
+                {
                     self.bf16 = (k == k2)
                         .then(|| crate::nn::cpu_bf16::PackedBf16::new(values, out_c, in_c, k))
                         .flatten()
@@ -238,5 +248,33 @@ impl ConvBlock {
             _ => x,
         };
         activate(self.conv.forward(x), self.activation)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// bf16 takes blocks with enough output channels only (where bf16 is available at all);
+    /// going back to f32 always works.
+    #[test]
+    fn bf16_needs_enough_output_channels() {
+        let device = crate::cpu_device();
+        for filters in [1, 16, BF16_MIN_OUT_CHANNELS - 1, BF16_MIN_OUT_CHANNELS, 96] {
+            let mut block =
+                ConvBlockConfig::same(24, filters, 1, 1, Activation::Leaky).init(&device);
+            let want = if Precision::Bf16.is_available() && filters >= BF16_MIN_OUT_CHANNELS {
+                Precision::Bf16
+            } else {
+                Precision::F32
+            };
+            assert_eq!(
+                block.set_precision(Precision::Bf16),
+                want,
+                "{filters} filters"
+            );
+            assert_eq!(block.precision(), want, "{filters} filters");
+            assert_eq!(block.set_precision(Precision::F32), Precision::F32);
+        }
     }
 }
