@@ -6,8 +6,10 @@
 //! On CPUs with AMX or AVX-512 BF16 the 4-head YOLOv4 is also timed with the opt-in bf16
 //! convolutions.
 //! yolo-fastest-1.1 and yolov4-tiny are also timed without the between-layer spinning of the
-//! rayon workers (`ExecutionPolicy::spin_between_layers = false`), the measurement behind its
-//! default.
+//! rayon workers (`ExecutionPolicy::spin_between_layers = false`) and on rayon's global pool
+//! instead of the crate's pinned one (`pin_threads = false`), the measurements behind those
+//! defaults (criterion runs the passes back to back; the pinning matters most with a frame's
+//! idle time between passes, see the README).
 //!
 //! `LIFEBUOY_BENCH_DEVICE=wgpu cargo bench --bench forward --features wgpu` runs the same on
 //! the default wgpu device (a GPU, or Mesa's lavapipe on a machine without one).
@@ -75,6 +77,12 @@ fn forward(c: &mut Criterion) {
             ..ExecutionPolicy::default()
         })
     };
+    let without_pinning = |net: &mut DarknetNetwork| {
+        net.set_execution(ExecutionPolicy {
+            pin_threads: false,
+            ..ExecutionPolicy::default()
+        })
+    };
     for (name, cfg, weights, _) in support::shared_models() {
         let mut net = DarknetNetwork::from_files(&cfg, &weights, &ParseConfig::default(), &device)
             .expect("model");
@@ -82,6 +90,8 @@ fn forward(c: &mut Criterion) {
         if name == "yolo-fastest-1.1" {
             without_spinning(&mut net);
             bench_network(c, &format!("{name} without spinning"), &net);
+            without_pinning(&mut net);
+            bench_network(c, &format!("{name} on the global pool"), &net);
         }
     }
     let tiny = std::fs::read_to_string(support::shared("cfg/yolov4-tiny.cfg")).expect("cfg");
@@ -89,6 +99,8 @@ fn forward(c: &mut Criterion) {
     bench_network(c, "yolov4-tiny", &tiny);
     without_spinning(&mut tiny);
     bench_network(c, "yolov4-tiny without spinning", &tiny);
+    without_pinning(&mut tiny);
+    bench_network(c, "yolov4-tiny on the global pool", &tiny);
     if std::env::var("LIFEBUOY_BENCH_LARGE").as_deref() != Ok("0") {
         let v4 = std::fs::read_to_string(support::shared("cfg/yolov4.cfg")).expect("cfg");
         let lifebuoy = YoloV4Config::lifebuoy().to_cfg().expect("cfg");
