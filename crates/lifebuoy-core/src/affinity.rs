@@ -1,4 +1,4 @@
-//! Worker threads bound one to a CPU, for the pool a forward pass runs on by default (see
+//! Worker threads bound each to its own CPUs, for the pool a forward pass runs on by default (see
 //! [`crate::ExecutionPolicy::pin_threads`]).
 //!
 //! Linux's scheduler may leave two runnable threads of a pass on one CPU while another CPU is
@@ -13,10 +13,14 @@
 //! and 0.93 of its median time for yolo-fastest-1.1 (the two start orders, 100 passes each),
 //! 0.99 and 1.00 for yolov4-tiny.
 
-/// A rayon pool of `threads` workers, worker `i` bound to the `i % n`-th of the `n` CPUs that
-/// this process may run on when the pool is built (its affinity mask), so that no two of them
-/// share a CPU while another is free. On other systems than Linux, or where the mask cannot be
-/// read or set, the workers are left where the scheduler puts them (the pool works the same).
+/// A rayon pool of `threads` workers, each bound to its own share of the CPUs this process may
+/// run on when the pool is built (its affinity mask): with `n` CPUs and `threads <= n`, worker
+/// `i` gets the `i`-th of `threads` consecutive, equal (within one) slices of them, one CPU each
+/// where `threads == n`; with more workers than CPUs, worker `i` gets CPU `i % n`. So no two
+/// workers share a CPU while another is free, and within its slice the scheduler still places
+/// each worker where it likes (a container whose mask lists all of a large host's CPUs keeps
+/// that freedom). On other systems than Linux, or where the mask cannot be read or set, the
+/// workers are left where the scheduler puts them (the pool works the same).
 pub fn pinned_thread_pool(
     threads: usize,
 ) -> Result<rayon::ThreadPool, rayon::ThreadPoolBuildError> {
@@ -25,12 +29,26 @@ pub fn pinned_thread_pool(
         .num_threads(threads)
         .thread_name(|i| format!("lifebuoy-{i}"))
         .start_handler(move |i| {
-            if let Some(&cpu) = cpus.get(i % cpus.len().max(1)) {
+            let share = share(&cpus, i, threads);
+            if !share.is_empty() {
                 // Best effort: a worker left unbound still runs the pool's jobs.
-                let _ = pin_current_thread(cpu);
+                let _ = pin_current_thread(share);
             }
         })
         .build()
+}
+
+/// Worker `i`'s share of `cpus` among `threads` workers (see [`pinned_thread_pool`]).
+fn share(cpus: &[usize], i: usize, threads: usize) -> &[usize] {
+    let (n, threads) = (cpus.len(), threads.max(1));
+    if n == 0 {
+        return &[];
+    }
+    if threads > n {
+        let at = i % n;
+        return &cpus[at..at + 1];
+    }
+    &cpus[i * n / threads..(i + 1) * n / threads]
 }
 
 /// The process's pool for passes with the default policy: built at its first use, with as
@@ -59,13 +77,15 @@ pub(crate) fn allowed_cpus() -> Vec<usize> {
         .collect()
 }
 
-/// Binds the calling thread to `cpu` alone; whether the kernel accepted it.
+/// Binds the calling thread to `cpus`; whether the kernel accepted it.
 #[cfg(target_os = "linux")]
-fn pin_current_thread(cpu: usize) -> bool {
+fn pin_current_thread(cpus: &[usize]) -> bool {
     // SAFETY: as in `allowed_cpus`.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: CPU_SET checks `cpu` against the set's size before writing it.
-    unsafe { libc::CPU_SET(cpu, &mut set) };
+    for &cpu in cpus {
+        // SAFETY: CPU_SET checks `cpu` against the set's size before writing it.
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+    }
     // SAFETY: the kernel reads `size_of::<cpu_set_t>()` bytes of `set`.
     unsafe { libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set) == 0 }
 }
@@ -76,7 +96,7 @@ pub(crate) fn allowed_cpus() -> Vec<usize> {
 }
 
 #[cfg(not(target_os = "linux"))]
-fn pin_current_thread(_cpu: usize) -> bool {
+fn pin_current_thread(_cpus: &[usize]) -> bool {
     false
 }
 
@@ -84,20 +104,42 @@ fn pin_current_thread(_cpu: usize) -> bool {
 mod tests {
     use super::*;
 
-    /// Each worker runs on the one CPU it was given, the CPUs of the mask in turn.
+    /// Each worker runs on the CPUs it was given: one each, cyclically, with more workers than
+    /// CPUs; otherwise slices of the mask.
     #[cfg(target_os = "linux")]
     #[test]
-    fn workers_are_bound_to_the_cpus_in_turn() {
+    fn workers_are_bound_to_their_share_of_the_cpus() {
         let cpus = allowed_cpus();
         assert!(!cpus.is_empty());
-        let threads = cpus.len() + 1;
-        let pool = pinned_thread_pool(threads).unwrap_or_else(|e| panic!("{e}"));
-        let masks = pool.broadcast(|ctx| (ctx.index(), allowed_cpus()));
-        assert_eq!(masks.len(), threads);
-        for (i, mask) in masks {
-            assert_eq!(mask, vec![cpus[i % cpus.len()]], "worker {i}");
+        for threads in [1, cpus.len(), cpus.len() + 1] {
+            let pool = pinned_thread_pool(threads).unwrap_or_else(|e| panic!("{e}"));
+            let masks = pool.broadcast(|ctx| (ctx.index(), allowed_cpus()));
+            assert_eq!(masks.len(), threads);
+            for (i, mask) in masks {
+                assert_eq!(mask, share(&cpus, i, threads), "worker {i} of {threads}");
+            }
         }
         // The caller's own mask is left as it was.
         assert_eq!(allowed_cpus(), cpus);
+    }
+
+    /// The shares: disjoint, in order, covering the CPUs, within one CPU of each other.
+    #[test]
+    fn shares_split_the_cpus_evenly() {
+        let cpus: Vec<usize> = (0..7).map(|c| 2 * c + 1).collect();
+        assert_eq!(share(&cpus, 0, 1), &cpus[..]);
+        assert_eq!(share(&cpus, 1, 2), &[7, 9, 11, 13][..]);
+        for threads in 1..=7 {
+            let all: Vec<usize> = (0..threads)
+                .flat_map(|i| share(&cpus, i, threads).to_vec())
+                .collect();
+            assert_eq!(all, cpus, "{threads}");
+            let sizes: Vec<usize> = (0..threads)
+                .map(|i| share(&cpus, i, threads).len())
+                .collect();
+            assert!(sizes.iter().max().unwrap_or(&0) - sizes.iter().min().unwrap_or(&0) <= 1);
+        }
+        assert_eq!(share(&cpus, 9, 8), &[5][..]);
+        assert_eq!(share(&[], 0, 2), &[] as &[usize]);
     }
 }

@@ -115,7 +115,7 @@ pub struct DarknetNetwork {
 /// How a forward pass on the CPU backend uses rayon's threads.
 ///
 /// By default a pass on the CPU backend runs on a pool of the crate's own, as many workers as
-/// rayon's global pool has (`RAYON_NUM_THREADS`, else one per core), each bound to one CPU
+/// rayon's global pool has (`RAYON_NUM_THREADS`, else one per core), each bound to its own share of the CPUs
 /// (see [`ExecutionPolicy::pin_threads`]), and keeps that pool's other workers spinning between
 /// layers (see [`ExecutionPolicy::spin_between_layers`]). A board that also runs the autopilot
 /// link can give the network a pool of its own, e.g. two of four cores ([`crate::pinned_thread_pool`]
@@ -140,12 +140,14 @@ pub struct ExecutionPolicy {
     /// calls `forward`).
     pub thread_pool: Option<Arc<rayon::ThreadPool>>,
     /// With no [`Self::thread_pool`], whether a pass on the CPU backend runs on the crate's
-    /// pool of workers bound one to a CPU ([`crate::pinned_thread_pool`], built at the first
+    /// pool of workers bound each to its own CPUs ([`crate::pinned_thread_pool`], built at the first
     /// such pass) instead of rayon's global pool, whose workers the scheduler may leave two to
     /// a CPU. On the 2-core Zen 4 VM, with 20 ms between passes (a camera's frame period),
     /// yolo-fastest-1.1's whole passes took 0.90-0.93 of the time they took on the global pool
     /// (alternating processes), yolov4-tiny's the same time; the figures behind it are in the
-    /// README. A pass called from inside a rayon pool stays on that pool.
+    /// README. A pass called from inside a rayon pool stays on that pool. Turn it off where
+    /// other busy threads share these CPUs and the workers should be free to move away from
+    /// them (a bound worker waits for its own CPUs).
     pub pin_threads: bool,
     /// Whether the pool's other workers spin (running any pending rayon work, yielding the CPU
     /// between looks) between the layers of a pass instead of going to sleep. It saves the two
