@@ -151,6 +151,9 @@ impl Pool {
     /// stride 1, one pass over the row per window offset).
     #[inline(always)]
     fn plane_body(&self, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
+        if self.stride == [1, 1] && self.input[1] < FLAT_POOL_MAX_WIDTH {
+            return self.flat_plane(src, dst, acc);
+        }
         let ([h, w], [_, ow]) = (self.input, self.output);
         let (size, offset) = (self.size, self.padding / 2);
         // The window of output index `i` along an axis of length `n`: input `lo..hi`.
@@ -199,6 +202,55 @@ impl Pool {
                         *d = d.max(*v);
                     }
                 }
+            }
+        }
+    }
+}
+
+/// Widest map [`Pool::flat_plane`] takes: below a few vectors a row, the row-by-row passes run
+/// mostly in their scalar remainders (an SPP pool's 13 x 13 map: 13-wide rows).
+const FLAT_POOL_MAX_WIDTH: usize = 32;
+
+impl Pool {
+    /// [`Pool::plane_body`] for stride 1 on a narrow map, as passes over whole planes: the max
+    /// over the window's rows, for each row offset one flat run over all the output rows it
+    /// applies to (`oh x w` floats, not `w` at a time); the same along the columns on the
+    /// transposed result; transposed back into `dst`. The same maxima of the same values as
+    /// the row passes, in another order (max is exact), so the same floats, bit for bit.
+    #[inline(always)]
+    fn flat_plane(&self, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
+        let ([h, w], [oh, ow]) = (self.input, self.output);
+        let offset = self.padding / 2;
+        acc.clear();
+        acc.resize(oh * w + w * oh + ow * oh, f32::MIN);
+        let (rows_max, rest) = acc.split_at_mut(oh * w);
+        let (transposed, columns_max) = rest.split_at_mut(w * oh);
+        // along_rows(out, input, n, m, k): out (k x m) = max over each output row i's window
+        // of input rows (n x m), window row t = i + shift - offset inside 0..n.
+        let along = |out: &mut [f32], input: &[f32], (n, m, k): (usize, usize, usize)| {
+            for shift in offset.saturating_sub(k)..self.size.min(offset + n) {
+                // Output rows i with 0 <= i + shift - offset < n.
+                let first = offset.saturating_sub(shift).min(k);
+                let end = (offset + n - shift).min(k);
+                if first < end {
+                    let from = (first + shift - offset) * m;
+                    let outs = &mut out[first * m..end * m];
+                    for (o, v) in outs.iter_mut().zip(&input[from..]) {
+                        *o = o.max(*v);
+                    }
+                }
+            }
+        };
+        along(rows_max, src, (h, w, oh));
+        for (i, row) in rows_max.chunks_exact(w).enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                transposed[j * oh + i] = *v;
+            }
+        }
+        along(columns_max, transposed, (w, oh, ow));
+        for (j, column) in columns_max.chunks_exact(oh).enumerate() {
+            for (i, v) in column.iter().enumerate() {
+                dst[i * ow + j] = MaybeUninit::new(*v);
             }
         }
     }
@@ -415,6 +467,11 @@ mod tests {
             (6, 6, 4, 2, 3),
             (3, 20, 7, 1, 6),
             (1, 17, 1, 1, 0),
+            (19, 19, 9, 1, 8),
+            (7, 31, 4, 1, 3),
+            (9, 5, 6, 1, 1),
+            (5, 30, 9, 1, 8),
+            (3, 33, 5, 1, 4),
         ] {
             let values: Vec<f32> = crate::darknet::random::uniform_f32(9, 2 * 3 * h * w)
                 .iter()
