@@ -191,16 +191,25 @@ impl Pool {
             out_row.fill(MaybeUninit::new(f32::MIN));
             // SAFETY: initialised just above.
             let out_row = unsafe { out_row.assume_init_mut() };
-            // Column x = j + shift - offset of acc, for the j where it is inside the row (only
-            // the shifts for which some are: a window far larger than the row costs nothing).
-            for shift in offset.saturating_sub(ow)..size.min(offset + w) {
-                let first = offset.saturating_sub(shift).min(ow);
-                let end = (offset + w - shift).min(ow);
-                if first < end {
-                    let from = first + shift - offset;
-                    for (d, v) in out_row[first..end].iter_mut().zip(&acc[from..]) {
-                        *d = d.max(*v);
-                    }
+            self.shifted_max(out_row, acc, (w, 1, ow));
+        }
+    }
+
+    /// `out[i][..m] = max(out[i], input[i + shift - offset])` over the window's offsets
+    /// `shift < size`, for the `k` rows of `m` floats of `out` and the `n` rows of `input`, where
+    /// row `i + shift - offset` is inside `input` (only the shifts for which some are: a window
+    /// far larger than the map costs nothing): one stride-1 pooling pass along the rows, each
+    /// shift one flat run over all the rows it applies to (rows of one float: along a row).
+    #[inline(always)]
+    fn shifted_max(&self, out: &mut [f32], input: &[f32], (n, m, k): (usize, usize, usize)) {
+        let offset = self.padding / 2;
+        for shift in offset.saturating_sub(k)..self.size.min(offset + n) {
+            let first = offset.saturating_sub(shift).min(k);
+            let end = (offset + n - shift).min(k);
+            if first < end {
+                let from = (first + shift - offset) * m;
+                for (o, v) in out[first * m..end * m].iter_mut().zip(&input[from..]) {
+                    *o = o.max(*v);
                 }
             }
         }
@@ -220,34 +229,17 @@ impl Pool {
     #[inline(always)]
     fn flat_plane(&self, src: &[f32], dst: &mut [MaybeUninit<f32>], acc: &mut Vec<f32>) {
         let ([h, w], [oh, ow]) = (self.input, self.output);
-        let offset = self.padding / 2;
         acc.clear();
         acc.resize(oh * w + w * oh + ow * oh, f32::MIN);
         let (rows_max, rest) = acc.split_at_mut(oh * w);
         let (transposed, columns_max) = rest.split_at_mut(w * oh);
-        // along_rows(out, input, n, m, k): out (k x m) = max over each output row i's window
-        // of input rows (n x m), window row t = i + shift - offset inside 0..n.
-        let along = |out: &mut [f32], input: &[f32], (n, m, k): (usize, usize, usize)| {
-            for shift in offset.saturating_sub(k)..self.size.min(offset + n) {
-                // Output rows i with 0 <= i + shift - offset < n.
-                let first = offset.saturating_sub(shift).min(k);
-                let end = (offset + n - shift).min(k);
-                if first < end {
-                    let from = (first + shift - offset) * m;
-                    let outs = &mut out[first * m..end * m];
-                    for (o, v) in outs.iter_mut().zip(&input[from..]) {
-                        *o = o.max(*v);
-                    }
-                }
-            }
-        };
-        along(rows_max, src, (h, w, oh));
+        self.shifted_max(rows_max, src, (h, w, oh));
         for (i, row) in rows_max.chunks_exact(w).enumerate() {
             for (j, v) in row.iter().enumerate() {
                 transposed[j * oh + i] = *v;
             }
         }
-        along(columns_max, transposed, (w, oh, ow));
+        self.shifted_max(columns_max, transposed, (w, oh, ow));
         for (j, column) in columns_max.chunks_exact(oh).enumerate() {
             for (i, v) in column.iter().enumerate() {
                 dst[i * ow + j] = MaybeUninit::new(*v);
