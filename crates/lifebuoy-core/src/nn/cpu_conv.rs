@@ -388,11 +388,10 @@ fn tile_positions(g: &ConvGeometry) -> usize {
 /// The smallest tile [`partition`] cuts a map into to give every thread a job.
 const MIN_SPLIT_TILE: usize = 128;
 
-/// How [`conv_into`] divides a convolution into jobs: `tiles` tiles of at most `t` output
-/// positions per image ([`Partition::tile`]) and `splits` blocks of output channels per tile.
+/// How [`conv_into`] divides a convolution into jobs: `tiles` tiles of output positions per
+/// image ([`Partition::tile`]) and `splits` blocks of output channels per tile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Partition {
-    pub(super) t: usize,
     pub(super) tiles: usize,
     pub(super) splits: usize,
     /// Output positions per image.
@@ -409,6 +408,16 @@ impl Partition {
         let blocks = self.n.div_ceil(16);
         let edge = |i: usize| (i * blocks / self.tiles.max(1) * 16).min(self.n);
         (edge(i), edge(i + 1) - edge(i))
+    }
+
+    /// The longest tile's length rounded up to a block of 16 (at most the map).
+    #[cfg(test)]
+    fn t(&self) -> usize {
+        self.n
+            .div_ceil(16)
+            .div_ceil(self.tiles.max(1))
+            .saturating_mul(16)
+            .min(self.n)
     }
 }
 
@@ -466,13 +475,7 @@ pub(super) fn partition(
             .min_by_key(|&s| (slowest(s), s))
             .unwrap_or(1);
     }
-    let t = n.div_ceil(16).div_ceil(tiles).saturating_mul(16).min(n);
-    Partition {
-        t,
-        tiles,
-        splits,
-        n,
-    }
+    Partition { tiles, splits, n }
 }
 
 /// One tile: `out[rows, p0..p0+t] = act(bias + weight · cols)` for image `x`, output channels
@@ -2257,18 +2260,18 @@ mod tests {
                         // above t, nor t above max_t (save where the rounding to 16 needs
                         // it); all but the last whole blocks of 16, all within 16 positions of
                         // each other, and t the longest rounded up to a block.
-                        assert!(p.t <= max_t.max(16).next_multiple_of(16), "{case}");
+                        assert!(p.t() <= max_t.max(16).next_multiple_of(16), "{case}");
                         let mut next = 0;
                         let (mut shortest, mut longest) = (usize::MAX, 0);
                         for i in 0..p.tiles {
                             let (p0, len) = p.tile(i);
-                            assert!(p0 == next && len >= 1 && len <= p.t, "{case}: tile {i}");
+                            assert!(p0 == next && len >= 1 && len <= p.t(), "{case}: tile {i}");
                             assert!(i + 1 == p.tiles || len % 16 == 0, "{case}: tile {i}");
                             next = p0 + len;
                             (shortest, longest) = (shortest.min(len), longest.max(len));
                         }
                         assert_eq!(next, n, "{case}");
-                        assert!(longest <= p.t && p.t < longest + 16, "{case}");
+                        assert!(longest <= p.t() && p.t() < longest + 16, "{case}");
                         assert!(longest - shortest <= 16, "{case}");
                         assert!(
                             p.splits >= 1 && p.splits <= out_c.div_ceil(16).max(1),
@@ -2280,33 +2283,26 @@ mod tests {
         }
         // The cases that motivated it, on two threads.
         let p = partition(1600, 16, 1, 2, 1024);
-        assert_eq!((p.t, p.tiles, p.splits), (800, 2, 1));
+        assert_eq!((p.t(), p.tiles, p.splits), (800, 2, 1));
         // Also where one tile would hold the map (L2 of 1 MiB: 2048 positions), and with
         // channels too few to split; not below 128 positions a tile.
         let p = partition(1600, 16, 1, 2, 2048);
-        assert_eq!((p.t, p.tiles, p.splits), (800, 2, 1));
+        assert_eq!((p.t(), p.tiles, p.splits), (800, 2, 1));
         assert_eq!(partition(1600, 8, 1, 4, 2048).tiles, 4);
         assert_eq!(partition(200, 16, 1, 2, 2048).tiles, 1);
         assert_eq!(partition(100, 48, 1, 2, 1024).splits, 2);
         // Plenty of tiles: no channel blocks, and a tile count the threads share evenly.
         assert_eq!(partition(25600, 24, 1, 2, 1024).splits, 1);
         assert_eq!(partition(25600, 24, 1, 2, 1024).tiles % 2, 0);
-        assert_eq!(
-            partition(6400, 32, 1, 2, 1024),
-            Partition {
-                t: 800,
-                tiles: 8,
-                splits: 1,
-                n: 6400
-            }
-        );
+        let p = partition(6400, 32, 1, 2, 1024);
+        assert_eq!((p.t(), p.tiles, p.splits, p.n), (800, 8, 1, 6400));
         // Two jobs per thread where the channels allow it.
         let p = partition(400, 136, 1, 2, 1024);
         assert!(p.splits >= 4, "{p:?}");
         // A 26 x 26 map in tiles of at most 112 (a 3x3 conv from 128 channels): eight tiles
         // of 80 or 96 positions, no runt at the end.
         let p = partition(676, 256, 1, 2, 112);
-        assert_eq!((p.t, p.tiles), (96, 8), "{p:?}");
+        assert_eq!((p.t(), p.tiles), (96, 8), "{p:?}");
         assert_eq!((p.tile(0), p.tile(7)), ((0, 80), (592, 84)), "{p:?}");
     }
 
