@@ -168,16 +168,15 @@ impl ConvBlock {
         #[cfg(all(feature = "flex", target_arch = "x86_64"))]
         {
             self.bf16 = None;
+            let [out_c, in_c, k, k2] = self.conv.weight.dims();
             if precision == Precision::Bf16
                 && precision.is_available()
                 && self.conv.groups == 1
                 && self.conv.dilation == [1, 1]
+                && out_c >= BF16_MIN_OUT_CHANNELS
             {
-                let [out_c, in_c, k, k2] = self.conv.weight.dims();
                 let weight = self.conv.weight.val().into_data();
-                if let (Ok(values), true) =
-                    (weight.as_slice::<f32>(), out_c >= BF16_MIN_OUT_CHANNELS)
-                {
+                if let Ok(values) = weight.as_slice::<f32>() {
                     self.bf16 = (k == k2)
                         .then(|| crate::nn::cpu_bf16::PackedBf16::new(values, out_c, in_c, k))
                         .flatten()
