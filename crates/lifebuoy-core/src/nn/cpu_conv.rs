@@ -4,7 +4,9 @@
 //! columns are gathered from the NCHW input (skipped for 1x1 stride-1 convs, whose input already
 //! is the column matrix), one GEMM (the `gemm` crate, AVX-512/AVX2 kernels chosen at run time)
 //! writes `bias + W · cols` straight into the NCHW output, and the activation is applied to the
-//! tile while it is still in cache. Tiles run in parallel; when there are too few of them (small
+//! tile while it is still in cache. On AVX-512 CPUs the 1x1 tiles (and the layers run as 1x1
+//! convolutions over their columns) take an own kernel instead, which reads the input and the
+//! weights in place and adds the bias in its registers (`pointwise_avx512`). Tiles run in parallel; when there are too few of them (small
 //! feature maps with many channels), their output channels are split into blocks too. Where the
 //! weights outweigh the columns (more output channels than output positions), the image's
 //! columns are gathered once and the convolution runs as the 1x1 convolution they form. This
@@ -508,6 +510,25 @@ unsafe fn tile(
         (cols.as_ptr(), t as isize)
     };
     #[cfg(target_arch = "x86_64")]
+    if g.is_pointwise() && pointwise_wide() {
+        // SAFETY: `pointwise_wide` checked AVX-512F; the operands as for `pointwise_avx2`
+        // below.
+        unsafe {
+            pointwise_avx512(
+                std::slice::from_raw_parts(rhs, (depth - 1) * n + t),
+                n,
+                (depth, t),
+                weight,
+                bias,
+                activation,
+                out.0.add(p0),
+                n,
+                rows.clone(),
+            );
+        }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if g.is_pointwise() && pointwise_direct(depth) {
         // SAFETY: `pointwise_direct` checked AVX2 and FMA; rhs is x from p0, depth rows of
         // n floats (x holds in_c * n), of which the kernel reads columns 0..t; the caller
@@ -624,7 +645,7 @@ unsafe fn tile_bf16(
 }
 
 /// Reductions up to this depth run [`pointwise_avx2`] instead of the GEMM (on AVX2 CPUs
-/// without AVX-512, whose wider GEMM kernel is kept). On the Zen 1 VM yolo-fastest-1.1's
+/// without AVX-512; those with it run [`pointwise_avx512`] at every depth). On the Zen 1 VM yolo-fastest-1.1's
 /// expansions from 8 channels took 6-28% less time that way (three alternating runs), while
 /// those from 16-48 channels to 96-224 took 12-50% more: past a few channels the GEMM's packed,
 /// L1-blocked panels win over re-reading the input rows for every 4 output channels.
@@ -785,6 +806,216 @@ unsafe fn pointwise_avx2(
             activate_slice_biased(row, b, activation);
         }
         o0 += done;
+    }
+}
+
+/// Whether 1x1 convolution tiles run [`pointwise_avx512`] (CPUs with AVX-512F).
+#[cfg(target_arch = "x86_64")]
+fn pointwise_wide() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+}
+
+/// Output channels per register block of [`pointwise_avx512`].
+#[cfg(target_arch = "x86_64")]
+const WIDE_ROWS: usize = 6;
+/// Vectors of 16 columns per register block of [`pointwise_avx512`].
+#[cfg(target_arch = "x86_64")]
+const WIDE_VECTORS: usize = 4;
+/// Input channels [`pointwise_avx512`] sums over before it moves to the next block of output
+/// channels: 512 rows of 64 columns are 128 KiB of input, which stay in L2 while every block of
+/// output channels reads them. Without this limit the 13 x 13 3x3 layers that run as 1x1
+/// convolutions over 4608 channels (yolov4 at 416) took 1.20-1.24x the `gemm` crate's time,
+/// reading 1.2 MB of input per block from L3; with it a 512 -> 1024 one took 9.35 ms against
+/// 9.47 (4 alternating fresh processes, Zen 4 VM), and 384, 512 and 1024 channels were within
+/// 1% of each other (256: 1% slower).
+#[cfg(target_arch = "x86_64")]
+const WIDE_CHANNELS: usize = 512;
+
+/// A 1x1 convolution tile with AVX-512: `out[o, 0..t] = act(bias[o] + sum_c weight[o, c] *
+/// x[c, 0..t])` for `o` in `rows`, read from the NCHW input and the row-major weights in place
+/// (the `gemm` crate packs both operands for every tile, then a second pass adds the bias and
+/// applies the activation). Register blocks of 6 channels by 64 columns (24 accumulators; per
+/// input channel 4 vector loads and 6 broadcast weights); the input channels in runs of
+/// [`WIDE_CHANNELS`], the partial sums kept in the output between runs, so every sum is taken
+/// in channel order as one f32 accumulator would; after the last run the bias is added and
+/// leaky applied in the registers before the store, and other activations run over each
+/// 64 columns of the tile's rows while they are in cache. On the Zen 4 VM (f32, 2 threads,
+/// fresh processes in alternating order) yolov4 at 416's 1x1 layers took 0.79-0.97 of the
+/// GEMM's time and its 13 x 13 3x3 layers (1x1 over their image's columns) 0.97-1.00, the
+/// whole pass 0.98; yolo-fastest-1.1's passes 0.91-0.93 (2 x 300 alternating passes).
+///
+/// # Safety
+/// The CPU must support AVX-512F; `out` as [`pointwise_avx2`]'s. The slices' lengths are
+/// checked (a panic, as [`pointwise_avx2`]'s indexing).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pointwise_avx512(
+    x: &[f32],
+    x_stride: usize,
+    (depth, t): (usize, usize),
+    weight: &[f32],
+    bias: &[f32],
+    activation: Activation,
+    out: *mut f32,
+    out_stride: usize,
+    rows: std::ops::Range<usize>,
+) {
+    use std::arch::x86_64::*;
+
+    /// The operands every block reads (see the kernel's arguments).
+    struct Operands {
+        x: *const f32,
+        x_stride: usize,
+        depth: usize,
+        w: *const f32,
+        bias: *const f32,
+        leaky: bool,
+        out: *mut f32,
+        out_stride: usize,
+    }
+
+    /// Channels `o0..o0 + R`, columns `p..p + 16 (G - 1) + tail`.
+    ///
+    /// # Safety
+    /// As the kernel's, with `o0 + R <= rows.end`, `1 <= tail <= 16` and the columns below t.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn block<const R: usize, const G: usize>(
+        op: &Operands,
+        o0: usize,
+        p: usize,
+        tail: usize,
+        channels: std::ops::Range<usize>,
+    ) {
+        let mask: __mmask16 = if tail >= 16 {
+            0xffff
+        } else {
+            ((1u32 << tail) - 1) as u16
+        };
+        let (first, last) = (channels.start == 0, channels.end == op.depth);
+        let mut acc = [[_mm512_setzero_ps(); G]; R];
+        // SAFETY: (all pointer arithmetic and accesses below) columns p.. of rows c < depth of
+        // x (the last vector masked to the tile), weights of rows o0 + i < rows.end, bias
+        // and output rows likewise, as the caller guarantees; the output's partial sums are
+        // read only after an earlier block of channels wrote them.
+        unsafe {
+            if !first {
+                for (i, acc) in acc.iter_mut().enumerate() {
+                    let dst = op.out.add((o0 + i) * op.out_stride + p);
+                    for (j, a) in acc.iter_mut().enumerate() {
+                        *a = if j + 1 < G {
+                            _mm512_loadu_ps(dst.add(16 * j))
+                        } else {
+                            _mm512_maskz_loadu_ps(mask, dst.add(16 * j))
+                        };
+                    }
+                }
+            }
+            let from = op.x.add(p);
+            let w = op.w.add(o0 * op.depth);
+            for c in channels {
+                let row = from.add(c * op.x_stride);
+                let mut v = [_mm512_setzero_ps(); G];
+                for (j, v) in v.iter_mut().enumerate() {
+                    *v = if j + 1 < G {
+                        _mm512_loadu_ps(row.add(16 * j))
+                    } else {
+                        _mm512_maskz_loadu_ps(mask, row.add(16 * j))
+                    };
+                }
+                for (i, acc) in acc.iter_mut().enumerate() {
+                    let wv = _mm512_set1_ps(*w.add(i * op.depth + c));
+                    for (a, v) in acc.iter_mut().zip(&v) {
+                        *a = _mm512_fmadd_ps(wv, *v, *a);
+                    }
+                }
+            }
+            for (i, acc) in acc.iter().enumerate() {
+                let b = _mm512_set1_ps(*op.bias.add(o0 + i));
+                let dst = op.out.add((o0 + i) * op.out_stride + p);
+                for (j, a) in acc.iter().enumerate() {
+                    let mut a = *a;
+                    if last {
+                        a = _mm512_add_ps(a, b);
+                    }
+                    if last && op.leaky {
+                        a = leaky_avx512(a);
+                    }
+                    if j + 1 < G {
+                        _mm512_storeu_ps(dst.add(16 * j), a);
+                    } else {
+                        _mm512_mask_storeu_ps(dst.add(16 * j), mask, a);
+                    }
+                }
+            }
+        }
+    }
+
+    macro_rules! dispatch {
+        ($op:expr, $o:expr, $p:expr, $tail:expr, $c:expr, $r:expr, $g:expr; $($rr:literal),*; $($gg:literal),*) => {
+            dispatch!(@rows $op, $o, $p, $tail, $c, $r, $g; [$($rr),*]; [$($gg),*])
+        };
+        (@rows $op:expr, $o:expr, $p:expr, $tail:expr, $c:expr, $r:expr, $g:expr; [$($rr:literal),*]; $gs:tt) => {
+            match $r {
+                $($rr => dispatch!(@cols $op, $o, $p, $tail, $c, $rr, $g; $gs),)*
+                _ => unreachable!(),
+            }
+        };
+        (@cols $op:expr, $o:expr, $p:expr, $tail:expr, $c:expr, $rr:literal, $g:expr; [$($gg:literal),*]) => {
+            match $g {
+                $($gg => block::<$rr, $gg>($op, $o, $p, $tail, $c.clone()),)*
+                _ => unreachable!(),
+            }
+        };
+    }
+
+    assert!(
+        depth >= 1
+            && x.len() >= (depth - 1) * x_stride + t
+            && weight.len() >= rows.end * depth
+            && bias.len() >= rows.end,
+        "pointwise_avx512: operands shorter than the tile"
+    );
+    let (leaky, rest) = fused_leaky(activation);
+    let op = Operands {
+        x: x.as_ptr(),
+        x_stride,
+        depth,
+        w: weight.as_ptr(),
+        bias: bias.as_ptr(),
+        leaky,
+        out,
+        out_stride,
+    };
+    let width = 16 * WIDE_VECTORS;
+    let mut p = 0;
+    while p < t {
+        let cols = (t - p).min(width);
+        let g = cols.div_ceil(16);
+        let tail = cols - 16 * (g - 1);
+        let mut c0 = 0;
+        while c0 < depth {
+            let channels = c0..(c0 + WIDE_CHANNELS).min(depth);
+            let mut o = rows.start;
+            while o < rows.end {
+                let r = (rows.end - o).min(WIDE_ROWS);
+                // SAFETY: o + r <= rows.end, columns p..p + cols below t, tail in 1..=16;
+                // the channels before c0 were summed into these rows and columns.
+                unsafe { dispatch!(&op, o, p, tail, channels, r, g; 1, 2, 3, 4, 5, 6; 1, 2, 3, 4) };
+                o += r;
+            }
+            c0 = channels.end;
+        }
+        if rest != Activation::Linear {
+            for o in rows.clone() {
+                // SAFETY: row o of the caller's rows, columns p..p + cols just written.
+                let row =
+                    unsafe { std::slice::from_raw_parts_mut(out.add(o * out_stride + p), cols) };
+                activate_slice(row, rest);
+            }
+        }
+        p += cols;
     }
 }
 
@@ -2520,6 +2751,20 @@ mod tests {
         }
     }
 
+    /// A pointwise kernel's signature (see [`pointwise_avx2`]).
+    #[cfg(target_arch = "x86_64")]
+    type PointwiseKernel = unsafe fn(
+        &[f32],
+        usize,
+        (usize, usize),
+        &[f32],
+        &[f32],
+        Activation,
+        *mut f32,
+        usize,
+        std::ops::Range<usize>,
+    );
+
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn pointwise_kernel_equals_fused_sums() {
@@ -2528,27 +2773,65 @@ mod tests {
         {
             return;
         }
+        pointwise_equals_fused_sums(
+            pointwise_avx2,
+            &[1, 3, 16, 24, 64],
+            &[1, 7, 8, 9, 23, 24, 25, 47, 100, 800],
+        );
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn wide_pointwise_kernel_equals_fused_sums() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        // Depths past one and two runs of WIDE_CHANNELS; widths around whole vectors and
+        // whole 64-column blocks.
+        pointwise_equals_fused_sums(
+            pointwise_avx512,
+            &[
+                1,
+                3,
+                17,
+                64,
+                WIDE_CHANNELS,
+                WIDE_CHANNELS + 1,
+                2 * WIDE_CHANNELS + 7,
+            ],
+            &[1, 15, 16, 17, 63, 64, 65, 100, 129, 300],
+        );
+    }
+
+    /// Checks `kernel` bit for bit against one f32 accumulator per output taken in channel
+    /// order, then the bias and the activation ([`activate_slice_biased`]), on every depth and
+    /// width given, for whole and partial row ranges, and that nothing outside the tile is
+    /// written.
+    #[cfg(target_arch = "x86_64")]
+    fn pointwise_equals_fused_sums(kernel: PointwiseKernel, depths: &[usize], widths: &[usize]) {
         let v = |seed, n: usize| -> Vec<f32> {
             crate::darknet::random::uniform_f32(seed, n)
                 .iter()
                 .map(|x| x - 0.5)
                 .collect()
         };
-        let out_c = 9;
-        for depth in [1, 3, 16, 24, 64] {
-            for t in [1, 7, 8, 9, 23, 24, 25, 47, 100, 800] {
+        let out_c = 13;
+        for &depth in depths {
+            for &t in widths {
                 for (p0, rows, activation) in [
-                    (0, 0..9, Activation::Leaky),
+                    (0, 0..13, Activation::Leaky),
                     (3, 2..7, Activation::Linear),
                     (5, 1..6, Activation::Logistic),
+                    (1, 4..11, Activation::Mish),
                 ] {
                     let n = p0 + t + 5;
                     let (x, w, bias) = (v(1, depth * n), v(2, out_c * depth), v(3, out_c));
                     let mut out = vec![f32::NAN; out_c * n];
-                    // SAFETY: AVX2 and FMA were detected; x from p0 holds depth rows of n
-                    // (the last one to p0 + t); out has out_c rows of n from column p0.
+                    // SAFETY: the caller checked the kernel's CPU features; x from p0 holds
+                    // depth rows of n (the last one to p0 + t); out has out_c rows of n from
+                    // column p0.
                     unsafe {
-                        pointwise_avx2(
+                        kernel(
                             &x[p0..p0 + (depth - 1) * n + t],
                             n,
                             (depth, t),
