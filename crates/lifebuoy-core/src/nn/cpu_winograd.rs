@@ -15,7 +15,8 @@
 //! The work is divided as the im2col path divides its tiles of positions: jobs of consecutive
 //! tiles (and, on small maps, blocks of output channels). A job transforms its tiles' inputs
 //! into a per-thread buffer sized for L2, then, for each block of 6 output channels, runs the
-//! 16 products in a 6 x 16 register-blocked AVX2 kernel and transforms them into the NCHW
+//! 16 products in a 6 x 16 register-blocked AVX2 kernel (6 x 64 and 6 x 32 AVX-512 blocks
+//! where the CPU has AVX-512F, the same sums in the same order) and transforms them into the NCHW
 //! output, bias and activation included, while they are in cache. The weights are transformed
 //! on every call (nothing is cached beside the block's own weights, so the memory use is that
 //! of the im2col path and a changed weight tensor is never stale), which is why the path is
@@ -454,6 +455,60 @@ unsafe fn product_block(
     }
 }
 
+/// Whether the products run [`product_block_avx512`] (CPUs with AVX-512F).
+fn wide() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+}
+
+/// [`product_block`] over `16 G` columns with AVX-512 (`G` registers per row: 24 accumulators
+/// for `G = 4`), the sums in the same order, so the products are bit for bit the AVX2 kernel's.
+/// Zen 4 runs a 512-bit FMA as two 256-bit halves, so the gain is in the instructions around
+/// them: per channel one broadcast per row for 4 registers instead of 2, one address for 64
+/// columns. On the Zen 4 VM (yolov4 at 416, f32, 2 threads, per-layer medians of 6 x 5
+/// passes in fresh processes, both start orders) its 28 Winograd layers took 0.83 of the AVX2
+/// kernel's time with blocks of 64 columns, 0.97 of the 32-column blocks' time (which took
+/// 0.73-0.93 of the AVX2 kernel's in three runs); whole passes 0.92 and 0.95 (20 alternating
+/// passes in each start order).
+///
+/// # Safety
+/// The CPU supports AVX-512F; `u` holds `6 depth` floats, `v` `(depth - 1) v_rs + 16 G`,
+/// `m` `5 m_rs + 16 G` writable ones.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn product_block_avx512<const G: usize>(
+    depth: usize,
+    u: *const f32,
+    v: *const f32,
+    v_rs: usize,
+    m: *mut f32,
+    m_rs: usize,
+) {
+    use std::arch::x86_64::*;
+    let mut acc = [[_mm512_setzero_ps(); G]; MR];
+    for c in 0..depth {
+        // SAFETY: channel c < depth of each operand, in bounds by the function's contract.
+        unsafe {
+            let row = v.add(c * v_rs);
+            let mut x = [_mm512_setzero_ps(); G];
+            for (j, x) in x.iter_mut().enumerate() {
+                *x = _mm512_loadu_ps(row.add(16 * j));
+            }
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let b = _mm512_set1_ps(*u.add(r * depth + c));
+                for (a, x) in acc.iter_mut().zip(&x) {
+                    *a = _mm512_fmadd_ps(b, *x, *a);
+                }
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: row r < 6 of m, 16 G floats.
+            unsafe { _mm512_storeu_ps(m.add(r * m_rs + 16 * j), *a) };
+        }
+    }
+}
+
 /// `batch` images of `input` (NCHW) through the 3x3 stride-1 convolution of `weight`
 /// (`out_c x in_c x 3 x 3`) and `bias`, plus `activation`; `None`, before any work, when
 /// [`applies`] is false for `g` or a length disagrees with it.
@@ -551,7 +606,40 @@ unsafe fn job_avx2(
         for ob in 0..xi_rows / MR {
             let panel = &u[(xi * u_rows + rows.start + ob * MR) * depth..][..MR * depth];
             let mx = &mut m[xi * xi_stride(xi_rows, rs) + ob * MR * rs..][..MR * rs];
-            for l in (0..rs).step_by(NR) {
+            let mut l = 0;
+            if wide() {
+                while l + 4 * NR <= rs {
+                    // SAFETY: AVX-512F (checked); panel holds 6 depth floats, vx depth rows of
+                    // rs >= l + 64, mx 6 rows of rs.
+                    unsafe {
+                        product_block_avx512::<4>(
+                            depth,
+                            panel.as_ptr(),
+                            vx.as_ptr().add(l),
+                            rs,
+                            mx.as_mut_ptr().add(l),
+                            rs,
+                        )
+                    };
+                    l += 4 * NR;
+                }
+                while l + 2 * NR <= rs {
+                    // SAFETY: AVX-512F (checked); panel holds 6 depth floats, vx depth rows of
+                    // rs >= l + 32, mx 6 rows of rs.
+                    unsafe {
+                        product_block_avx512::<2>(
+                            depth,
+                            panel.as_ptr(),
+                            vx.as_ptr().add(l),
+                            rs,
+                            mx.as_mut_ptr().add(l),
+                            rs,
+                        )
+                    };
+                    l += 2 * NR;
+                }
+            }
+            while l < rs {
                 // SAFETY: AVX2 and FMA (the caller); panel holds 6 depth floats, vx depth rows
                 // of rs >= l + 16, mx 6 rows of rs.
                 unsafe {
@@ -564,6 +652,7 @@ unsafe fn job_avx2(
                         rs,
                     )
                 };
+                l += NR;
             }
         }
     }
@@ -677,6 +766,59 @@ mod tests {
             );
             assert!(wino <= 4e-7, "{g:?}: {wino}");
             assert!(direct <= 4e-7, "{g:?}: {direct}");
+        }
+    }
+
+    /// The AVX-512 product blocks give the AVX2 block's sums bit for bit (64 and 32 columns
+    /// against four and two AVX2 blocks), over depths of 1 to a few hundred channels, with
+    /// row strides wider than the block.
+    #[test]
+    fn wide_product_blocks_equal_the_avx2_block() {
+        if !(simd() && wide()) {
+            return;
+        }
+        for depth in [1, 5, 64, 130, 300] {
+            let (v_rs, m_rs) = (80, 72);
+            let u = values(4, MR * depth);
+            let v = values(5, (depth - 1) * v_rs + 64);
+            let mut want = vec![f32::NAN; (MR - 1) * m_rs + 64];
+            let (mut wide4, mut wide2) = (want.clone(), want.clone());
+            // SAFETY: AVX2, FMA and AVX-512F checked; u holds 6 depth floats, v depth rows of
+            // v_rs (the last one 64 floats), the outputs 6 rows of m_rs (the last 64 floats),
+            // every block within 64 columns.
+            unsafe {
+                for l in (0..64).step_by(NR) {
+                    product_block(
+                        depth,
+                        u.as_ptr(),
+                        v.as_ptr().add(l),
+                        v_rs,
+                        want.as_mut_ptr().add(l),
+                        m_rs,
+                    );
+                }
+                product_block_avx512::<4>(
+                    depth,
+                    u.as_ptr(),
+                    v.as_ptr(),
+                    v_rs,
+                    wide4.as_mut_ptr(),
+                    m_rs,
+                );
+                for l in [0, 32] {
+                    product_block_avx512::<2>(
+                        depth,
+                        u.as_ptr(),
+                        v.as_ptr().add(l),
+                        v_rs,
+                        wide2.as_mut_ptr().add(l),
+                        m_rs,
+                    );
+                }
+            }
+            let bits = |m: &[f32]| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&wide4), bits(&want), "depth {depth}, 64 columns");
+            assert_eq!(bits(&wide2), bits(&want), "depth {depth}, 32 columns");
         }
     }
 
