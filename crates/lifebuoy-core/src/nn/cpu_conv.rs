@@ -830,6 +830,15 @@ const WIDE_VECTORS: usize = 4;
 /// 1% of each other (256: 1% slower).
 #[cfg(target_arch = "x86_64")]
 const WIDE_CHANNELS: usize = 512;
+/// Columns [`pointwise_avx512`] runs every block of output channels over before it moves on:
+/// the weights are read once per span (the deep layers' run as 1x1 convolutions hold 4.7 MB
+/// per job), the span's input (with [`WIDE_CHANNELS`], 512 KiB) is read from L2 by each
+/// block. Against one 64-column block per span, the 13 x 13 3x3 layers of one-layer networks
+/// took 0.95 and 0.98 of the time (512 -> 1024), 0.80 and 1.01 (512 -> 512) in two start
+/// orders of 40 alternating passes on the Zen 4 VM, and yolov4 416's 1x1 layers 0.98 and 1.05
+/// (within this VM's noise).
+#[cfg(target_arch = "x86_64")]
+const WIDE_SPAN: usize = 256;
 
 /// A 1x1 convolution tile with AVX-512: `out[o, 0..t] = act(bias[o] + sum_c weight[o, c] *
 /// x[c, 0..t])` for `o` in `rows`, read from the NCHW input and the row-major weights in place
@@ -837,9 +846,9 @@ const WIDE_CHANNELS: usize = 512;
 /// applies the activation). Register blocks of 6 channels by 64 columns (24 accumulators; per
 /// input channel 4 vector loads and 6 broadcast weights); the input channels in runs of
 /// [`WIDE_CHANNELS`], the partial sums kept in the output between runs, so every sum is taken
-/// in channel order as one f32 accumulator would; after the last run the bias is added and
-/// leaky applied in the registers before the store, and other activations run over each
-/// 64 columns of the tile's rows while they are in cache. On the Zen 4 VM (f32, 2 threads,
+/// in channel order as one f32 accumulator would; the columns in spans of [`WIDE_SPAN`]; after
+/// the last run the bias is added and leaky applied in the registers before the store, and
+/// other activations run over each span of the tile's rows while they are in cache. On the Zen 4 VM (f32, 2 threads,
 /// fresh processes in alternating order) yolov4 at 416's 1x1 layers took 0.79-0.97 of the
 /// GEMM's time and its 13 x 13 3x3 layers (1x1 over their image's columns) 0.97-1.00, the
 /// whole pass 0.98; yolo-fastest-1.1's passes 0.91-0.93 (2 x 300 alternating passes).
@@ -989,33 +998,40 @@ unsafe fn pointwise_avx512(
         out_stride,
     };
     let width = 16 * WIDE_VECTORS;
-    let mut p = 0;
-    while p < t {
-        let cols = (t - p).min(width);
-        let g = cols.div_ceil(16);
-        let tail = cols - 16 * (g - 1);
+    let mut q = 0;
+    while q < t {
+        let span = (t - q).min(WIDE_SPAN);
         let mut c0 = 0;
         while c0 < depth {
             let channels = c0..(c0 + WIDE_CHANNELS).min(depth);
             let mut o = rows.start;
             while o < rows.end {
                 let r = (rows.end - o).min(WIDE_ROWS);
-                // SAFETY: o + r <= rows.end, columns p..p + cols below t, tail in 1..=16;
-                // the channels before c0 were summed into these rows and columns.
-                unsafe { dispatch!(&op, o, p, tail, channels, r, g; 1, 2, 3, 4, 5, 6; 1, 2, 3, 4) };
+                let mut p = q;
+                while p < q + span {
+                    let cols = (q + span - p).min(width);
+                    let g = cols.div_ceil(16);
+                    let tail = cols - 16 * (g - 1);
+                    // SAFETY: o + r <= rows.end, columns p..p + cols below t, tail in 1..=16;
+                    // the channels before c0 were summed into these rows and columns.
+                    unsafe {
+                        dispatch!(&op, o, p, tail, channels, r, g; 1, 2, 3, 4, 5, 6; 1, 2, 3, 4)
+                    };
+                    p += cols;
+                }
                 o += r;
             }
             c0 = channels.end;
         }
         if rest != Activation::Linear {
             for o in rows.clone() {
-                // SAFETY: row o of the caller's rows, columns p..p + cols just written.
+                // SAFETY: row o of the caller's rows, columns q..q + span just written.
                 let row =
-                    unsafe { std::slice::from_raw_parts_mut(out.add(o * out_stride + p), cols) };
+                    unsafe { std::slice::from_raw_parts_mut(out.add(o * out_stride + q), span) };
                 activate_slice(row, rest);
             }
         }
-        p += cols;
+        q += span;
     }
 }
 
@@ -2786,8 +2802,8 @@ mod tests {
         if !std::arch::is_x86_feature_detected!("avx512f") {
             return;
         }
-        // Depths past one and two runs of WIDE_CHANNELS; widths around whole vectors and
-        // whole 64-column blocks.
+        // Depths past one and two runs of WIDE_CHANNELS; widths around whole vectors, whole
+        // 64-column blocks and spans.
         pointwise_equals_fused_sums(
             pointwise_avx512,
             &[
@@ -2799,7 +2815,19 @@ mod tests {
                 WIDE_CHANNELS + 1,
                 2 * WIDE_CHANNELS + 7,
             ],
-            &[1, 15, 16, 17, 63, 64, 65, 100, 129, 300],
+            &[
+                1,
+                15,
+                16,
+                17,
+                63,
+                64,
+                65,
+                100,
+                129,
+                WIDE_SPAN + 44,
+                2 * WIDE_SPAN + 1,
+            ],
         );
     }
 
