@@ -510,32 +510,13 @@ unsafe fn tile(
         (cols.as_ptr(), t as isize)
     };
     #[cfg(target_arch = "x86_64")]
-    if g.is_pointwise() && pointwise_wide() {
-        // SAFETY: `pointwise_wide` checked AVX-512F; the operands as for `pointwise_avx2`
-        // below.
+    if let Some(kernel) = g.is_pointwise().then(|| pointwise_kernel(depth)).flatten() {
+        // SAFETY: `pointwise_kernel` checked the kernel's CPU features; rhs is x from p0,
+        // depth rows of n floats (x holds in_c * n), of which the kernel reads columns 0..t;
+        // the caller owns rows `rows`, columns p0..p0 + t of `out` (row stride n), all of
+        // which the kernel writes; weight holds out_c rows of depth and bias out_c.
         unsafe {
-            pointwise_avx512(
-                std::slice::from_raw_parts(rhs, (depth - 1) * n + t),
-                n,
-                (depth, t),
-                weight,
-                bias,
-                activation,
-                out.0.add(p0),
-                n,
-                rows.clone(),
-            );
-        }
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if g.is_pointwise() && pointwise_direct(depth) {
-        // SAFETY: `pointwise_direct` checked AVX2 and FMA; rhs is x from p0, depth rows of
-        // n floats (x holds in_c * n), of which the kernel reads columns 0..t; the caller
-        // owns rows `rows`, columns p0..p0 + t of `out` (row stride n), all of which the
-        // kernel writes; weight holds out_c rows of depth and bias out_c.
-        unsafe {
-            pointwise_avx2(
+            kernel(
                 std::slice::from_raw_parts(rhs, (depth - 1) * n + t),
                 n,
                 (depth, t),
@@ -813,6 +794,34 @@ unsafe fn pointwise_avx2(
 #[cfg(target_arch = "x86_64")]
 fn pointwise_wide() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
+}
+
+/// A pointwise kernel's signature (see [`pointwise_avx2`]).
+#[cfg(target_arch = "x86_64")]
+type PointwiseKernel = unsafe fn(
+    &[f32],
+    usize,
+    (usize, usize),
+    &[f32],
+    &[f32],
+    Activation,
+    *mut f32,
+    usize,
+    std::ops::Range<usize>,
+);
+
+/// The direct kernel a 1x1 convolution tile over `depth` input channels runs on this CPU, if
+/// any ([`pointwise_avx512`] at every depth with AVX-512F, else [`pointwise_avx2`] for short
+/// reductions); `None`: the GEMM.
+#[cfg(target_arch = "x86_64")]
+fn pointwise_kernel(depth: usize) -> Option<PointwiseKernel> {
+    if pointwise_wide() {
+        Some(pointwise_avx512)
+    } else if pointwise_direct(depth) {
+        Some(pointwise_avx2)
+    } else {
+        None
+    }
 }
 
 /// Output channels per register block of [`pointwise_avx512`].
@@ -2766,20 +2775,6 @@ mod tests {
             }
         }
     }
-
-    /// A pointwise kernel's signature (see [`pointwise_avx2`]).
-    #[cfg(target_arch = "x86_64")]
-    type PointwiseKernel = unsafe fn(
-        &[f32],
-        usize,
-        (usize, usize),
-        &[f32],
-        &[f32],
-        Activation,
-        *mut f32,
-        usize,
-        std::ops::Range<usize>,
-    );
 
     #[cfg(target_arch = "x86_64")]
     #[test]

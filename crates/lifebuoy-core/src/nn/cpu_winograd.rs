@@ -460,6 +460,24 @@ fn wide() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
 }
 
+/// A product block's signature (see [`product_block`]).
+type ProductBlock = unsafe fn(usize, *const f32, *const f32, usize, *mut f32, usize);
+
+/// The product blocks a job runs along a row of tiles, widest first, with their widths in
+/// columns: the AVX-512 ones where the CPU has AVX-512F, then the AVX2 one (whose 16 columns
+/// every row of `rs` floats ends on).
+fn product_blocks() -> &'static [(usize, ProductBlock)] {
+    if wide() {
+        &[
+            (4 * NR, product_block_avx512::<4>),
+            (2 * NR, product_block_avx512::<2>),
+            (NR, product_block),
+        ]
+    } else {
+        &[(NR, product_block)]
+    }
+}
+
 /// [`product_block`] over `16 G` columns with AVX-512 (`G` registers per row: 24 accumulators
 /// for `G = 4`), the sums in the same order, so the products are bit for bit the AVX2 kernel's.
 /// Zen 4 runs a 512-bit FMA as two 256-bit halves, so the gain is in the instructions around
@@ -607,12 +625,13 @@ unsafe fn job_avx2(
             let panel = &u[(xi * u_rows + rows.start + ob * MR) * depth..][..MR * depth];
             let mx = &mut m[xi * xi_stride(xi_rows, rs) + ob * MR * rs..][..MR * rs];
             let mut l = 0;
-            if wide() {
-                while l + 4 * NR <= rs {
-                    // SAFETY: AVX-512F (checked); panel holds 6 depth floats, vx depth rows of
-                    // rs >= l + 64, mx 6 rows of rs.
+            for &(width, block) in product_blocks() {
+                while l + width <= rs {
+                    // SAFETY: the block's CPU features (`product_blocks` checked those past the
+                    // caller's AVX2 and FMA); panel holds 6 depth floats, vx depth rows of
+                    // rs >= l + width, mx 6 rows of rs.
                     unsafe {
-                        product_block_avx512::<4>(
+                        block(
                             depth,
                             panel.as_ptr(),
                             vx.as_ptr().add(l),
@@ -621,38 +640,8 @@ unsafe fn job_avx2(
                             rs,
                         )
                     };
-                    l += 4 * NR;
+                    l += width;
                 }
-                while l + 2 * NR <= rs {
-                    // SAFETY: AVX-512F (checked); panel holds 6 depth floats, vx depth rows of
-                    // rs >= l + 32, mx 6 rows of rs.
-                    unsafe {
-                        product_block_avx512::<2>(
-                            depth,
-                            panel.as_ptr(),
-                            vx.as_ptr().add(l),
-                            rs,
-                            mx.as_mut_ptr().add(l),
-                            rs,
-                        )
-                    };
-                    l += 2 * NR;
-                }
-            }
-            while l < rs {
-                // SAFETY: AVX2 and FMA (the caller); panel holds 6 depth floats, vx depth rows
-                // of rs >= l + 16, mx 6 rows of rs.
-                unsafe {
-                    product_block(
-                        depth,
-                        panel.as_ptr(),
-                        vx.as_ptr().add(l),
-                        rs,
-                        mx.as_mut_ptr().add(l),
-                        rs,
-                    )
-                };
-                l += NR;
             }
         }
     }
