@@ -117,8 +117,12 @@ pub enum Precision {
     F32,
     /// Weights and inputs of each convolution rounded to bf16, products summed in f32, on
     /// Intel AMX (`tdpbf16ps`) or, without it, AVX-512 BF16 (`vdpbf16ps`: Cooper Lake, AMD
-    /// Zen 4 and later). An explicit opt-in: faster on large networks, with the accuracy cost
-    /// measured in the README. Depthwise convolutions and every other layer stay f32.
+    /// Zen 4 and later). On AVX-512 BF16 the stride-1 3x3 convolutions of large enough maps
+    /// run by Winograd's F(2x2, 3x3), their transformed inputs and kernels rounded to bf16
+    /// instead (the first pass makes each such block's transformed kernels, 16/9 the size of
+    /// its bf16 weights, kept with them). An explicit opt-in: faster on large networks, with
+    /// the accuracy cost measured in the README. Depthwise convolutions and every other layer
+    /// stay f32.
     Bf16,
 }
 

@@ -15,6 +15,9 @@
 //! 2^-8; the sums stay f32. The accuracy on real models is measured in the README (and asserted
 //! by `tests/darknet_reference.rs`).
 //!
+//! The stride-1 3x3 convolutions of large maps run instead by Winograd's F(2x2, 3x3) with
+//! bf16 products on AVX-512 BF16 ([`product_block_bf16`], called from `cpu_winograd`).
+//!
 //! [`kernel`] picks, once per process, AMX where the CPU has it (AMX-TILE, AMX-BF16: Sapphire
 //! Rapids and later) and the kernel consents (Linux `arch_prctl(ARCH_REQ_XCOMP_PERM)`), else
 //! AVX-512 BF16 (Cooper Lake, Zen 4 and later), else none. Tile instructions are written as
@@ -112,6 +115,11 @@ fn bf16(x: f32) -> u16 {
     (bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) >> 16) as u16
 }
 
+/// [`bf16`] for the other kernels of this crate.
+pub(crate) fn bf16_bits(x: f32) -> u16 {
+    bf16(x)
+}
+
 /// A conv block's `[out_c, in_c, k, k]` weights rounded to bf16, each row in the reduction
 /// order of [`PackedImage`]: kernel tap by kernel tap, the input channels of a tap in pairs
 /// `(c, c + 1)` (an odd channel count padded with a zero channel); the reduction padded to a
@@ -123,6 +131,9 @@ pub struct PackedBf16 {
     k: usize,
     k_pad: usize,
     data: Vec<u16>,
+    /// The Winograd-transformed weights in bf16 pairs, made on first use from the f32 weights
+    /// these were packed from (see `cpu_winograd::conv_into_bf16`).
+    winograd: OnceLock<Option<Vec<u32>>>,
 }
 
 impl PackedBf16 {
@@ -154,7 +165,16 @@ impl PackedBf16 {
             k,
             k_pad,
             data,
+            winograd: OnceLock::new(),
         })
+    }
+
+    /// The Winograd weights of these weights, made by `make` on the first call (by one thread;
+    /// others wait for it). The caller passes the f32 weights these were packed from: a block
+    /// that changes its weights packs them again (`ConvBlock::set_precision`), which starts
+    /// afresh.
+    pub(crate) fn winograd(&self, make: impl FnOnce() -> Option<Vec<u32>>) -> Option<&[u32]> {
+        self.winograd.get_or_init(make).as_deref()
     }
 
     /// Whether these are weights of the convolution `g` (its output and input channels and
@@ -368,7 +388,7 @@ unsafe fn pack_plane(
 /// The CPU must support AVX-512F. (Slicing checks the lengths: `dst` as long as `even`, `odd`
 /// too.)
 #[target_feature(enable = "avx512f")]
-unsafe fn round_pairs(even: &[f32], odd: Option<&[f32]>, dst: &mut [u32]) {
+pub(crate) unsafe fn round_pairs(even: &[f32], odd: Option<&[f32]>, dst: &mut [u32]) {
     let n = even.len();
     let (dst, odd) = (&mut dst[..n], odd.map(|o| &o[..n]));
     let half = _mm512_set1_epi32(0x7fff);
@@ -799,6 +819,49 @@ unsafe fn block_rows_avx512<const R: usize, const V: usize>(
     }
 }
 
+/// `m[r][0..16 G] = Σ_p u[r][p] · v[p][0..16 G]` for `r < 6`, in bf16 pairs: `u` 6 rows of
+/// `depth` pairs (one weight pair per two channels), `v` `depth` rows of pairs at a stride of
+/// `v_rs`, `m` 6 rows of f32 at a stride of `m_rs`; each sum over the pairs in order.
+///
+/// # Safety
+/// The CPU supports AVX-512F and AVX-512 BF16; `u` holds `6 depth` pairs, `v` `(depth - 1) v_rs
+/// + 16 G`, `m` `5 m_rs + 16 G` writable floats.
+#[target_feature(enable = "avx512f,avx512bf16")]
+pub(crate) unsafe fn product_block_bf16<const G: usize>(
+    depth: usize,
+    u: *const u32,
+    v: *const u32,
+    v_rs: usize,
+    m: *mut f32,
+    m_rs: usize,
+) {
+    let bh = |v: __m512i| -> __m512bh {
+        // SAFETY: both are 64 bytes of plain lanes.
+        unsafe { std::mem::transmute::<__m512i, __m512bh>(v) }
+    };
+    let mut acc = [[_mm512_setzero_ps(); G]; 6];
+    for p in 0..depth {
+        // SAFETY: pair row p < depth of each operand, in bounds by the function's contract.
+        unsafe {
+            let row = v.add(p * v_rs);
+            let x: [__m512bh; G] =
+                std::array::from_fn(|j| bh(_mm512_loadu_si512(row.add(16 * j).cast())));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let w = bh(_mm512_set1_epi32(u.add(r * depth + p).read() as i32));
+                for (a, x) in acc.iter_mut().zip(x) {
+                    *a = _mm512_dpbf16_ps(*a, x, w);
+                }
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: row r < 6 of m, 16 G floats.
+            unsafe { _mm512_storeu_ps(m.add(r * m_rs + 16 * j), *a) };
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -914,6 +977,73 @@ mod tests {
                     .map(|(a, b)| (a - b).abs())
                     .fold(0f32, f32::max);
                 assert!(worst < 1e-4, "kernels disagree on {g:?}: {worst}");
+            }
+        }
+    }
+
+    /// The Winograd product blocks of 16, 32 and 64 columns give the same sums, bit for bit
+    /// (the same pairs in the same order), each within f32 summation error of the exact sum of
+    /// the bf16 products (which f32 holds exactly).
+    #[test]
+    fn winograd_product_blocks_sum_the_bf16_products() {
+        if kernel() != Some(Kernel::Avx512) && !Kernel::Avx512.is_supported() {
+            return;
+        }
+        let depth = 37;
+        let (v_rs, m_rs) = (64 + 16, 64 + 3);
+        let bits = |seed: u64, n: usize| -> Vec<u32> {
+            crate::darknet::random::uniform_f32(seed, 2 * n)
+                .chunks_exact(2)
+                .map(|p| u32::from(bf16(p[0] - 0.5)) | u32::from(bf16(p[1] - 0.5)) << 16)
+                .collect()
+        };
+        let (u, v) = (bits(1, 6 * depth), bits(2, depth * v_rs));
+        let half = |p: u32, hi: bool| {
+            f64::from(f32::from_bits(if hi { p & 0xffff_0000 } else { p << 16 }))
+        };
+        let run = |block: unsafe fn(usize, *const u32, *const u32, usize, *mut f32, usize),
+                   width: usize| {
+            let mut m = vec![f32::NAN; 6 * m_rs];
+            for l in (0..64).step_by(width) {
+                // SAFETY: AVX-512 BF16 checked; u holds 6 depth pairs, v depth rows of v_rs >=
+                // l + width, m 6 rows of m_rs >= l + width.
+                unsafe {
+                    block(
+                        depth,
+                        u.as_ptr(),
+                        v.as_ptr().add(l),
+                        v_rs,
+                        m.as_mut_ptr().add(l),
+                        m_rs,
+                    )
+                };
+            }
+            // As bits: the NaNs past 64 columns must stay (nothing written there), equal.
+            m.iter().map(|x| x.to_bits()).collect::<Vec<u32>>()
+        };
+        let m4 = run(product_block_bf16::<4>, 64);
+        assert_eq!(m4, run(product_block_bf16::<2>, 32));
+        assert_eq!(m4, run(product_block_bf16::<1>, 16));
+        assert!(
+            m4.chunks_exact(m_rs)
+                .all(|row| row[64..].iter().all(|&b| f32::from_bits(b).is_nan()))
+        );
+        let m4: Vec<f32> = m4.into_iter().map(f32::from_bits).collect();
+        for r in 0..6 {
+            for j in 0..64 {
+                let (mut exact, mut mag) = (0f64, 0f64);
+                for p in 0..depth {
+                    for hi in [false, true] {
+                        let t = half(u[r * depth + p], hi) * half(v[p * v_rs + j], hi);
+                        exact += t;
+                        mag += t.abs();
+                    }
+                }
+                let got = f64::from(m4[r * m_rs + j]);
+                assert!(
+                    (got - exact).abs() <= 2.0 * depth as f64 * f64::from(f32::EPSILON) * mag,
+                    "m[{r}][{j}] = {got}, exact {exact}"
+                );
             }
         }
     }

@@ -1086,6 +1086,17 @@ pub fn conv_into(
     #[cfg(target_arch = "x86_64")]
     {
         if let Some(reduced) = reduced.filter(|w| w.fits(g) && reduced_available()) {
+            // Stride-1 3x3 convolutions by Winograd's F(2x2, 3x3) with bf16 products where
+            // it applies (AVX-512 BF16), else the direct bf16 tiles.
+            if let Some(out) = crate::nn::cpu_winograd::conv_into_bf16(
+                input,
+                batch,
+                g,
+                (weight, bias, activation),
+                reduced,
+            ) {
+                return Some(out);
+            }
             let sizes = checked_sizes(input, batch, g, weight, bias)?;
             if let Some(out) = conv_bf16(input, batch, g, (reduced, bias, activation), sizes) {
                 return Some(out);
@@ -1129,6 +1140,22 @@ pub(super) fn conv_im2col(
     activation: Activation,
 ) -> Option<Vec<f32>> {
     im2col_into(input, batch, g, (weight, bias, activation))
+}
+
+/// [`conv_into`] by the direct bf16 tiles (no Winograd), for comparing the bf16 Winograd path
+/// with: `None` where there is no bf16 kernel or the weights do not fit `g`.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(super) fn conv_bf16_direct(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    (weight, bias, activation): ConvOperands,
+    reduced: &ReducedWeights,
+) -> Option<Vec<f32>> {
+    let sizes = checked_sizes(input, batch, g, weight, bias)?;
+    (reduced.fits(g) && reduced_available())
+        .then(|| conv_bf16(input, batch, g, (reduced, bias, activation), sizes))
+        .flatten()
 }
 
 /// A convolution's weights, bias and activation.
@@ -3032,8 +3059,16 @@ mod tests {
                 else {
                     panic!("flex")
                 };
-                let worst = worst_relative_diff(ours, reference);
-                assert!(worst < 1e-5, "bf16 {cin}->{cout} k{k} s{s}: {worst}");
+                // Winograd's bf16 path rounds the transformed input and kernels instead of
+                // the input and weights themselves, so it is not this reference's; its error
+                // against the convolution's definition is held to the direct bf16 path's in
+                // `cpu_winograd`'s tests.
+                let g = ConvGeometry::new(cin, h, w, cout, k, [s, s], pad)
+                    .unwrap_or_else(|| unreachable!());
+                if !crate::nn::cpu_winograd::applies_bf16(&g) {
+                    let worst = worst_relative_diff(ours, reference);
+                    assert!(worst < 1e-5, "bf16 {cin}->{cout} k{k} s{s}: {worst}");
+                }
             }
         }
     }

@@ -22,6 +22,18 @@
 //! of the im2col path and a changed weight tensor is never stale), which is why the path is
 //! taken only where the products amortise that (see [`applies`]). Elsewhere, on CPUs without
 //! AVX2 and FMA and on other architectures, the im2col path serves.
+//!
+//! In [`crate::nn::Precision::Bf16`] on AVX-512 BF16 ([`conv_into_bf16`]) the same transforms
+//! run in f32 around bf16 products: each job rounds its transformed inputs `V_ξ` to bf16 pairs
+//! of channels, the transformed kernels `U_ξ` are rounded once (made on a block's first
+//! Winograd pass and kept with its bf16 weights), and the 16 products are `vdpbf16ps` dot
+//! products in 6 x 64 register blocks, summed in f32. That is 2.25 times fewer products than
+//! the direct bf16 tiles for the same accuracy on whole networks (the heads of yolov4, its
+//! 4-head variant and yolov4-tiny with random weights: relative RMS error against f32 within
+//! 2% of the direct tiles'); per output the worst error is about twice the direct tiles',
+//! since the rounded transformed values are sums of up to 4 inputs or 9 weights (the unit test
+//! bounds it). The direct tiles still run the 13 x 13 maps (under 64 tiles) and every
+//! convolution on AMX.
 
 use super::cpu_conv::{ConvGeometry, OutPtr, checked_sizes, l2_bytes, partition, shifted_copy};
 use crate::darknet::Activation;
@@ -543,31 +555,8 @@ pub(crate) fn conv_into(
     }
     let (_, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
     let u = transform_weights(weight, g.out_c, g.in_c)?;
-    let tw = g.out_w.div_ceil(2);
-    let tiles_per_image = g.out_h.div_ceil(2) * tw;
-    // Tiles per job: the job's transformed inputs (16 x in_c floats per tile) in half of L2.
-    // On the Zen 3 VM (512 KiB L2) this took 2 threads from 0.60-0.68 of im2col's time to
-    // 0.52-0.63 against 4x as many tiles (V_ξ alone in a quarter of L2, the products' weight
-    // panels reused over more tiles), on 64-256 channels at 26 x 26 to 208 x 208.
-    let l2 = l2_bytes().clamp(1 << 18, 1 << 20);
-    let max_tiles = (l2 / 2 / (4 * XI * g.in_c)).clamp(NR, 1024) / NR * NR;
-    let threads = rayon::current_num_threads().max(1);
-    let part = partition(tiles_per_image, g.out_c, batch, threads, max_tiles);
-    let (tiles, splits) = (part.tiles, part.splits);
-    // Channel blocks of whole register blocks.
-    let block = g.out_c.div_ceil(splits).next_multiple_of(MR);
     let u_rows = g.out_c.div_ceil(MR) * MR;
-    let mut out = buffer(total);
-    let base = OutPtr(out.as_mut_ptr());
-    (0..batch * tiles * splits).into_par_iter().for_each(|job| {
-        let (b, rest) = (job / (tiles * splits), job % (tiles * splits));
-        let (q, s) = (rest / splits, rest % splits);
-        let rows = (s * block).min(g.out_c)..((s + 1) * block).min(g.out_c);
-        if rows.is_empty() {
-            return;
-        }
-        let (q0, tn) = part.tile(q);
-        let range = TileRange { q0, tn, tw };
+    let job = |b: usize, range: TileRange, rows: std::ops::Range<usize>, out: OutPtr| {
         let x = &input[b * in_len..(b + 1) * in_len];
         // SAFETY: `applies` checked AVX2 and FMA; image b's output starts at
         // b * out_len < total, and this job alone writes its tiles in channels `rows`.
@@ -579,15 +568,60 @@ pub(crate) fn conv_into(
                 rows,
                 (&u, u_rows),
                 (bias, activation),
-                base.offset(b * out_len),
+                out.offset(b * out_len),
                 scratch,
             );
         });
-    });
+    };
+    // SAFETY: `job_avx2` writes all of the job's tiles in its channels (`transform_outputs`).
+    let out = unsafe { run_jobs(g, batch, total, job) };
     give_back(u);
-    // SAFETY: the jobs' tile ranges and channel blocks cover every output float once.
-    unsafe { out.set_len(total) };
     Some(out)
+}
+
+/// Runs `job(image, tiles, output channels, output)` for every job of a Winograd convolution
+/// `g` of `batch` images (`total` output floats) on rayon's threads and returns the output. The
+/// work is divided as the im2col path divides its tiles: jobs of consecutive tiles (and, on
+/// small maps, blocks of output channels, each starting on a register block), the job's
+/// transformed inputs (16 x in_c floats per tile) in half of L2. On the Zen 3 VM (512 KiB L2)
+/// that took 2 threads from 0.60-0.68 of im2col's time to 0.52-0.63 against 4x as many tiles
+/// (V_ξ alone in a quarter of L2, the products' weight panels reused over more tiles), on
+/// 64-256 channels at 26 x 26 to 208 x 208.
+///
+/// # Safety
+/// Every job must write all of its tiles in its channels of its image's output, and nothing
+/// else of it: the output is returned as initialised.
+unsafe fn run_jobs(
+    g: &ConvGeometry,
+    batch: usize,
+    total: usize,
+    job: impl Fn(usize, TileRange, std::ops::Range<usize>, OutPtr) + Sync,
+) -> Vec<f32> {
+    let tw = g.out_w.div_ceil(2);
+    let tiles_per_image = g.out_h.div_ceil(2) * tw;
+    let l2 = l2_bytes().clamp(1 << 18, 1 << 20);
+    let max_tiles = (l2 / 2 / (4 * XI * g.in_c)).clamp(NR, 1024) / NR * NR;
+    let threads = rayon::current_num_threads().max(1);
+    let part = partition(tiles_per_image, g.out_c, batch, threads, max_tiles);
+    let (tiles, splits) = (part.tiles, part.splits);
+    // Channel blocks of whole register blocks.
+    let block = g.out_c.div_ceil(splits).next_multiple_of(MR);
+    let mut out = buffer(total);
+    let base = OutPtr(out.as_mut_ptr());
+    (0..batch * tiles * splits).into_par_iter().for_each(|i| {
+        let (b, rest) = (i / (tiles * splits), i % (tiles * splits));
+        let (q, s) = (rest / splits, rest % splits);
+        let rows = (s * block).min(g.out_c)..((s + 1) * block).min(g.out_c);
+        if rows.is_empty() {
+            return;
+        }
+        let (q0, tn) = part.tile(q);
+        job(b, TileRange { q0, tn, tw }, rows, base);
+    });
+    // SAFETY: the jobs' tile ranges and channel blocks cover every output float once, and
+    // (the caller guarantees) each job writes all of its own.
+    unsafe { out.set_len(total) };
+    out
 }
 
 /// One job of [`conv_into`]: tiles `range` of image `x`, output channels `rows` (starting on a
@@ -635,6 +669,180 @@ unsafe fn job_avx2(
                             depth,
                             panel.as_ptr(),
                             vx.as_ptr().add(l),
+                            rs,
+                            mx.as_mut_ptr().add(l),
+                            rs,
+                        )
+                    };
+                    l += width;
+                }
+            }
+        }
+    }
+    // SAFETY: as the caller guarantees.
+    unsafe { transform_outputs((m, rs, xi_rows), g, range, rows, epilogue, out, stage) };
+}
+
+/// Whether [`conv_into_bf16`] applies to `g` here: a 3x3 stride-1 convolution of at least 8
+/// input and output channels with at least 64 tiles, on a CPU whose bf16 kernel is AVX-512 BF16
+/// (AMX, whose tiles do 16 times the work of a `vdpbf16ps` per instruction, keeps the direct
+/// tiles; Winograd there is not measured). On the Zen 4 VM (yolov4 at 416, 2 threads, per-layer
+/// medians of persistent processes alternating) its 28 layers of 26 x 26 to 208 x 208 took
+/// 0.71 of the direct bf16 tiles' time; its nine 13 x 13 layers (49 tiles, 512 -> 1024
+/// channels) took 1.01 of it with Winograd, so they keep the direct tiles.
+pub(crate) fn applies_bf16(g: &ConvGeometry) -> bool {
+    let tiles = g.out_h.div_ceil(2) * g.out_w.div_ceil(2);
+    g.k == 3
+        && g.stride == [1, 1]
+        && g.in_c >= 8
+        && g.out_c >= 8
+        && tiles >= 64
+        && simd()
+        && wide()
+        && crate::nn::cpu_bf16::kernel() == Some(crate::nn::cpu_bf16::Kernel::Avx512)
+}
+
+/// [`transform_weights`] rounded to bf16 pairs of input channels:
+/// `up[(ξ * rows + o) * pairs + p] = (U_ξ[o][2p], U_ξ[o][2p + 1])` (the even channel in the low
+/// half, zero past `in_c`), `rows = ceil(out_c / 6) * 6`, `pairs = ceil(in_c / 2)`.
+pub(crate) fn transform_weights_bf16(
+    weight: &[f32],
+    out_c: usize,
+    in_c: usize,
+) -> Option<Vec<u32>> {
+    let u = transform_weights(weight, out_c, in_c)?;
+    let rows = out_c.div_ceil(MR) * MR;
+    let pairs = in_c.div_ceil(2);
+    let mut up = vec![0u32; XI * rows * pairs];
+    for (dst, src) in up.chunks_exact_mut(pairs).zip(u.chunks_exact(in_c)) {
+        for (p, d) in dst.iter_mut().enumerate() {
+            let lo = crate::nn::cpu_bf16::bf16_bits(src[2 * p]);
+            let hi = src
+                .get(2 * p + 1)
+                .map_or(0, |&x| crate::nn::cpu_bf16::bf16_bits(x));
+            *d = u32::from(lo) | u32::from(hi) << 16;
+        }
+    }
+    give_back(u);
+    Some(up)
+}
+
+thread_local! {
+    /// Each thread's transformed inputs in bf16 pairs, for [`conv_into_bf16`].
+    static PAIRS: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// [`conv_into`] with bf16 products: the transformed inputs `Bᵀ d B` and kernels `G g Gᵀ`
+/// rounded to bf16, the 16 products summed in f32 by `vdpbf16ps`, the output transform in f32.
+pub(crate) fn conv_into_bf16(
+    input: &[f32],
+    batch: usize,
+    g: &ConvGeometry,
+    (weight, bias, activation): (&[f32], &[f32], Activation),
+    reduced: &crate::nn::cpu_bf16::PackedBf16,
+) -> Option<Vec<f32>> {
+    if !applies_bf16(g) {
+        return None;
+    }
+    let (_, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
+    let up = reduced.winograd(|| transform_weights_bf16(weight, g.out_c, g.in_c))?;
+    let u_rows = g.out_c.div_ceil(MR) * MR;
+    if up.len() != XI * u_rows * g.in_c.div_ceil(2) {
+        return None;
+    }
+    let job = |b: usize, range: TileRange, rows: std::ops::Range<usize>, out: OutPtr| {
+        let x = &input[b * in_len..(b + 1) * in_len];
+        SCRATCH.with_borrow_mut(|scratch| {
+            PAIRS.with_borrow_mut(|pairs| {
+                // SAFETY: `applies_bf16` checked AVX2, FMA, AVX-512F and AVX-512 BF16; image
+                // b's output starts at b * out_len < total, and this job alone writes its
+                // tiles in channels `rows`; `up` holds the 16 x u_rows x pairs weights.
+                unsafe {
+                    job_bf16(
+                        x,
+                        g,
+                        range,
+                        rows,
+                        (up, u_rows),
+                        (bias, activation),
+                        out.offset(b * out_len),
+                        (scratch, pairs),
+                    )
+                };
+            })
+        });
+    };
+    // SAFETY: `job_bf16` writes all of the job's tiles in its channels (`transform_outputs`).
+    let out = unsafe { run_jobs(g, batch, total, job) };
+    Some(out)
+}
+
+/// One job of [`conv_into_bf16`]: as [`job_avx2`], with the transformed inputs rounded to bf16
+/// pairs of channels (`vp`: for each `ξ`, `ceil(in_c / 2)` rows of pairs) before the products,
+/// which run [`crate::nn::cpu_bf16::product_block_bf16`] on the bf16 weights `up` of `u_rows`
+/// rows per `ξ`.
+///
+/// # Safety
+/// The CPU supports AVX2, FMA, AVX-512F and AVX-512 BF16; `out` and `rows` as
+/// [`transform_outputs`] requires; `up` is [`transform_weights_bf16`] of this geometry's weight.
+#[target_feature(enable = "avx2,fma,avx512f,avx512bf16")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn job_bf16(
+    x: &[f32],
+    g: &ConvGeometry,
+    range: TileRange,
+    rows: std::ops::Range<usize>,
+    (up, u_rows): (&[u32], usize),
+    epilogue: (&[f32], Activation),
+    out: OutPtr,
+    ((v, m, stage), vp): (&mut Scratch, &mut Vec<u32>),
+) {
+    use crate::nn::cpu_bf16::{product_block_bf16, round_pairs};
+    let rs = range.tn.next_multiple_of(NR);
+    let depth = g.in_c;
+    let pairs = depth.div_ceil(2);
+    grow(v, XI * xi_stride(depth, rs));
+    // SAFETY: AVX2 and FMA (the caller); v holds 16 xi_stride(depth, rs) floats.
+    unsafe { transform_inputs(x, g, range, (v, rs), stage) };
+    // Grown, never cleared: the rounding writes all rs pairs of every row the products read.
+    let p_stride = xi_stride(pairs, rs);
+    if vp.len() < XI * p_stride {
+        vp.resize(XI * p_stride, 0);
+    }
+    for xi in 0..XI {
+        let vx = &v[xi * xi_stride(depth, rs)..][..depth * rs];
+        let px = &mut vp[xi * p_stride..][..pairs * rs];
+        for (p, dst) in px.chunks_exact_mut(rs).enumerate() {
+            let even = &vx[2 * p * rs..][..rs];
+            let odd = (2 * p + 1 < depth).then(|| &vx[(2 * p + 1) * rs..][..rs]);
+            // SAFETY: AVX-512F (the caller); the three rows hold rs values each.
+            unsafe { round_pairs(even, odd, dst) };
+        }
+    }
+    let xi_rows = rows.len().next_multiple_of(MR);
+    grow(m, XI * xi_stride(xi_rows, rs));
+    type Block = unsafe fn(usize, *const u32, *const u32, usize, *mut f32, usize);
+    // Along a row of rs (a multiple of 16) tiles, widest first.
+    let blocks: [(usize, Block); 3] = [
+        (4 * NR, product_block_bf16::<4>),
+        (2 * NR, product_block_bf16::<2>),
+        (NR, product_block_bf16::<1>),
+    ];
+    for xi in 0..XI {
+        let px = &vp[xi * p_stride..][..pairs * rs];
+        for ob in 0..xi_rows / MR {
+            let panel = &up[(xi * u_rows + rows.start + ob * MR) * pairs..][..MR * pairs];
+            let mx = &mut m[xi * xi_stride(xi_rows, rs) + ob * MR * rs..][..MR * rs];
+            let mut l = 0;
+            for &(width, block) in &blocks {
+                while l + width <= rs {
+                    // SAFETY: AVX-512F and AVX-512 BF16 (the caller); panel holds 6 rows of
+                    // `pairs` pairs, px `pairs` rows of rs >= l + width, mx 6 rows of rs.
+                    unsafe {
+                        block(
+                            pairs,
+                            panel.as_ptr(),
+                            px.as_ptr().add(l),
                             rs,
                             mx.as_mut_ptr().add(l),
                             rs,
@@ -704,6 +912,73 @@ mod tests {
             }
         }
         (sums, mags)
+    }
+
+    /// The bf16 Winograd path against the convolution's definition in f64 (unrounded input and
+    /// weights), beside the direct bf16 tiles on the same cases: odd and even sizes, paddings
+    /// 0-2, an odd channel count (a pair with a zero channel), channels not a multiple of 6,
+    /// several jobs and channel splits, a batch, an activation. Each output's error is taken
+    /// relative to the sum of its terms' magnitudes.
+    #[test]
+    fn bf16_winograd_is_as_close_to_the_definition_as_the_direct_bf16_tiles() {
+        // (batch, in_c, out_c, h, w, pad, activation)
+        let cases = [
+            (1, 8, 8, 15, 15, 1, Activation::Linear),
+            (1, 33, 70, 17, 15, 1, Activation::Linear),
+            (2, 19, 13, 16, 21, 0, Activation::Linear),
+            (1, 24, 30, 18, 18, 2, Activation::Linear),
+            (1, 64, 64, 52, 52, 1, Activation::Linear),
+            (1, 130, 20, 40, 9, 1, Activation::Linear),
+            (1, 16, 200, 16, 16, 1, Activation::Linear),
+            (1, 40, 36, 26, 26, 1, Activation::Leaky),
+        ];
+        for (batch, cin, cout, h, w, pad, activation) in cases {
+            let g = ConvGeometry::new(cin, h, w, cout, 3, [1, 1], pad)
+                .unwrap_or_else(|| unreachable!());
+            if !applies_bf16(&g) {
+                // No AVX-512 BF16 here (or AMX, whose direct tiles serve): nothing to compare.
+                return;
+            }
+            let (x, wt, b) = (
+                values(1, batch * cin * h * w),
+                values(2, cout * cin * 9),
+                values(3, cout),
+            );
+            let reduced = crate::nn::cpu_bf16::PackedBf16::new(&wt, cout, cin, 3)
+                .unwrap_or_else(|| unreachable!());
+            let operands = (&wt[..], &b[..], activation);
+            let ours =
+                conv_into_bf16(&x, batch, &g, operands, &reduced).unwrap_or_else(|| unreachable!());
+            let direct =
+                super::super::cpu_conv::conv_bf16_direct(&x, batch, &g, operands, &reduced)
+                    .unwrap_or_else(|| unreachable!());
+            let (mut exact, mags) = direct_f64(&x, batch, &g, &wt, &b);
+            if activation == Activation::Leaky {
+                exact
+                    .iter_mut()
+                    .for_each(|e| *e = if *e > 0.0 { *e } else { 0.1 * *e });
+            }
+            let worst = |got: &[f32]| {
+                got.iter()
+                    .zip(exact.iter().zip(&mags))
+                    .map(|(&v, (&e, &a))| (f64::from(v) - e).abs() / a)
+                    .fold(0f64, f64::max)
+            };
+            let (wino, tiles) = (worst(&ours), worst(&direct));
+            eprintln!(
+                "{batch} x {cin}->{cout} {h}x{w} pad {pad}: bf16 winograd {wino:.2e}, direct {tiles:.2e}"
+            );
+            // The direct tiles round each input and weight once (each product within 2^-7 of
+            // its term, so every output within 2^-7 of the sum of |terms|); Winograd rounds the
+            // transformed values, each a sum of up to 4 inputs or 9 weights, so an output's
+            // error also holds the cross terms of those sums. Measured: 1.7-2.4x the direct
+            // tiles' worst error, 6.5e-4 to 3.0e-3 of the sum of |terms|. Held to both: within
+            // 4x of the direct tiles' worst error and within the direct tiles' own bound.
+            assert!(
+                wino <= 4.0 * tiles && wino <= 2f64.powi(-7),
+                "{g:?}: {wino} ({tiles})"
+            );
+        }
     }
 
     /// Winograd's outputs against the convolution's definition in f64, over odd and even
