@@ -559,11 +559,11 @@ unsafe fn tile(
         );
     }
     // SAFETY: (the caller guarantees) rows `rows` of the tile, written by the GEMM above.
-    unsafe { finish_rows(out, n, (p0, t), rows, Some(bias), activation) };
+    unsafe { finish_rows(out, n, (p0, t), rows, bias, activation) };
 }
 
-/// `row = act(row + bias[o])` (no bias when `None`: the kernel added it) for rows `rows` of
-/// columns `p0..p0 + t` of an output at row stride `n`.
+/// `row = act(row + bias[o])` for rows `rows` of columns `p0..p0 + t` of an output at row
+/// stride `n`.
 ///
 /// # Safety
 /// Those rows and columns of `out` are initialised and this thread's alone.
@@ -572,23 +572,18 @@ unsafe fn finish_rows(
     n: usize,
     (p0, t): (usize, usize),
     rows: std::ops::Range<usize>,
-    bias: Option<&[f32]>,
+    bias: &[f32],
     activation: Activation,
 ) {
-    if bias.is_none() && activation == Activation::Linear {
-        return;
-    }
     for o in rows {
         // SAFETY: (the caller guarantees) row o of the tile.
         let row = unsafe { std::slice::from_raw_parts_mut(out.0.add(o * n + p0), t) };
-        match bias {
-            Some(bias) => activate_slice_biased(row, bias[o], activation),
-            None => activate_slice(row, activation),
-        }
+        activate_slice_biased(row, bias[o], activation);
     }
 }
 
-/// One tile of the bf16 convolution `g` of `columns` (see [`tile`]): the kernel adds the bias.
+/// One tile of the bf16 convolution `g` of `columns` (see [`tile`]): the kernel adds the bias
+/// and applies the activation.
 ///
 /// # Safety
 /// [`reduced_available`] and `weight.fits(g)` (else the output is not written); `columns` are
@@ -616,12 +611,11 @@ unsafe fn tile_bf16(
             rows.clone(),
             columns,
             (p0, t),
-            bias,
+            (bias, activation),
             out.0.add(p0),
             n,
             packed,
         );
-        finish_rows(out, n, (p0, t), rows, None, activation);
     }
 }
 
