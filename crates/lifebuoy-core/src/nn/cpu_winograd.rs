@@ -32,8 +32,8 @@
 //! 4-head variant and yolov4-tiny with random weights: relative RMS error against f32 within
 //! 2% of the direct tiles'); per output the worst error is about twice the direct tiles',
 //! since the rounded transformed values are sums of up to 4 inputs or 9 weights (the unit test
-//! bounds it). The direct tiles still run the 13 x 13 maps (under 64 tiles) and every
-//! convolution on AMX.
+//! bounds it). The direct tiles still run the convolutions [`applies_bf16`] leaves (such as
+//! the 13 x 13 maps of yolov4 at 416) and every convolution on AMX.
 
 use super::cpu_conv::{ConvGeometry, OutPtr, checked_sizes, l2_bytes, partition, shifted_copy};
 use crate::darknet::Activation;
@@ -683,21 +683,19 @@ unsafe fn job_avx2(
     unsafe { transform_outputs((m, rs, xi_rows), g, range, rows, epilogue, out, stage) };
 }
 
-/// Whether [`conv_into_bf16`] applies to `g` here: a 3x3 stride-1 convolution of at least 8
-/// input and output channels with at least 64 tiles, on a CPU whose bf16 kernel is AVX-512 BF16
-/// (AMX, whose tiles do 16 times the work of a `vdpbf16ps` per instruction, keeps the direct
-/// tiles; Winograd there is not measured). On the Zen 4 VM (yolov4 at 416, 2 threads, per-layer
-/// medians of persistent processes alternating) its 28 layers of 26 x 26 to 208 x 208 took
-/// 0.71 of the direct bf16 tiles' time; its nine 13 x 13 layers (49 tiles, 512 -> 1024
-/// channels) took 1.01 of it with Winograd, so they keep the direct tiles.
+/// Whether [`conv_into_bf16`] applies to `g` here: where [`applies`] does (a 3x3 stride-1
+/// convolution with at least 64 tiles and at most 1024 kernels per tile), on a CPU whose bf16
+/// kernel is AVX-512 BF16 (AMX, whose tiles do 16 times the work of a `vdpbf16ps` per
+/// instruction, keeps the direct tiles; Winograd there is not measured). The bf16 weights are
+/// transformed once, not per call, but the transformed ones are 16/9 as many bytes to stream
+/// per pass, which few tiles do not amortise either. On the Zen 4 VM (2 threads, per-layer
+/// medians of persistent processes alternating): yolov4 at 416, its 28 layers of 26 x 26 to
+/// 208 x 208 (at most 776 kernels per tile) took 0.71 of the direct bf16 tiles' time, its
+/// nine 13 x 13 layers (49 tiles, 10,700 kernels per tile) 1.01 with Winograd; the 4-head
+/// model at 608, its 38 x 38 layers 0.73-0.79, its 19 x 19 ones (100 tiles) 0.94-0.99 at 512
+/// -> 512 channels (2621 kernels per tile) and 1.07-1.08 at 512 -> 1024 (5243).
 pub(crate) fn applies_bf16(g: &ConvGeometry) -> bool {
-    let tiles = g.out_h.div_ceil(2) * g.out_w.div_ceil(2);
-    g.k == 3
-        && g.stride == [1, 1]
-        && g.in_c >= 8
-        && g.out_c >= 8
-        && tiles >= 64
-        && simd()
+    applies(g)
         && wide()
         && crate::nn::cpu_bf16::kernel() == Some(crate::nn::cpu_bf16::Kernel::Avx512)
 }
@@ -935,6 +933,7 @@ mod tests {
         for (batch, cin, cout, h, w, pad, activation) in cases {
             let g = ConvGeometry::new(cin, h, w, cout, 3, [1, 1], pad)
                 .unwrap_or_else(|| unreachable!());
+            assert!(applies(&g), "{g:?}");
             if !applies_bf16(&g) {
                 // No AVX-512 BF16 here (or AMX, whose direct tiles serve): nothing to compare.
                 return;
