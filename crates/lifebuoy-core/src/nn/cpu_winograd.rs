@@ -689,8 +689,8 @@ unsafe fn job_avx2(
 /// instruction, keeps the direct tiles; Winograd there is not measured). The bf16 weights are
 /// transformed once, not per call, but the transformed ones are 16/9 as many bytes to stream
 /// per pass, which few tiles do not amortise either. On the Zen 4 VM (2 threads, per-layer
-/// medians of persistent processes alternating): yolov4 at 416, its 28 layers of 26 x 26 to
-/// 208 x 208 (at most 776 kernels per tile) took 0.71 of the direct bf16 tiles' time, its
+/// medians of persistent processes alternating): yolov4 at 416, its 27 layers of 26 x 26 to
+/// 208 x 208 (at most 776 kernels per tile) took 0.70 of the direct bf16 tiles' time, its
 /// nine 13 x 13 layers (49 tiles, 10,700 kernels per tile) 1.01 with Winograd; the 4-head
 /// model at 608, its 38 x 38 layers 0.73-0.79, its 19 x 19 ones (100 tiles) 0.94-0.99 at 512
 /// -> 512 channels (2621 kernels per tile) and 1.07-1.08 at 512 -> 1024 (5243).
