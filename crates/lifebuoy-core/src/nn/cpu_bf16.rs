@@ -112,14 +112,9 @@ const SPAN: usize = 2 * BLOCK;
 
 /// f32 to bf16, rounding to nearest even (darknet weights and activations are finite).
 #[inline(always)]
-fn bf16(x: f32) -> u16 {
+pub(crate) fn bf16(x: f32) -> u16 {
     let bits = x.to_bits();
     (bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) >> 16) as u16
-}
-
-/// [`bf16`] for the other kernels of this crate.
-pub(crate) fn bf16_bits(x: f32) -> u16 {
-    bf16(x)
 }
 
 /// A conv block's `[out_c, in_c, k, k]` weights rounded to bf16, each row in the reduction
@@ -492,8 +487,9 @@ pub enum Columns<'a> {
 /// [`kernel`]'s instructions, the activation applied to each span of 64 columns as soon as its
 /// rows are done, while they are in cache. (A separate pass over the tile, as before, read a
 /// 208 x 208 1x1 layer's output back from L3: its Mish took 0.6 ms of its 2.4 there. In the
-/// registers of each 8 x 32 block, the Mish layer took 1.06x the time of the separate pass.) Nothing is done where there is no bf16 kernel or the weights are not those
-/// of the image's convolution, or not a 1x1 convolution's for a matrix.
+/// registers of each 8 x 32 block, the Mish layer took 1.06x the time of the separate pass.)
+/// Nothing is done where there is no bf16 kernel or the weights are not those of the image's
+/// convolution, or not a 1x1 convolution's for a matrix.
 ///
 /// # Safety
 /// `rows.end <= weight.rows <= bias.len()`; `out` points to memory this call may write at `o *

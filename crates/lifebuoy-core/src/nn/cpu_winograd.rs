@@ -472,8 +472,9 @@ fn wide() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
 }
 
-/// A product block's signature (see [`product_block`]).
-type ProductBlock = unsafe fn(usize, *const f32, *const f32, usize, *mut f32, usize);
+/// A product block's signature (see [`product_block`]), over f32 operands or (`T = u32`, see
+/// [`crate::nn::cpu_bf16::product_block_bf16`]) bf16 pairs of them.
+type ProductBlock<T = f32> = unsafe fn(usize, *const T, *const T, usize, *mut f32, usize);
 
 /// The product blocks a job runs along a row of tiles, widest first, with their widths in
 /// columns: the AVX-512 ones where the CPU has AVX-512F, then the AVX2 one (whose 16 columns
@@ -653,17 +654,47 @@ unsafe fn job_avx2(
     // U_ξ panel of 6 channels used for all the job's tiles while it is in L1.
     let xi_rows = rows.len().next_multiple_of(MR);
     grow(m, XI * xi_stride(xi_rows, rs));
+    // SAFETY: the blocks' CPU features (`product_blocks` checked those past the caller's AVX2
+    // and FMA).
+    unsafe {
+        products(
+            product_blocks(),
+            (u, u_rows),
+            (v, depth),
+            (rows.start, xi_rows, rs),
+            m,
+        )
+    };
+    // SAFETY: as the caller guarantees.
+    unsafe { transform_outputs((m, rs, xi_rows), g, range, rows, epilogue, out, stage) };
+}
+
+/// The 16 products `M_ξ = U_ξ V_ξ` of a job, for the job's output channels from `first` (on a
+/// register block) in `xi_rows` rows (whole register blocks), each `U_ξ` panel of 6 channels
+/// used for all the job's `rs` tiles (a multiple of 16) while it is in L1, in `blocks` (widest
+/// first, the last 16 columns wide). Operands of `depth` elements per channel (`T = f32`) or
+/// channel pair (`T = u32`, bf16 pairs): `u` the transformed weights, `u_rows` rows per `ξ`;
+/// `v` the transformed inputs and `m` the products, one [`xi_stride`] block per `ξ`.
+///
+/// # Safety
+/// The CPU supports every block of `blocks`. (Slicing checks the operands' lengths.)
+unsafe fn products<T>(
+    blocks: &[(usize, ProductBlock<T>)],
+    (u, u_rows): (&[T], usize),
+    (v, depth): (&[T], usize),
+    (first, xi_rows, rs): (usize, usize, usize),
+    m: &mut [f32],
+) {
     for xi in 0..XI {
         let vx = &v[xi * xi_stride(depth, rs)..][..depth * rs];
         for ob in 0..xi_rows / MR {
-            let panel = &u[(xi * u_rows + rows.start + ob * MR) * depth..][..MR * depth];
+            let panel = &u[(xi * u_rows + first + ob * MR) * depth..][..MR * depth];
             let mx = &mut m[xi * xi_stride(xi_rows, rs) + ob * MR * rs..][..MR * rs];
             let mut l = 0;
-            for &(width, block) in product_blocks() {
+            for &(width, block) in blocks {
                 while l + width <= rs {
-                    // SAFETY: the block's CPU features (`product_blocks` checked those past the
-                    // caller's AVX2 and FMA); panel holds 6 depth floats, vx depth rows of
-                    // rs >= l + width, mx 6 rows of rs.
+                    // SAFETY: the block's CPU features (the caller); panel holds 6 rows of depth
+                    // elements, vx depth rows of rs >= l + width, mx 6 rows of rs.
                     unsafe {
                         block(
                             depth,
@@ -679,8 +710,6 @@ unsafe fn job_avx2(
             }
         }
     }
-    // SAFETY: as the caller guarantees.
-    unsafe { transform_outputs((m, rs, xi_rows), g, range, rows, epilogue, out, stage) };
 }
 
 /// Whether [`conv_into_bf16`] applies to `g` here: where [`applies`] does (a 3x3 stride-1
@@ -714,10 +743,10 @@ pub(crate) fn transform_weights_bf16(
     let mut up = vec![0u32; XI * rows * pairs];
     for (dst, src) in up.chunks_exact_mut(pairs).zip(u.chunks_exact(in_c)) {
         for (p, d) in dst.iter_mut().enumerate() {
-            let lo = crate::nn::cpu_bf16::bf16_bits(src[2 * p]);
+            let lo = crate::nn::cpu_bf16::bf16(src[2 * p]);
             let hi = src
                 .get(2 * p + 1)
-                .map_or(0, |&x| crate::nn::cpu_bf16::bf16_bits(x));
+                .map_or(0, |&x| crate::nn::cpu_bf16::bf16(x));
             *d = u32::from(lo) | u32::from(hi) << 16;
         }
     }
@@ -819,38 +848,22 @@ unsafe fn job_bf16(
     }
     let xi_rows = rows.len().next_multiple_of(MR);
     grow(m, XI * xi_stride(xi_rows, rs));
-    type Block = unsafe fn(usize, *const u32, *const u32, usize, *mut f32, usize);
     // Along a row of rs (a multiple of 16) tiles, widest first.
-    let blocks: [(usize, Block); 3] = [
+    let blocks: [(usize, ProductBlock<u32>); 3] = [
         (4 * NR, product_block_bf16::<4>),
         (2 * NR, product_block_bf16::<2>),
         (NR, product_block_bf16::<1>),
     ];
-    for xi in 0..XI {
-        let px = &vp[xi * p_stride..][..pairs * rs];
-        for ob in 0..xi_rows / MR {
-            let panel = &up[(xi * u_rows + rows.start + ob * MR) * pairs..][..MR * pairs];
-            let mx = &mut m[xi * xi_stride(xi_rows, rs) + ob * MR * rs..][..MR * rs];
-            let mut l = 0;
-            for &(width, block) in &blocks {
-                while l + width <= rs {
-                    // SAFETY: AVX-512F and AVX-512 BF16 (the caller); panel holds 6 rows of
-                    // `pairs` pairs, px `pairs` rows of rs >= l + width, mx 6 rows of rs.
-                    unsafe {
-                        block(
-                            pairs,
-                            panel.as_ptr(),
-                            px.as_ptr().add(l),
-                            rs,
-                            mx.as_mut_ptr().add(l),
-                            rs,
-                        )
-                    };
-                    l += width;
-                }
-            }
-        }
-    }
+    // SAFETY: AVX-512F and AVX-512 BF16 (the caller).
+    unsafe {
+        products(
+            &blocks,
+            (up, u_rows),
+            (vp, pairs),
+            (rows.start, xi_rows, rs),
+            m,
+        )
+    };
     // SAFETY: as the caller guarantees.
     unsafe { transform_outputs((m, rs, xi_rows), g, range, rows, epilogue, out, stage) };
 }
