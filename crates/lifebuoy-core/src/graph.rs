@@ -56,6 +56,9 @@ struct Plan {
     last_use: Vec<usize>,
     /// The layers whose outputs are the raw yolo heads (the inputs of `[yolo]` layers).
     head_sources: Vec<usize>,
+    /// `bf16_out[layer]`: the conv layer writes a bf16 map (`nn::cpu_maps`), as every layer
+    /// that reads its output takes one as it is (set by `DarknetNetwork::set_precision`).
+    bf16_out: Vec<bool>,
 }
 
 impl Plan {
@@ -89,11 +92,47 @@ impl Plan {
             last_use[h] = n;
         }
         Self {
+            bf16_out: vec![false; n],
             spec,
             conv_index,
             last_use,
             head_sources,
         }
+    }
+
+    /// For each layer, whether it is a conv layer whose output is best kept in bf16: its block
+    /// runs in bf16 (`bf16_conv`) and each layer that reads the output takes a bf16 map as it
+    /// is: a bf16 conv, a route, a shortcut, an upsample by a scale of 1. (A bf16 map is
+    /// widened, exactly, for any other layer; this only saves the round trip.)
+    fn bf16_outputs(&self, bf16_conv: impl Fn(usize) -> bool) -> Vec<bool> {
+        let layers = &self.spec.layers;
+        let takes_bf16 = |reader: usize| match layers.get(reader).map(|l| &l.kind) {
+            Some(LayerKind::Conv(_)) => bf16_conv(reader),
+            Some(LayerKind::Route(_) | LayerKind::Shortcut(_)) => true,
+            Some(LayerKind::Upsample(u)) => !u.reverse && u.scale == 1.0,
+            _ => false,
+        };
+        layers
+            .iter()
+            .map(|layer| {
+                let i = layer.index;
+                if !bf16_conv(i) || self.head_sources.contains(&i) {
+                    return false;
+                }
+                // The next layer reads this output implicitly unless it is a route.
+                let next_reads = !matches!(
+                    layers.get(i + 1).map(|l| &l.kind),
+                    Some(LayerKind::Route(_)) | None
+                );
+                let by_index = layers[i + 1..].iter().filter(|l| match &l.kind {
+                    LayerKind::Route(r) => r.layers.contains(&i),
+                    LayerKind::Shortcut(s) => s.from.contains(&i),
+                    LayerKind::ScaleChannels(s) => s.from == i,
+                    _ => false,
+                });
+                (!next_reads || takes_bf16(i + 1)) && by_index.map(|l| l.index).all(takes_bf16)
+            })
+            .collect()
     }
 }
 
@@ -259,6 +298,11 @@ impl DarknetNetwork {
     /// shared models this kept every darknet box at IoU >= 0.979 instead of 0.64 (see the
     /// README's accuracy table).
     ///
+    /// A bf16 convolution whose output only layers that take bf16 maps read (bf16
+    /// convolutions, routes, shortcuts, upsampling by a scale of 1) writes it as a bf16 map
+    /// (see [`Precision::Bf16`]); any other layer gets such a map widened to f32 (exactly), and
+    /// the heads and extra outputs of a pass are always f32.
+    ///
     /// The bf16 weights are a copy taken now: after replacing the weights (e.g. loading a
     /// record), call this again, or the convolutions keep using the old copy.
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
@@ -277,6 +321,16 @@ impl DarknetNetwork {
                 effective = Precision::Bf16;
             }
         }
+        let convs = &self.convs;
+        let conv_index = &self.plan.conv_index;
+        let bf16_conv = |layer: usize| {
+            conv_index
+                .get(layer)
+                .copied()
+                .flatten()
+                .is_some_and(|c| convs[c].precision() == Precision::Bf16)
+        };
+        self.plan.bf16_out = self.plan.bf16_outputs(bf16_conv);
         effective
     }
 
@@ -416,7 +470,7 @@ impl DarknetNetwork {
             let out = match &layer.kind {
                 LayerKind::Conv(_) => {
                     let index = plan.conv_index[i].unwrap_or_else(|| unreachable!());
-                    self.convs[index].forward(previous)
+                    self.convs[index].forward_map(previous, plan.bf16_out[i])
                 }
                 LayerKind::Route(r) => {
                     let inputs = r.layers.iter().map(|&j| take(&mut outputs, j)).collect();
@@ -435,7 +489,8 @@ impl DarknetNetwork {
                 LayerKind::Upsample(u) if u.reverse => downsample_sum(previous, u.stride, u.scale),
                 LayerKind::Upsample(u) => upsample_nearest(previous, u.stride, u.scale),
                 LayerKind::ScaleChannels(s) => {
-                    activate(take(&mut outputs, s.from) * previous, s.activation)
+                    let (x, scales) = (widened(take(&mut outputs, s.from)), widened(previous));
+                    activate(x * scales, s.activation)
                 }
                 LayerKind::Activation(a) => activate(previous, *a),
                 LayerKind::Dropout | LayerKind::Yolo(_) => previous,
@@ -461,15 +516,22 @@ impl DarknetNetwork {
         let mut result: Vec<Tensor<4>> = plan
             .head_sources
             .iter()
-            .map(|&h| outputs[h].clone().unwrap_or_else(|| unreachable!()))
+            .map(|&h| widened(outputs[h].clone().unwrap_or_else(|| unreachable!())))
             .collect();
         for &e in extra {
             if let Some(Some(t)) = outputs.get(e) {
-                result.push(t.clone());
+                result.push(widened(t.clone()));
             }
         }
         Ok(result)
     }
+}
+
+/// `x` with f32 values: a bf16 map (between bf16 layers) widened, exactly; else `x`.
+fn widened(x: Tensor<4>) -> Tensor<4> {
+    #[cfg(feature = "flex")]
+    let x = crate::nn::cpu_maps::to_f32(x);
+    x
 }
 
 /// Runs pending pool work until `done`, spinning in between instead of sleeping.
@@ -597,6 +659,71 @@ mod tests {
         }
         assert_eq!(net.set_precision(Precision::F32), Precision::F32);
         assert_eq!(heads(&net, 1), exact);
+    }
+
+    /// In bf16, maps that only bf16 layers read stay bf16 between them: through 1x1 and 3x3
+    /// convs, a shortcut, a concatenating route, a route of one group and an upsample; a max
+    /// pool and the head conv get f32. The heads stay f32, close to the f32 network's and to
+    /// bf16 without maps (whose arithmetic differs only in the rounding of the shortcut's
+    /// addends and sum).
+    #[test]
+    fn bf16_maps_flow_between_bf16_layers() {
+        const MAPS: &str = "[net]\nwidth=64\nheight=64\nchannels=3\n\
+            [convolutional]\nfilters=32\nsize=3\nstride=1\npad=1\nactivation=mish\n\
+            [convolutional]\nfilters=32\nsize=1\nstride=1\npad=1\nactivation=mish\n\
+            [convolutional]\nfilters=32\nsize=3\nstride=1\npad=1\nactivation=mish\n\
+            [shortcut]\nfrom=-2\nactivation=linear\n\
+            [convolutional]\nfilters=32\nsize=3\nstride=2\npad=1\nactivation=leaky\n\
+            [upsample]\nstride=2\n\
+            [route]\nlayers=-1,-3\n\
+            [route]\nlayers=-1\ngroups=2\ngroup_id=1\n\
+            [convolutional]\nfilters=32\nsize=1\nstride=1\npad=1\nactivation=leaky\n\
+            [maxpool]\nsize=2\nstride=2\n\
+            [convolutional]\nfilters=32\nsize=3\nstride=1\npad=1\nactivation=leaky\n\
+            [convolutional]\nfilters=18\nsize=1\nstride=1\npad=1\nactivation=linear\n\
+            [yolo]\nmask=0,1,2\nanchors=10,13,16,30,33,23\nclasses=1\nnum=3\n";
+        let spec = NetworkSpec::from_cfg(MAPS).unwrap_or_else(|e| panic!("{e}"));
+        let device = crate::cpu_device();
+        let mut net = DarknetNetwork::init_random(spec, &device);
+        let run = |net: &DarknetNetwork| {
+            let x = Tensor::<4>::from_data(
+                TensorData::new(uniform_f32(4, 3 * 64 * 64), [1, 3, 64, 64]),
+                &device,
+            );
+            let heads = net.forward(x).unwrap_or_else(|e| panic!("{e}"));
+            assert!(heads.iter().all(|h| h.dtype() == burn::tensor::DType::F32));
+            heads
+                .into_iter()
+                .flat_map(|h| h.into_data().try_to_vec::<f32>().unwrap_or_default())
+                .collect::<Vec<f32>>()
+        };
+        let exact = run(&net);
+        if net.set_precision(Precision::Bf16) != Precision::Bf16 {
+            assert!(net.plan.bf16_out.iter().all(|&b| !b));
+            return;
+        }
+        // Convs 1, 2 (read by the shortcut too) and 4 (read by the upsample): those whose
+        // readers all take bf16 maps (conv 8 feeds the max pool, conv 10 the f32 head conv).
+        let maps: Vec<usize> = (0..net.plan.bf16_out.len())
+            .filter(|&i| net.plan.bf16_out[i])
+            .collect();
+        assert_eq!(maps, vec![1, 2, 4]);
+        let with_maps = run(&net);
+        net.plan.bf16_out.fill(false);
+        let without = run(&net);
+        let worst = lifebuoy_test_support::max_rel_diff;
+        // Six bf16 layers: inputs and weights rounded to 8 bits of mantissa (2^-9 relative
+        // each), sums of up to 288 products in f32; the maps add one rounding of the shortcut.
+        assert!(
+            worst(&with_maps, &exact) < 3e-2,
+            "{}",
+            worst(&with_maps, &exact)
+        );
+        let between = worst(&with_maps, &without);
+        assert!(
+            between > 0.0 && between < 2e-2,
+            "maps against none: {between}"
+        );
     }
 
     #[test]

@@ -119,7 +119,7 @@ pub fn give_back(v: Vec<f32>) {
 }
 
 /// Drops `t`, giving its buffer to the current thread's pool when `t` was the last owner of a
-/// contiguous `f32` flex buffer. Tensors still shared (by a route that reads them later, or by
+/// contiguous `f32` flex buffer (or bf16 map). Tensors still shared (by a route that reads them later, or by
 /// the caller) or on other backends are simply dropped.
 pub fn recycle<const D: usize>(t: Tensor<D>) {
     #[cfg(feature = "flex")]
@@ -138,10 +138,12 @@ pub fn recycle<const D: usize>(t: Tensor<D>) {
 }
 
 /// The floats of `p` as a `Vec` without copying, when `p` is the last owner of a contiguous
-/// `f32` buffer starting at offset 0 that was allocated as `f32`s; `p` itself otherwise.
+/// `f32` (or bf16 map, see `cpu_maps`) buffer starting at offset 0 that was allocated as
+/// `f32`s; `p` itself otherwise.
 #[cfg(feature = "flex")]
 pub(crate) fn owned_floats(p: burn_flex::FlexTensor) -> Result<Vec<f32>, burn_flex::FlexTensor> {
-    if p.dtype() != burn::tensor::DType::F32
+    let dtype = p.dtype();
+    if !matches!(dtype, burn::tensor::DType::F32 | burn::tensor::DType::BF16)
         || !p.is_unique()
         || !p.is_contiguous()
         || p.layout().start_offset() != 0
@@ -153,7 +155,7 @@ pub(crate) fn owned_floats(p: burn_flex::FlexTensor) -> Result<Vec<f32>, burn_fl
     p.into_data()
         .into_bytes()
         .try_into_vec::<f32>()
-        .map_err(|bytes| burn_flex::FlexTensor::new(bytes, layout, burn::tensor::DType::F32))
+        .map_err(|bytes| burn_flex::FlexTensor::new(bytes, layout, dtype))
 }
 
 #[cfg(test)]

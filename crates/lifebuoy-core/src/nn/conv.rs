@@ -120,9 +120,13 @@ pub enum Precision {
     /// Zen 4 and later). On AVX-512 BF16 the stride-1 3x3 convolutions of large enough maps
     /// run by Winograd's F(2x2, 3x3), their transformed inputs and kernels rounded to bf16
     /// instead (the first pass makes each such block's transformed kernels, 16/9 the size of
-    /// its bf16 weights, kept with them). An explicit opt-in: faster on large networks, with
-    /// the accuracy cost measured in the README. Depthwise convolutions and every other layer
-    /// stay f32.
+    /// its bf16 weights, kept with them). In a [`crate::DarknetNetwork`] the feature maps
+    /// that only bf16 convolutions read (directly or through routes, shortcuts and
+    /// upsampling) are kept in bf16 too: the layer that writes one rounds it once, after bias
+    /// and activation (where the next convolution would have rounded its input), so a map
+    /// takes half the bytes to write and read; a shortcut of such maps adds them in f32 and
+    /// rounds the sum. An explicit opt-in: faster on large networks, with the accuracy cost
+    /// measured in the README. Depthwise convolutions and every other layer stay f32.
     Bf16,
 }
 
@@ -213,6 +217,20 @@ impl ConvBlock {
     /// convolution (the crate-private fused kernels); otherwise Burn's convolution followed by
     /// [`activate`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.forward_map(x, false)
+    }
+
+    /// [`Self::forward`], also of a bf16 map (`cpu_maps`: what the network passes between
+    /// bf16 layers), giving a bf16 map where `bf16_out` is set and the block runs in bf16 on
+    /// flex (otherwise f32).
+    pub(crate) fn forward_map(&self, x: Tensor<4>, bf16_out: bool) -> Tensor<4> {
+        #[cfg(feature = "flex")]
+        let x = if self.precision() == Precision::Bf16 {
+            x
+        } else {
+            crate::nn::cpu_maps::to_f32(x)
+        };
+        let _ = bf16_out;
         #[cfg(feature = "flex")]
         let x = match (&self.conv.bias, &self.conv.padding) {
             (Some(bias), PaddingConfig2d::Explicit(t, l, b, r))
@@ -232,6 +250,7 @@ impl ConvBlock {
                         *t,
                         self.activation,
                         bf16,
+                        bf16_out,
                     )
                 } else {
                     crate::nn::cpu_conv::depthwise_block(
@@ -250,6 +269,8 @@ impl ConvBlock {
             }
             _ => x,
         };
+        #[cfg(feature = "flex")]
+        let x = crate::nn::cpu_maps::to_f32(x);
         activate(self.conv.forward(x), self.activation)
     }
 }

@@ -18,6 +18,10 @@
 //! The stride-1 3x3 convolutions of large maps run instead by Winograd's F(2x2, 3x3) with
 //! bf16 products on AVX-512 BF16 ([`product_block_bf16`], called from `cpu_winograd`).
 //!
+//! The input may also be a bf16 map (`cpu_maps`: what the network keeps between bf16 layers),
+//! whose values are paired as they are, without rounding, and the output one ([`OutRows`]):
+//! each span's sums are then activated in a stage and rounded into it.
+//!
 //! [`kernel`] picks, once per process, AMX where the CPU has it (AMX-TILE, AMX-BF16: Sapphire
 //! Rapids and later) and the kernel consents (Linux `arch_prctl(ARCH_REQ_XCOMP_PERM)`), else
 //! AVX-512 BF16 (Cooper Lake, Zen 4 and later), else none. Tile instructions are written as
@@ -26,6 +30,7 @@
 use crate::darknet::Activation;
 use crate::nn::cpu::activate_slice;
 use crate::nn::cpu_conv::ConvGeometry;
+use crate::nn::cpu_maps::{OutRows, Values};
 use std::arch::asm;
 use std::arch::x86_64::*;
 use std::mem::MaybeUninit;
@@ -241,7 +246,14 @@ impl PackedImage {
     /// Packs `image` (`in_c x in_h x in_w` floats) for the convolution `g`. `None` where the
     /// length disagrees with `g`, `g` is not consistent, or the CPU lacks AVX-512F (which every
     /// bf16 kernel's CPU has).
+    #[cfg(test)]
     pub fn new(image: &[f32], g: &ConvGeometry) -> Option<Self> {
+        Self::from_values(Values::F32(image), g)
+    }
+
+    /// [`Self::new`] for an image of f32 values or of bf16 ones (whose pairs are their bits,
+    /// interleaved, with no rounding).
+    pub(crate) fn from_values(image: Values, g: &ConvGeometry) -> Option<Self> {
         use rayon::prelude::*;
         if !is_x86_feature_detected!("avx512f")
             || !g.is_consistent()
@@ -267,7 +279,8 @@ impl PackedImage {
                 .with_min_len(((1 << 16) / per_pair.max(1)).max(1))
                 .for_each_init(Vec::new, |row, (cp, dst)| {
                     let channel = |c: usize| image.get(c * in_plane..(c + 1) * in_plane);
-                    let (even, odd) = (channel(2 * cp).unwrap_or(&[]), channel(2 * cp + 1));
+                    let even = channel(2 * cp).unwrap_or(Values::F32(&[]));
+                    let odd = channel(2 * cp + 1);
                     // SAFETY: AVX-512F was checked above.
                     unsafe { pack_plane(even, odd, g, (phase_len, row_len), dst, row) };
                 });
@@ -311,8 +324,8 @@ impl PackedImage {
 /// The CPU must support AVX-512F.
 #[target_feature(enable = "avx512f")]
 unsafe fn pack_plane(
-    even: &[f32],
-    odd: Option<&[f32]>,
+    even: Values,
+    odd: Option<Values>,
     g: &ConvGeometry,
     (phase_len, row_len): (usize, usize),
     dst: &mut [MaybeUninit<f32>],
@@ -332,7 +345,9 @@ unsafe fn pack_plane(
             dst.fill(MaybeUninit::new(0.0));
             continue;
         };
-        let (e, o) = (&even[source.clone()], odd.map(|odd| &odd[source]));
+        // (`PackedImage::from_values` checked the planes' lengths against `g`.)
+        let e = even.get(source.clone()).unwrap_or(Values::F32(&[]));
+        let o = odd.and_then(|odd| odd.get(source));
         if sx == 1 {
             // SAFETY: `dst` is `row_len` = padded_w pairs; AVX-512F (the caller).
             let dst =
@@ -340,11 +355,11 @@ unsafe fn pack_plane(
             dst[..pad].fill(0);
             dst[pad + w..].fill(0);
             // SAFETY: as above.
-            unsafe { round_pairs(e, o, &mut dst[pad..pad + w]) };
+            unsafe { pairs_into(e, o, &mut dst[pad..pad + w]) };
             continue;
         }
         // SAFETY: AVX-512F (the caller); the row holds padded_w >= pad + w pairs.
-        unsafe { round_pairs(e, o, &mut row[pad..pad + w]) };
+        unsafe { pairs_into(e, o, &mut row[pad..pad + w]) };
         // SAFETY: as above; `dst` is `row_len` pairs.
         let dst =
             unsafe { std::slice::from_raw_parts_mut(dst.as_mut_ptr().cast::<u32>(), row_len) };
@@ -416,6 +431,125 @@ pub(crate) unsafe fn round_pairs(even: &[f32], odd: Option<&[f32]>, dst: &mut [u
     }
 }
 
+/// `dst[j]` = the bf16 pair of `even[j]` and `odd[j]` (zero for `None`): rounded from f32
+/// values ([`round_pairs`]), or bf16 bits interleaved as they are. (Slicing checks the lengths:
+/// `dst` as long as `even`, `odd` too.)
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn pairs_into(even: Values, odd: Option<Values>, dst: &mut [u32]) {
+    match (even, odd) {
+        // SAFETY: AVX-512F (the caller).
+        (Values::F32(e), None) => unsafe { round_pairs(e, None, dst) },
+        // SAFETY: as above.
+        (Values::F32(e), Some(Values::F32(o))) => unsafe { round_pairs(e, Some(o), dst) },
+        // SAFETY: as above.
+        (Values::Bf16(e), None) => unsafe { interleave_pairs(e, None, dst) },
+        // SAFETY: as above.
+        (Values::Bf16(e), Some(Values::Bf16(o))) => unsafe { interleave_pairs(e, Some(o), dst) },
+        // One image holds one kind of value; a mixed pair is rounded element by element.
+        (e, o) => {
+            let n = e.len();
+            let bits = |v: Values, j: usize| match v {
+                Values::F32(v) => bf16(v[j]),
+                Values::Bf16(v) => v[j],
+            };
+            for (j, d) in dst[..n].iter_mut().enumerate() {
+                *d = u32::from(bits(e, j)) | o.map_or(0, |o| u32::from(bits(o, j)) << 16);
+            }
+        }
+    }
+}
+
+/// `dst[j] = even[j] | odd[j] << 16` (`odd` zero when `None`), 16 pairs per step.
+///
+/// # Safety
+/// The CPU must support AVX-512F. (Slicing checks the lengths: `dst` as long as `even`, `odd`
+/// too.)
+#[target_feature(enable = "avx512f")]
+unsafe fn interleave_pairs(even: &[u16], odd: Option<&[u16]>, dst: &mut [u32]) {
+    let n = even.len();
+    let (dst, odd) = (&mut dst[..n], odd.map(|o| &o[..n]));
+    let whole = n / 16 * 16;
+    for j in (0..whole).step_by(16) {
+        // SAFETY: j + 16 <= n elements of each slice.
+        unsafe {
+            let e = _mm512_cvtepu16_epi32(_mm256_loadu_si256(even.as_ptr().add(j).cast()));
+            let o = match odd {
+                Some(odd) => _mm512_slli_epi32::<16>(_mm512_cvtepu16_epi32(_mm256_loadu_si256(
+                    odd.as_ptr().add(j).cast(),
+                ))),
+                None => _mm512_setzero_si512(),
+            };
+            _mm512_storeu_si512(dst.as_mut_ptr().add(j).cast(), _mm512_or_si512(e, o));
+        }
+    }
+    for j in whole..n {
+        dst[j] = u32::from(even[j]) | odd.map_or(0, |o| u32::from(o[j]) << 16);
+    }
+}
+
+/// `dst[j] = bf16(src[j])`, 32 values per step (the rounding of [`bf16`]): the even and the
+/// odd values of two rounded vectors gathered by two permutes, paired in 32-bit lanes and
+/// stored whole (AVX-512F has no 16-bit permute, and its narrowing store, `vpmovdw` to
+/// memory, took most of the rounding's samples in a profile on the Zen 4 VM).
+///
+/// # Safety
+/// The CPU must support AVX-512F; `dst` points to `src.len()` writable u16.
+#[target_feature(enable = "avx512f")]
+unsafe fn round_store(src: &[f32], dst: *mut u16) {
+    let n = src.len();
+    let half = _mm512_set1_epi32(0x7fff);
+    let one = _mm512_set1_epi32(1);
+    let high = _mm512_set1_epi32(0xffff_0000_u32 as i32);
+    // The bf16 of each lane in its top half.
+    let round = |v: __m512i| {
+        _mm512_add_epi32(
+            v,
+            _mm512_add_epi32(half, _mm512_and_si512(_mm512_srli_epi32::<16>(v), one)),
+        )
+    };
+    let (even_lanes, odd_lanes) = (
+        _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30),
+        _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31),
+    );
+    let whole = n / 32 * 32;
+    for j in (0..whole).step_by(32) {
+        // SAFETY: elements j..j + 32 of `src` and of the n writable u16 at `dst`.
+        unsafe {
+            let a = round(_mm512_loadu_si512(src.as_ptr().add(j).cast()));
+            let b = round(_mm512_loadu_si512(src.as_ptr().add(j + 16).cast()));
+            let (even, odd) = (
+                _mm512_permutex2var_epi32(a, even_lanes, b),
+                _mm512_permutex2var_epi32(a, odd_lanes, b),
+            );
+            let pairs = _mm512_or_si512(_mm512_srli_epi32::<16>(even), _mm512_and_si512(odd, high));
+            _mm512_storeu_si512(dst.add(j).cast(), pairs);
+        }
+    }
+    for (j, &x) in src.iter().enumerate().skip(whole) {
+        // SAFETY: j < n.
+        unsafe { dst.add(j).write(bf16(x)) };
+    }
+}
+
+/// Writes `values` at `out`: copied, or rounded to bf16 (a bf16 map's bits).
+///
+/// # Safety
+/// The CPU must support AVX-512F; `values.len()` elements from `out` are writable and this
+/// thread's alone.
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn write_out(out: OutRows, values: &[f32]) {
+    // SAFETY: (the caller guarantees) writable and this thread's; AVX-512F.
+    unsafe {
+        match out {
+            OutRows::F32(p) => std::ptr::copy_nonoverlapping(values.as_ptr(), p, values.len()),
+            OutRows::Bf16(p) => round_store(values, p),
+        }
+    }
+}
+
 /// Copies the im2col columns of output positions `p..p + span` of `image` into `packed`:
 /// reduction pair row `r`, column `j` at `packed[r * SPAN + j]`, for `r` below the image's pair
 /// rows; the rows from there to the end of `packed` are zeroed (AMX's reduction, padded to 32).
@@ -464,8 +598,9 @@ unsafe fn pack_span(image: &PackedImage, p: usize, span: usize, packed: &mut [u3
     }
 }
 
-/// Per-thread buffer of [`gemm_bf16`]: the current span of im2col columns, in bf16 pairs.
-pub type Bf16Scratch = Vec<u32>;
+/// Per-thread buffers of [`gemm_bf16`]: the current span of im2col columns, in bf16 pairs,
+/// and (for a bf16 output) the span's f32 sums before they are rounded.
+pub type Bf16Scratch = (Vec<u32>, Vec<f32>);
 
 /// The im2col matrix of a [`gemm_bf16`].
 #[derive(Clone, Copy)]
@@ -473,8 +608,8 @@ pub enum Columns<'a> {
     /// Rows of f32 columns `stride` floats apart, rounded span by span as they are used: the
     /// input of a 1x1 convolution with stride 1 and no padding, whose columns are the image.
     Matrix {
-        /// The rows.
-        cols: &'a [f32],
+        /// The rows (f32 values or bf16 bits).
+        cols: Values<'a>,
         /// Floats from one row to the next.
         stride: usize,
     },
@@ -489,13 +624,14 @@ pub enum Columns<'a> {
 /// 208 x 208 1x1 layer's output back from L3: its Mish took 0.6 ms of its 2.4 there. In the
 /// registers of each 8 x 32 block, the Mish layer took 1.06x the time of the separate pass.)
 /// Nothing is done where there is no bf16 kernel or the weights are not those of the image's
-/// convolution, or not a 1x1 convolution's for a matrix.
+/// convolution, or not a 1x1 convolution's for a matrix. For a bf16 `out` the span's sums go
+/// to the scratch first and are rounded once activated (a bf16 map for the next layer).
 ///
 /// # Safety
 /// `rows.end <= weight.rows <= bias.len()`; `out` points to memory this call may write at `o *
-/// out_stride + j` for those `o` and `j`; `p0 + t` is at most the number of columns: a
-/// [`Columns::Image`]'s `out_h * out_w`, or those of each of a [`Columns::Matrix`]'s `in_c`
-/// rows (slicing checks that the rows are there).
+/// out_stride + j` for those `o` and `j` (elements of its kind); `p0 + t` is at most the
+/// number of columns: a [`Columns::Image`]'s `out_h * out_w`, or those of each of a
+/// [`Columns::Matrix`]'s `in_c` rows (slicing checks that the rows are there).
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn gemm_bf16(
     weight: &PackedBf16,
@@ -503,7 +639,7 @@ pub unsafe fn gemm_bf16(
     columns: Columns,
     (p0, t): (usize, usize),
     (bias, activation): (&[f32], Activation),
-    out: *mut f32,
+    out: OutRows,
     out_stride: usize,
     packed: &mut Bf16Scratch,
 ) {
@@ -541,8 +677,8 @@ unsafe fn gemm_bf16_on(
     rows: std::ops::Range<usize>,
     (columns, p0, t): (Columns, usize, usize),
     (bias, activation): (&[f32], Activation),
-    (out, out_stride): (*mut f32, usize),
-    packed: &mut Bf16Scratch,
+    (out, out_stride): (OutRows, usize),
+    (packed, stage): &mut Bf16Scratch,
 ) {
     let k_pad = weight.k_pad;
     // Pair rows of k, each SPAN columns of (k, k + 1) bf16 pairs. AMX reads whole 32-deep
@@ -557,6 +693,39 @@ unsafe fn gemm_bf16_on(
         packed.resize(pair_rows * SPAN, 0);
     }
     let packed = &mut packed[..pair_rows * SPAN];
+    // A bf16 output: the blocks' f32 sums of a span go to the stage (rows.len() rows of SPAN),
+    // are activated there (as the f32 output's rows are, in place) and rounded into `out`,
+    // whose lines are fetched for writing when the span starts. (Rounding each register
+    // block's sums as it is done, or each block of 32 rows', instead, or skipping the
+    // prefetch, each made a 208 x 208 1x1 layer with Mish slower on the Zen 4 VM.)
+    let staged = matches!(out, OutRows::Bf16(_));
+    if staged && stage.len() < rows.len() * SPAN {
+        stage.resize(rows.len() * SPAN, 0.0);
+    }
+    // Row o, column j of span j0's f32 sums: in the f32 output, or in the stage.
+    let stage = stage.as_mut_ptr();
+    let sum_at = |o: usize, j0: usize, j: usize| -> *mut f32 {
+        match out {
+            OutRows::F32(p) => p.wrapping_add(o * out_stride + j0 + j),
+            OutRows::Bf16(_) => stage.wrapping_add((o - rows.start) * SPAN + j),
+        }
+    };
+    let sums_stride = if staged { SPAN } else { out_stride };
+    // Rows `finished` of span j0 (`span` columns) of the sums: activated, and from the stage
+    // rounded into `out`.
+    let finish = |finished: std::ops::Range<usize>, j0: usize, span: usize| {
+        for o in finished {
+            // SAFETY: row o's span columns from j0 of the sums, written by the blocks (the
+            // caller's output, or the stage).
+            let row = unsafe { std::slice::from_raw_parts_mut(sum_at(o, j0, 0), span) };
+            activate_slice(row, activation);
+            if staged {
+                // SAFETY: (the caller guarantees) row o's span columns from j0 of `out` are
+                // this call's to write; AVX-512F (every bf16 kernel's CPU).
+                unsafe { write_out(out.add(o * out_stride + j0), row) };
+            }
+        }
+    };
     let mut c_block = [[0f32; BLOCK]; BLOCK];
     if kernel == Kernel::Amx {
         // SAFETY: AMX is usable (the caller checked `is_supported`); the config is a valid
@@ -576,12 +745,22 @@ unsafe fn gemm_bf16_on(
             }
         };
         let columns = packed.as_ptr().cast::<u16>();
+        if let OutRows::Bf16(p) = out {
+            for o in rows.clone() {
+                let row = p.wrapping_add(o * out_stride + j0).cast::<i8>();
+                for byte in (0..2 * span).step_by(64).chain([2 * span - 1]) {
+                    // SAFETY: a prefetch has no effect on memory (these addresses are the
+                    // span's output); SSE (every x86-64 CPU).
+                    unsafe { _mm_prefetch::<_MM_HINT_ET0>(row.wrapping_add(byte)) };
+                }
+            }
+        }
         for o0 in (rows.start..rows.end).step_by(BLOCK) {
+            let rows_here = (rows.end - o0).min(BLOCK);
             for half in 0..SPAN / BLOCK {
                 if half * BLOCK >= span {
                     break;
                 }
-                let rows_here = (rows.end - o0).min(BLOCK);
                 let cols_here = (span - half * BLOCK).min(BLOCK);
                 // SAFETY: A reads rows o0..o0 + 32 < rows_pad and k < 2 * pair_rows <= k_pad of
                 // the packed weights; B reads pair_rows rows of 4 * SPAN bytes of `packed`,
@@ -592,19 +771,16 @@ unsafe fn gemm_bf16_on(
                         columns.add(half * BLOCK * 2),
                     )
                 };
-                // Rows o0.. and columns j0 + half * 32.. of `out`.
-                // SAFETY: (the caller guarantees) in bounds for the rows and columns written.
-                let out = unsafe { out.add(o0 * out_stride + j0 + half * BLOCK) };
                 match kernel {
                     Kernel::Amx => {
                         // SAFETY: as above; C goes to the 32 x 32 local block.
                         unsafe { block_32x32_amx(a, k_pad, b, pair_rows, &mut c_block) };
                         for (r, c_row) in c_block.iter().take(rows_here).enumerate() {
-                            // SAFETY: (the caller guarantees) row o0 + r of `out` is writable
-                            // for the cols_here columns.
+                            // SAFETY: row o0 + r of the sums is writable for the cols_here
+                            // columns (the caller's output, or the stage's block of rows).
                             let dst = unsafe {
                                 std::slice::from_raw_parts_mut(
-                                    out.add(r * out_stride).cast::<MaybeUninit<f32>>(),
+                                    sum_at(o0 + r, j0, half * BLOCK).cast::<MaybeUninit<f32>>(),
                                     cols_here,
                                 )
                             };
@@ -614,26 +790,22 @@ unsafe fn gemm_bf16_on(
                         }
                     }
                     // SAFETY: as above; `bias` holds rows.end >= o0 + rows_here values; the
-                    // caller owns rows_here rows of cols_here floats from `out`.
+                    // sums' rows_here rows of cols_here floats from row o0, column half * 32
+                    // of the span are this call's (the caller's output, or the stage).
                     Kernel::Avx512 => unsafe {
                         block_avx512(
                             (a, k_pad),
                             (b, pair_rows),
                             (rows_here, cols_here),
                             &bias[o0..o0 + rows_here],
-                            (out, out_stride),
+                            (sum_at(o0, j0, half * BLOCK), sums_stride),
                         )
                     },
                 }
             }
         }
-        if activation != Activation::Linear {
-            for o in rows.clone() {
-                // SAFETY: (the caller guarantees) row o's span columns from j0, written above.
-                let row =
-                    unsafe { std::slice::from_raw_parts_mut(out.add(o * out_stride + j0), span) };
-                activate_slice(row, activation);
-            }
+        if staged || activation != Activation::Linear {
+            finish(rows.clone(), j0, span);
         }
     }
     if kernel == Kernel::Amx {
@@ -652,7 +824,7 @@ unsafe fn gemm_bf16_on(
 /// checks `cols`).
 #[target_feature(enable = "avx512f")]
 unsafe fn pack_matrix_span(
-    cols: &[f32],
+    cols: Values,
     stride: usize,
     depth: usize,
     j0: usize,
@@ -661,14 +833,32 @@ unsafe fn pack_matrix_span(
 ) {
     for (pair, dst) in packed.chunks_exact_mut(SPAN).enumerate() {
         let k = 2 * pair;
-        let row = |k: usize| (k < depth).then(|| &cols[k * stride + j0..k * stride + j0 + span]);
+        let row = |k: usize| {
+            let row = (k < depth).then(|| cols.get(k * stride + j0..k * stride + j0 + span));
+            row.map(|r| r.unwrap_or_else(|| panic!("matrix row {k} is short")))
+        };
         let Some(even) = row(k) else {
             dst.fill(0);
             continue;
         };
         // SAFETY: AVX-512F (the caller); `dst` holds SPAN >= span pairs.
-        unsafe { round_pairs(even, row(k + 1), &mut dst[..span]) };
+        unsafe { pairs_into(even, row(k + 1), &mut dst[..span]) };
         dst[span..].fill(0);
+        // The rows' next span, fetched while this one's products run: the rows of a span are
+        // short runs far apart (128 or 256 bytes, a map's plane apart), which the hardware
+        // prefetchers followed too late for a bf16 map (a 208 x 208 1x1 layer from one took
+        // 0.71 of its time with this on the Zen 4 VM, one from f32 writing a bf16 map 0.86).
+        let next = |k: usize| (k < depth).then(|| k * stride + j0 + SPAN);
+        for at in [next(k), next(k + 1)].into_iter().flatten() {
+            let (row, bytes) = match cols {
+                Values::F32(c) => (c.as_ptr().wrapping_add(at).cast::<i8>(), 4 * SPAN),
+                Values::Bf16(c) => (c.as_ptr().wrapping_add(at).cast::<i8>(), 2 * SPAN),
+            };
+            for byte in (0..bytes).step_by(64).chain([bytes - 1]) {
+                // (A prefetch has no effect on memory, at any address.)
+                _mm_prefetch::<_MM_HINT_T0>(row.wrapping_add(byte));
+            }
+        }
     }
 }
 
@@ -936,13 +1126,13 @@ mod tests {
             let mut results = Vec::new();
             for &kernel in &kernels {
                 let matrix = (k == 1 && stride == 1 && pad == 0).then_some(Columns::Matrix {
-                    cols: &x,
+                    cols: Values::F32(&x),
                     stride: h * w,
                 });
                 for columns in [Some(Columns::Image(&image)), matrix].into_iter().flatten() {
                     let mut out = vec![f32::NAN; out_c * t];
                     // Stale values in the scratch must not leak into the products.
-                    let mut scratch = vec![0x3f80_3f80; 7];
+                    let mut scratch = (vec![0x3f80_3f80; 7], vec![1.0; 3]);
                     // SAFETY: the kernel is supported; sizes as documented.
                     unsafe {
                         gemm_bf16_on(
@@ -951,10 +1141,50 @@ mod tests {
                             1..out_c,
                             (columns, p0, t),
                             (&bias, Activation::Linear),
-                            (out.as_mut_ptr(), t),
+                            (OutRows::F32(out.as_mut_ptr()), t),
                             &mut scratch,
                         );
                     }
+                    // The same columns from a bf16 map of the rounded image, and the sums
+                    // written as a bf16 map (after a leaky activation): bit for bit the f32
+                    // run's, rounded.
+                    let bits: Vec<u16> = x.iter().map(|&v| bf16(v)).collect();
+                    let image_bits = PackedImage::from_values(Values::Bf16(&bits), &g)
+                        .unwrap_or_else(|| unreachable!());
+                    let from_bits = match columns {
+                        Columns::Matrix { stride, .. } => Columns::Matrix {
+                            cols: Values::Bf16(&bits),
+                            stride,
+                        },
+                        Columns::Image(_) => Columns::Image(&image_bits),
+                    };
+                    let mut leaky = vec![f32::NAN; out_c * t];
+                    let mut leaky_bf16 = vec![0xffffu16; out_c * t];
+                    for (columns, target) in [
+                        (columns, OutRows::F32(leaky.as_mut_ptr())),
+                        (from_bits, OutRows::Bf16(leaky_bf16.as_mut_ptr())),
+                    ] {
+                        // SAFETY: as above.
+                        unsafe {
+                            gemm_bf16_on(
+                                kernel,
+                                &weight,
+                                1..out_c,
+                                (columns, p0, t),
+                                (&bias, Activation::Leaky),
+                                (target, t),
+                                &mut scratch,
+                            );
+                        }
+                    }
+                    image_bits.give_back();
+                    for (i, (f, b)) in leaky.iter().zip(&leaky_bf16).enumerate().skip(t) {
+                        assert_eq!(bf16(*f), *b, "bf16 map of {g:?} at {i}");
+                    }
+                    assert!(
+                        leaky_bf16[..t].iter().all(|&b| b == 0xffff),
+                        "row 0 written"
+                    );
                     let from = match columns {
                         Columns::Matrix { .. } => "matrix",
                         Columns::Image(_) => "image",
@@ -1141,7 +1371,7 @@ mod tests {
             let k_pad = 32;
             let mut packed = vec![0xabcd_abcd_u32; k_pad / 2 * SPAN];
             // SAFETY: AVX-512F checked; packed holds k_pad / 2 rows of SPAN, span <= SPAN.
-            unsafe { pack_matrix_span(&cols, stride, depth, j0, span, &mut packed) };
+            unsafe { pack_matrix_span(Values::F32(&cols), stride, depth, j0, span, &mut packed) };
             for k in 0..k_pad {
                 for j in 0..SPAN {
                     let expected = if k < depth && j < span {

@@ -18,13 +18,14 @@
 
 use std::mem::MaybeUninit;
 
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::{DType, Tensor};
 use burn_flex::{Flex, FlexTensor};
 use rayon::prelude::*;
 
 use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, recycle};
 use crate::nn::cpu::{activate_slice, activate_slice_biased, leaky_slice};
+use crate::nn::cpu_maps::{MapData, OutRows, Values};
 
 /// A conv block's weights in reduced precision ([`crate::nn::Precision::Bf16`]); uninhabited
 /// where there is no bf16 kernel (off x86-64).
@@ -42,7 +43,8 @@ fn reduced_available() -> bool {
 }
 
 /// Per-thread buffers of a conv job: im2col columns, phase-split rows, bf16-packed columns.
-type TileScratch = (Vec<f32>, Vec<f32>, Vec<u32>);
+/// (The last two are the bf16 GEMM's: its packed columns and the f32 sums of a bf16 output.)
+type TileScratch = (Vec<f32>, Vec<f32>, (Vec<u32>, Vec<f32>));
 
 thread_local! {
     /// Each thread's [`TileScratch`], kept from one convolution to the next (a tile's columns
@@ -51,7 +53,7 @@ thread_local! {
     /// at 416 on the Zen 4 VM: 0.97 and 1.04 of the old time in f32 and bf16, 15 alternating
     /// passes). Every value a job reads from it is one the job wrote.
     static TILE_SCRATCH: std::cell::RefCell<TileScratch> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), (Vec::new(), Vec::new()))) };
 }
 
 /// Shape of one convolution (groups = 1, dilation = 1).
@@ -163,13 +165,26 @@ impl OutPtr {
 /// Copies `dst[i] = src[i + offset]` where that index exists in `src`, 0 elsewhere.
 #[inline]
 pub(super) fn shifted_copy(dst: &mut [f32], src: &[f32], offset: isize) {
+    shifted_values(dst, Values::F32(src), offset)
+}
+
+/// [`shifted_copy`] from f32 values or bf16 ones (widened).
+#[inline]
+pub(super) fn shifted_values(dst: &mut [f32], src: Values, offset: isize) {
     let lo = (-offset).clamp(0, dst.len() as isize) as usize;
     let hi = (src.len() as isize - offset).clamp(lo as isize, dst.len() as isize) as usize;
     dst[..lo].fill(0.0);
     dst[hi..].fill(0.0);
     if hi > lo {
         let start = (lo as isize + offset) as usize;
-        dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+        match src {
+            Values::F32(src) => dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]),
+            Values::Bf16(src) => {
+                for (d, &b) in dst[lo..hi].iter_mut().zip(&src[start..start + (hi - lo)]) {
+                    *d = crate::nn::cpu_maps::bf16_value(b);
+                }
+            }
+        }
     }
 }
 
@@ -597,10 +612,10 @@ unsafe fn tile_bf16(
     weight: &ReducedWeights,
     bias: &[f32],
     activation: Activation,
-    out: OutPtr,
+    out: OutRows,
     (p0, t): (usize, usize),
     rows: std::ops::Range<usize>,
-    packed: &mut Vec<u32>,
+    packed: &mut crate::nn::cpu_bf16::Bf16Scratch,
 ) {
     let n = g.out_h * g.out_w;
     // SAFETY: (the caller guarantees) a bf16 kernel, the weights' shape, the tile in the
@@ -612,7 +627,7 @@ unsafe fn tile_bf16(
             columns,
             (p0, t),
             (bias, activation),
-            out.0.add(p0),
+            out.add(p0),
             n,
             packed,
         );
@@ -1038,12 +1053,12 @@ unsafe fn pointwise_avx512(
     }
 }
 
-/// The sizes of a convolution's operands, checked: `(out_h * out_w, floats per input image,
-/// floats per output image, output floats)`, or `None` when the geometry is not one
-/// [`ConvGeometry::new`] gives or a slice's length disagrees with it. Every pointer the conv
-/// kernels form is derived from these lengths.
+/// The sizes of a convolution's operands, checked: `(out_h * out_w, values per input image,
+/// values per output image, output values)`, or `None` when the geometry is not one
+/// [`ConvGeometry::new`] gives or a length (`input_len` values of input) disagrees with it.
+/// Every pointer the conv kernels form is derived from these lengths.
 pub(super) fn checked_sizes(
-    input: &[f32],
+    input_len: usize,
     batch: usize,
     g: &ConvGeometry,
     weight: &[f32],
@@ -1055,7 +1070,7 @@ pub(super) fn checked_sizes(
     let (n, in_len) = (g.out_h * g.out_w, g.in_c * g.in_h * g.in_w);
     let out_len = g.out_c * n;
     let total = batch.checked_mul(out_len)?;
-    let fits = input.len() == batch.checked_mul(in_len)?
+    let fits = input_len == batch.checked_mul(in_len)?
         && weight.len() == g.out_c * g.depth()
         && bias.len() == g.out_c;
     fits.then_some((n, in_len, out_len, total))
@@ -1077,6 +1092,26 @@ pub fn conv_into(
     activation: Activation,
     reduced: Option<&ReducedWeights>,
 ) -> Option<Vec<f32>> {
+    let operands = (weight, bias, activation);
+    match conv_map_into(Values::F32(input), batch, g, operands, reduced, false)? {
+        MapData::F32(out) => Some(out),
+        MapData::Bf16(_) => None,
+    }
+}
+
+/// [`conv_into`] of an f32 or a bf16 map (bf16 read by the bf16 kernels as it is, widened for
+/// the f32 ones); with `bf16_out`, the bf16 kernels write a bf16 map (rounded after bias and
+/// activation, see `cpu_maps`), which only they do: a convolution that runs in f32 gives f32.
+pub(crate) fn conv_map_into(
+    input: Values,
+    batch: usize,
+    g: &ConvGeometry,
+    (weight, bias, activation): ConvOperands,
+    reduced: Option<&ReducedWeights>,
+    bf16_out: bool,
+) -> Option<MapData> {
+    // A bf16 map has an even number of values (`cpu_maps`): whole floats of pairs.
+    let bf16_out = bf16_out && (g.out_c * g.out_h * g.out_w * batch).is_multiple_of(2);
     #[cfg(target_arch = "x86_64")]
     {
         if let Some(reduced) = reduced.filter(|w| w.fits(g) && reduced_available()) {
@@ -1088,23 +1123,29 @@ pub fn conv_into(
                 g,
                 (weight, bias, activation),
                 reduced,
+                bf16_out,
             ) {
                 return Some(out);
             }
-            let sizes = checked_sizes(input, batch, g, weight, bias)?;
-            if let Some(out) = conv_bf16(input, batch, g, (reduced, bias, activation), sizes) {
+            let sizes = checked_sizes(input.len(), batch, g, weight, bias)?;
+            let operands = (reduced, bias, activation);
+            if let Some(out) = conv_bf16(input, batch, g, operands, sizes, bf16_out) {
                 return Some(out);
             }
         }
+    }
+    let _ = (reduced, bf16_out);
+    let input = input.to_f32();
+    #[cfg(target_arch = "x86_64")]
+    {
         // Stride-1 3x3 convolutions in f32 by Winograd's F(2x2, 3x3) where it applies.
         if let Some(out) =
-            crate::nn::cpu_winograd::conv_into(input, batch, g, weight, bias, activation)
+            crate::nn::cpu_winograd::conv_into(&input, batch, g, weight, bias, activation)
         {
-            return Some(out);
+            return Some(MapData::F32(out));
         }
     }
-    let _ = reduced;
-    im2col_into(input, batch, g, (weight, bias, activation))
+    im2col_into(&input, batch, g, (weight, bias, activation)).map(MapData::F32)
 }
 
 /// [`conv_into`] by im2col + GEMM (no Winograd): the operands checked the same way.
@@ -1115,7 +1156,7 @@ fn im2col_into(
     operands: ConvOperands,
 ) -> Option<Vec<f32>> {
     let (weight, bias) = (operands.0, operands.1);
-    let sizes = checked_sizes(input, batch, g, weight, bias)?;
+    let sizes = checked_sizes(input.len(), batch, g, weight, bias)?;
     if sizes.3 == 0 {
         return Some(Vec::new());
     }
@@ -1146,10 +1187,14 @@ pub(super) fn conv_bf16_direct(
     (weight, bias, activation): ConvOperands,
     reduced: &ReducedWeights,
 ) -> Option<Vec<f32>> {
-    let sizes = checked_sizes(input, batch, g, weight, bias)?;
-    (reduced.fits(g) && reduced_available())
-        .then(|| conv_bf16(input, batch, g, (reduced, bias, activation), sizes))
-        .flatten()
+    let sizes = checked_sizes(input.len(), batch, g, weight, bias)?;
+    let operands = (reduced, bias, activation);
+    match (reduced.fits(g) && reduced_available())
+        .then(|| conv_bf16(Values::F32(input), batch, g, operands, sizes, false))??
+    {
+        MapData::F32(out) => Some(out),
+        MapData::Bf16(_) => None,
+    }
 }
 
 /// A convolution's weights, bias and activation.
@@ -1165,18 +1210,29 @@ fn conv_tiles(
     sizes: (usize, usize, usize, usize),
 ) -> Vec<f32> {
     let in_len = sizes.1;
-    let job = |b: usize, out, tile_range, rows, scratch: &mut TileScratch| {
+    let job = |b: usize, out: OutRows, tile_range, rows, scratch: &mut TileScratch| {
         let x = &input[b * in_len..(b + 1) * in_len];
+        let OutRows::F32(out) = out else {
+            unreachable!("run_tiles gives an f32 output where it was asked for one")
+        };
         // SAFETY: (run_tiles guarantees) the job's part of image b's output; x, weight and
         // bias have the geometry's lengths (checked by the caller).
         unsafe {
             tile(
-                x, g, weight, bias, activation, out, tile_range, rows, scratch,
+                x,
+                g,
+                weight,
+                bias,
+                activation,
+                OutPtr(out),
+                tile_range,
+                rows,
+                scratch,
             )
         };
     };
     // SAFETY: `tile` writes all of its rows and columns.
-    unsafe { run_tiles(g, batch, sizes, tile_positions(g), job) }
+    unsafe { run_tiles(g, batch, sizes, tile_positions(g), false, job) }
 }
 
 /// Output positions per tile of a bf16 convolution `g`, for [`partition`] on `threads`
@@ -1201,25 +1257,27 @@ fn bf16_tile_positions(g: &ConvGeometry, threads: usize) -> usize {
 /// [`conv_into`] in bf16 (for operands whose `sizes` [`checked_sizes`] gave, and weights that
 /// fit `g`, on a CPU with a bf16 kernel): each image packed once
 /// ([`crate::nn::cpu_bf16::PackedImage`]) and its tiles' columns copied from it, or, for a
-/// pointwise `g`, the columns rounded from the image itself tile by tile. `None` where an image
-/// cannot be packed (a CPU without AVX-512F, which no bf16 kernel's CPU is).
+/// pointwise `g`, the columns rounded (or, from a bf16 map, interleaved) from the image itself
+/// tile by tile; a bf16 map out with `bf16_out` (an even output count, checked by the caller).
+/// `None` where an image cannot be packed (a CPU without AVX-512F, which no bf16 kernel's CPU
+/// is).
 #[cfg(target_arch = "x86_64")]
 fn conv_bf16(
-    input: &[f32],
+    input: Values,
     batch: usize,
     g: &ConvGeometry,
     (weight, bias, activation): (&ReducedWeights, &[f32], Activation),
     sizes: (usize, usize, usize, usize),
-) -> Option<Vec<f32>> {
+    bf16_out: bool,
+) -> Option<MapData> {
     use crate::nn::cpu_bf16::{Columns, PackedImage};
     let (n, in_len) = (sizes.0, sizes.1);
+    let image = |b: usize| input.get(b * in_len..(b + 1) * in_len);
     let images: Vec<PackedImage> = if g.is_pointwise() {
         Vec::new()
     } else {
-        input
-            .chunks_exact(in_len.max(1))
-            .take(batch)
-            .filter_map(|x| PackedImage::new(x, g))
+        (0..batch)
+            .filter_map(|b| PackedImage::from_values(image(b)?, g))
             .collect()
     };
     let out = (g.is_pointwise() || images.len() == batch).then(|| {
@@ -1227,7 +1285,7 @@ fn conv_bf16(
             let columns = match images.get(b) {
                 Some(image) => Columns::Image(image),
                 None => Columns::Matrix {
-                    cols: &input[b * in_len..(b + 1) * in_len],
+                    cols: image(b).unwrap_or_else(|| unreachable!("sizes checked the input")),
                     stride: n,
                 },
             };
@@ -1252,7 +1310,12 @@ fn conv_bf16(
         let max_t = bf16_tile_positions(g, threads);
         // SAFETY: `tile_bf16` writes all of its rows and columns (the caller checked the
         // kernel and the weights).
-        unsafe { run_tiles(g, batch, sizes, max_t, job) }
+        let out = unsafe { run_tiles(g, batch, sizes, max_t, bf16_out, job) };
+        if bf16_out {
+            MapData::Bf16(out)
+        } else {
+            MapData::F32(out)
+        }
     });
     for image in images {
         image.give_back();
@@ -1263,7 +1326,8 @@ fn conv_bf16(
 /// Runs `job(image, output of that image, (p0, t), rows, scratch)` for every tile of
 /// [`partition`] (tiles of at most `max_t` positions) over `batch` images of a convolution's
 /// output (`sizes` from [`checked_sizes`]), on rayon's threads, each with its thread's
-/// [`TileScratch`]; returns the output (empty, with no job run, when it has no float). The
+/// [`TileScratch`]; returns the output (empty, with no job run, when it has no value): f32
+/// values, or with `bf16_out` bf16 ones in pairs (an even count, checked by the caller). The
 /// jobs' rows and columns partition the output.
 ///
 /// # Safety
@@ -1274,18 +1338,24 @@ unsafe fn run_tiles(
     batch: usize,
     (n, _, out_len, total): (usize, usize, usize, usize),
     max_t: usize,
-    job: impl Fn(usize, OutPtr, (usize, usize), std::ops::Range<usize>, &mut TileScratch) + Sync,
+    bf16_out: bool,
+    job: impl Fn(usize, OutRows, (usize, usize), std::ops::Range<usize>, &mut TileScratch) + Sync,
 ) -> Vec<f32> {
     if total == 0 {
         return Vec::new();
     }
     // Not zeroed: every element is written by exactly one job before anything reads it.
     // Zeroing took ~4% of a small network's time, single-threaded.
-    let mut out = buffer(total);
+    let floats = if bf16_out { total / 2 } else { total };
+    let mut out = buffer(floats);
     let threads = rayon::current_num_threads().max(1);
     let part = partition(n, g.out_c, batch, threads, max_t);
     let (tiles, splits) = (part.tiles, part.splits);
-    let base = OutPtr(out.as_mut_ptr());
+    let base = if bf16_out {
+        OutRows::Bf16(out.as_mut_ptr().cast::<u16>())
+    } else {
+        OutRows::F32(out.as_mut_ptr())
+    };
     let block = g.out_c.div_ceil(splits);
     let jobs = batch * tiles * splits;
     (0..jobs).into_par_iter().for_each(|j| {
@@ -1300,12 +1370,13 @@ unsafe fn run_tiles(
         TILE_SCRATCH.with_borrow_mut(|scratch| {
             // SAFETY: image b's output starts at b * out_len < total; this job owns rows
             // `rows` of columns p0..p0 + len of it only, disjoint from every other job.
-            let out = unsafe { base.offset(b * out_len) };
+            let out = unsafe { base.add(b * out_len) };
             job(b, out, (p0, len), rows, scratch)
         });
     });
-    // SAFETY: the jobs above initialised all `batch * out_len` floats (the caller guarantees).
-    unsafe { out.set_len(total) };
+    // SAFETY: the jobs above initialised all `batch * out_len` values, `floats` floats (the
+    // caller guarantees).
+    unsafe { out.set_len(floats) };
     out
 }
 
@@ -1978,6 +2049,9 @@ pub fn depthwise_block(
         [batch, c, g.out_h, g.out_w],
         |values, w, b| {
             // The buffers may be longer than the tensors (pooled storage): their heads serve.
+            let Values::F32(values) = values else {
+                return None;
+            };
             let input = values.get(..batch.checked_mul(c * in_h * in_w)?)?;
             depthwise_into(
                 input,
@@ -1987,25 +2061,27 @@ pub fn depthwise_block(
                 b.get(..c)?,
                 activation,
             )
+            .map(MapData::F32)
         },
     )
 }
 
-/// Runs `kernel` on the f32 buffers of `x`, `weight` and `bias` and wraps its output as a tensor
-/// of `out_shape` on `x`'s device; `Err(x)` (untouched) when any of them is not an f32 flex
-/// tensor or the kernel declines (`None`: the buffers disagree with the shapes).
+/// Runs `kernel` on the buffers of `x` (an f32 or bf16 map), `weight` and `bias` (f32) and
+/// wraps its output as a map of `out_shape` on flex; `Err(x)` (untouched) when one of them is
+/// not such a flex tensor or the kernel declines (`None`: the buffers disagree with the shapes,
+/// or it takes no bf16 map).
 fn on_flex(
     x: Tensor<4>,
     weight: &Tensor<4>,
     bias: &Tensor<1>,
     out_shape: [usize; 4],
-    kernel: impl FnOnce(&[f32], &[f32], &[f32]) -> Option<Vec<f32>>,
+    kernel: impl FnOnce(Values, &[f32], &[f32]) -> Option<MapData>,
 ) -> Result<Tensor<4>, Tensor<4>> {
     let Some([input, w, b]) = flex_operands(&x, weight, bias) else {
         return Err(x);
     };
     let (Some(values), Some(w), Some(b)) = (
-        input.as_slice::<f32>(),
+        crate::nn::cpu_maps::values(&input),
         w.as_slice::<f32>(),
         b.as_slice::<f32>(),
     ) else {
@@ -2014,21 +2090,20 @@ fn on_flex(
     let Some(out) = kernel(values, w, b) else {
         return Err(x);
     };
-    let device = x.device();
     drop(input);
     // The input's buffer serves later layers when this block was its last reader.
     recycle(x);
-    Ok(Tensor::from_data(TensorData::new(out, out_shape), &device))
+    Ok(crate::nn::cpu_maps::tensor(out, out_shape))
 }
 
-/// The flex buffers of a conv block's input, weight and bias, or `None` when any of them is not
-/// an f32 flex tensor.
+/// The flex buffers of a conv block's input (an f32 or bf16 map), weight and bias (f32), or
+/// `None` when one of them is not such a flex tensor.
 fn flex_operands(x: &Tensor<4>, weight: &Tensor<4>, bias: &Tensor<1>) -> Option<[FlexTensor; 3]> {
     if !crate::nn::cpu::is_flex(x) {
         return None;
     }
     Some([
-        flex_primitive(x.clone())?,
+        crate::nn::cpu_maps::map_primitive(x.clone())?,
         flex_primitive(weight.clone())?,
         flex_primitive(bias.clone())?,
     ])
@@ -2194,7 +2269,7 @@ pub fn few_channels_into(
     if g.in_c == 0 || g.in_c > FEW_CHANNELS {
         return None;
     }
-    let (n, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
+    let (n, in_len, out_len, total) = checked_sizes(input.len(), batch, g, weight, bias)?;
     if total == 0 {
         return Some(Vec::new());
     }
@@ -2326,8 +2401,11 @@ pub fn few_channels_into(
 }
 
 /// The fused conv block on flex: `x` `[b, in_c, h, w]`, `weight` `[out_c, in_c, k, k]`, `bias`
-/// `[out_c]`. Returns `Err(x)` (untouched) when a tensor is not an f32 flex tensor or the
-/// shapes do not match `geometry`, so the caller can fall back to Burn's convolution.
+/// `[out_c]`. Returns `Err(x)` (untouched) when a tensor is not an f32 flex tensor (`x` may
+/// also be a bf16 map) or the shapes do not match `geometry`, so the caller can fall back to
+/// Burn's convolution. With `reduced` weights and `bf16_out` the output is a bf16 map where
+/// the convolution runs in bf16 (see [`conv_map_into`]).
+#[allow(clippy::too_many_arguments)]
 pub fn conv_block(
     x: Tensor<4>,
     weight: &Tensor<4>,
@@ -2336,6 +2414,7 @@ pub fn conv_block(
     pad: usize,
     activation: Activation,
     reduced: Option<&ReducedWeights>,
+    bf16_out: bool,
 ) -> Result<Tensor<4>, Tensor<4>> {
     let [batch, in_c, in_h, in_w] = x.dims();
     let [out_c, w_in, k, k2] = weight.dims();
@@ -2352,12 +2431,13 @@ pub fn conv_block(
         [batch, out_c, g.out_h, g.out_w],
         |values, w, b| {
             // The buffers may be longer than the tensors (pooled storage): their heads serve.
-            let input = values.get(..batch.checked_mul(in_c * in_h * in_w)?)?;
-            let w = w.get(..out_c * in_c * k * k)?;
+            let input = values.get(0..batch.checked_mul(in_c * in_h * in_w)?)?;
+            let (w, b) = (w.get(..out_c * in_c * k * k)?, b.get(..out_c)?);
             if in_c <= FEW_CHANNELS && k > 1 && reduced.is_none() {
-                return few_channels_into(input, batch, &g, w, b.get(..out_c)?, activation);
+                let input = input.to_f32();
+                return few_channels_into(&input, batch, &g, w, b, activation).map(MapData::F32);
             }
-            conv_into(input, batch, &g, w, b.get(..out_c)?, activation, reduced)
+            conv_map_into(input, batch, &g, (w, b, activation), reduced, bf16_out)
         },
     )
 }
@@ -2366,6 +2446,7 @@ pub fn conv_block(
 mod tests {
     use super::*;
     use crate::nn::activation::composed;
+    use burn::tensor::TensorData;
     use burn::tensor::module::conv2d;
     use burn::tensor::ops::ConvOptions;
 
@@ -2462,7 +2543,19 @@ mod tests {
         let bias = |n: usize| Tensor::<1>::zeros([n], &device);
         let act = Activation::Linear;
         let x = t4([1, 3, 8, 8]);
-        assert!(conv_block(x.clone(), &t4([4, 3, 3, 3]), &bias(4), [1, 1], 1, act, None).is_ok());
+        assert!(
+            conv_block(
+                x.clone(),
+                &t4([4, 3, 3, 3]),
+                &bias(4),
+                [1, 1],
+                1,
+                act,
+                None,
+                false
+            )
+            .is_ok()
+        );
         for (w, b, s, pad) in [
             (t4([4, 2, 3, 3]), bias(4), [1, 1], 1),
             (t4([4, 3, 3, 2]), bias(4), [1, 1], 1),
@@ -2470,7 +2563,7 @@ mod tests {
             (t4([4, 3, 3, 3]), bias(4), [0, 1], 1),
             (t4([4, 3, 11, 11]), bias(4), [1, 1], 1),
         ] {
-            let back = conv_block(x.clone(), &w, &b, s, pad, act, None);
+            let back = conv_block(x.clone(), &w, &b, s, pad, act, None, false);
             assert_eq!(back.err().map(|t| t.dims()), Some([1, 3, 8, 8]));
         }
         assert!(depthwise_block(x.clone(), &t4([3, 1, 3, 3]), &bias(3), [1, 1], 1, act).is_ok());
@@ -2509,7 +2602,7 @@ mod tests {
                 .unwrap_or_else(|| unreachable!());
             let (input, weight, bias) = (v(1, b * cin * h * w), v(2, cout * g.depth()), v(3, cout));
             let sizes =
-                checked_sizes(&input, b, &g, &weight, &bias).unwrap_or_else(|| unreachable!());
+                checked_sizes(input.len(), b, &g, &weight, &bias).unwrap_or_else(|| unreachable!());
             let operands = (weight.as_slice(), bias.as_slice(), Activation::Leaky);
             let case = format!("{b} x {cin}->{cout} k{k} s{s} {h}x{w}");
             let Some(columns) = via_image_columns(&input, b, &g, operands) else {
@@ -3013,7 +3106,8 @@ mod tests {
                 ),
                 act,
             );
-            let Ok(ours) = conv_block(x.clone(), &weight, &bias, [s, s], pad, act, None) else {
+            let Ok(ours) = conv_block(x.clone(), &weight, &bias, [s, s], pad, act, None, false)
+            else {
                 panic!("flex")
             };
             let worst = worst_relative_diff(ours, reference);
@@ -3048,11 +3142,36 @@ mod tests {
                 );
                 let packed =
                     ReducedWeights::new(&w_values, cout, cin, k).unwrap_or_else(|| unreachable!());
-                let Ok(ours) =
-                    conv_block(x_rounded, &weight, &bias, [s, s], pad, act, Some(&packed))
-                else {
-                    panic!("flex")
+                let run = |x: Tensor<4>, bf16_out: bool| {
+                    let y =
+                        conv_block(x, &weight, &bias, [s, s], pad, act, Some(&packed), bf16_out);
+                    y.unwrap_or_else(|_| panic!("flex"))
                 };
+                let ours = run(x_rounded.clone(), false);
+                // From a bf16 map of the (rounded) input, into a bf16 map: the f32 output's
+                // values rounded, bit for bit, on every path (Winograd's too); an odd output
+                // count stays f32.
+                let map_in = crate::nn::cpu_maps::to_bf16(x_rounded.clone());
+                if let Some(map_in) = map_in {
+                    let from_map = run(map_in.clone(), false);
+                    assert_eq!(from_map.dtype(), DType::F32);
+                    let exact =
+                        |t: Tensor<4>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+                    let f32_values = exact(ours.clone());
+                    assert_eq!(exact(from_map), f32_values, "{cin}->{cout} k{k} s{s}");
+                    let map_out = run(map_in, true);
+                    let n = f32_values.len();
+                    assert_eq!(crate::nn::cpu_maps::is_bf16(&map_out), n % 2 == 0);
+                    let rounded: Vec<f32> = f32_values
+                        .iter()
+                        .map(|&v| {
+                            crate::nn::cpu_maps::bf16_value(crate::nn::cpu_maps::bf16_bits(v))
+                        })
+                        .collect();
+                    let widened = exact(crate::nn::cpu_maps::to_f32(map_out));
+                    let want = if n % 2 == 0 { rounded } else { f32_values };
+                    assert_eq!(widened, want, "bf16 map {cin}->{cout} k{k} s{s}");
+                }
                 // Winograd's bf16 path rounds the transformed input and kernels instead of
                 // the input and weights themselves, so it is not this reference's; its error
                 // against the convolution's definition is held to the direct bf16 path's in

@@ -18,6 +18,10 @@ use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, owned_floats};
 use crate::nn::cpu::{activate_slice, is_flex};
 use crate::nn::cpu_conv::flex_primitive;
+use crate::nn::cpu_maps::{
+    MapData, Values, bf16_bits, bf16_bits_mut, bf16_buffer, bf16_slots, bf16_value, map_primitive,
+    tensor, values,
+};
 
 /// Floats per parallel task.
 const CHUNK: usize = 1 << 16;
@@ -28,8 +32,9 @@ fn slices(prims: &[FlexTensor]) -> Option<Vec<&[f32]>> {
 }
 
 /// Darknet's `[route]`: channels `range_i` of every `[batch, c_i, h, w]` input, concatenated
-/// along channels into one buffer, copied in parallel. `Err(inputs)` when an input is not an
-/// f32 flex tensor or the batch or plane sizes differ.
+/// along channels into one buffer, copied in parallel (f32 maps, or bf16 maps into a bf16
+/// map). `Err(inputs)` when an input is not such a flex map, the kinds are mixed, or the batch
+/// or plane sizes differ.
 ///
 /// Inputs `[batch, c_i, h, w]` → `[batch, sum(len(range_i)), h, w]`.
 #[allow(clippy::type_complexity)]
@@ -40,7 +45,6 @@ pub fn concat_channels(
         return Err(inputs);
     };
     let [batch, _, h, w] = first.dims();
-    let device = first.device();
     let consistent = inputs.iter().all(|(t, r)| {
         let [b, c, th, tw] = t.dims();
         b == batch && th == h && tw == w && r.start <= r.end && r.end <= c && is_flex(t)
@@ -50,53 +54,96 @@ pub fn concat_channels(
     }
     let Some(prims) = inputs
         .iter()
-        .map(|(t, _)| flex_primitive(t.clone()))
+        .map(|(t, _)| map_primitive(t.clone()))
         .collect::<Option<Vec<_>>>()
     else {
         return Err(inputs);
     };
-    let Some(sources) = slices(&prims) else {
+    let Some(sources) = prims.iter().map(values).collect::<Option<Vec<_>>>() else {
         return Err(inputs);
     };
     let plane = h * w;
     let channels: usize = inputs.iter().map(|(_, r)| r.len()).sum();
     let total = batch * channels * plane;
-    let mut out = buffer(total);
-    {
-        // Pieces of at most CHUNK floats, (destination, source), covering the output in order.
-        let mut rest: &mut [MaybeUninit<f32>] = &mut out.spare_capacity_mut()[..total];
-        let mut pieces = Vec::new();
-        for b in 0..batch {
-            for ((t, range), src) in inputs.iter().zip(&sources) {
-                let start = (b * t.dims()[1] + range.start) * plane;
-                let mut src = &src[start..start + range.len() * plane];
-                while !src.is_empty() {
-                    let n = src.len().min(CHUNK);
-                    let (dst, tail) = std::mem::take(&mut rest).split_at_mut(n);
-                    let (head, more) = src.split_at(n);
-                    pieces.push((dst, head));
-                    (rest, src) = (tail, more);
-                }
+    let shape = [batch, channels, h, w];
+    // The source of output piece (image b, input i): its channels `range` of image b.
+    let ranges: Vec<(usize, Range<usize>)> = inputs
+        .iter()
+        .map(|(t, r)| (t.dims()[1], r.clone()))
+        .collect();
+    let piece = |b: usize, i: usize| {
+        let (c, range) = &ranges[i];
+        let start = (b * c + range.start) * plane;
+        start..start + range.len() * plane
+    };
+    let f32s: Option<Vec<&[f32]>> = sources
+        .iter()
+        .map(|v| match v {
+            Values::F32(v) => Some(*v),
+            Values::Bf16(_) => None,
+        })
+        .collect();
+    if let Some(f32s) = f32s {
+        let mut out = buffer(total);
+        copy_pieces(&f32s, batch, piece, &mut out.spare_capacity_mut()[..total]);
+        // SAFETY: the pieces cover out[..total] exactly (the ranges' lengths sum to
+        // `channels`), and every piece was written.
+        unsafe { out.set_len(total) };
+        return Ok(tensor(MapData::F32(out), shape));
+    }
+    let bf16s: Option<Vec<&[u16]>> = sources
+        .iter()
+        .map(|v| match v {
+            Values::Bf16(v) => Some(*v),
+            Values::F32(_) => None,
+        })
+        .collect();
+    let Some(bf16s) = bf16s.filter(|_| total.is_multiple_of(2)) else {
+        drop(sources);
+        drop(prims);
+        return Err(inputs);
+    };
+    let mut out = bf16_buffer(total);
+    copy_pieces(&bf16s, batch, piece, bf16_slots(&mut out, total));
+    // SAFETY: as above, `total` bf16 values: `total / 2` floats.
+    unsafe { out.set_len(total / 2) };
+    Ok(tensor(MapData::Bf16(out), shape))
+}
+
+/// Copies, for each image `b < batch` and each source `i` in order, `sources[i][piece(b, i)]`
+/// into the next values of `dst` (which they fill), in pieces of at most [`CHUNK`] values, in
+/// parallel for large maps.
+fn copy_pieces<T: Copy + Send + Sync>(
+    sources: &[&[T]],
+    batch: usize,
+    piece: impl Fn(usize, usize) -> Range<usize>,
+    dst: &mut [MaybeUninit<T>],
+) {
+    let total = dst.len();
+    let mut rest = dst;
+    let mut pieces = Vec::new();
+    for b in 0..batch {
+        for (i, src) in sources.iter().enumerate() {
+            let mut src = &src[piece(b, i)];
+            while !src.is_empty() {
+                let n = src.len().min(CHUNK);
+                let (dst, tail) = std::mem::take(&mut rest).split_at_mut(n);
+                let (head, more) = src.split_at(n);
+                pieces.push((dst, head));
+                (rest, src) = (tail, more);
             }
         }
-        if total <= 2 * CHUNK {
-            // Small maps: waking another thread costs more than the copy.
-            pieces.into_iter().for_each(|(dst, src)| {
-                dst.write_copy_of_slice(src);
-            });
-        } else {
-            pieces.into_par_iter().for_each(|(dst, src)| {
-                dst.write_copy_of_slice(src);
-            });
-        }
     }
-    // SAFETY: the pieces above cover out[..total] exactly (the ranges' lengths sum to
-    // `channels`), and every piece was written.
-    unsafe { out.set_len(total) };
-    Ok(Tensor::from_data(
-        TensorData::new(out, [batch, channels, h, w]),
-        &device,
-    ))
+    if total <= 2 * CHUNK {
+        // Small maps: waking another thread costs more than the copy.
+        pieces.into_iter().for_each(|(dst, src)| {
+            dst.write_copy_of_slice(src);
+        });
+    } else {
+        pieces.into_par_iter().for_each(|(dst, src)| {
+            dst.write_copy_of_slice(src);
+        });
+    }
 }
 
 /// Darknet's `[shortcut]` for inputs of one shape: `activation(x + sum(others))`, in place in
@@ -109,6 +156,9 @@ pub fn shortcut(
     others: &[Tensor<4>],
     activation: Activation,
 ) -> Result<Tensor<4>, Tensor<4>> {
+    if crate::nn::cpu_maps::is_bf16(&x) {
+        return shortcut_bf16(x, others, activation);
+    }
     let dims = x.dims();
     if !is_flex(&x) || x.dtype() != DType::F32 || others.iter().any(|o| o.dims() != dims) {
         return Err(x);
@@ -159,6 +209,105 @@ pub fn shortcut(
     Ok(Tensor::from_data(TensorData::new(sum, dims), &device))
 }
 
+/// [`shortcut`] of bf16 maps (`x` and every addend one): the sum in f32, in the order of the
+/// f32 path, activated, then rounded, in place when `x` owns its buffer (as the f32 path).
+/// `Err(x)` when an addend is not a bf16 map of `x`'s shape.
+fn shortcut_bf16(
+    x: Tensor<4>,
+    others: &[Tensor<4>],
+    activation: Activation,
+) -> Result<Tensor<4>, Tensor<4>> {
+    let dims = x.dims();
+    let n = x.shape().num_elements();
+    if !n.is_multiple_of(2)
+        || others
+            .iter()
+            .any(|o| o.dims() != dims || !crate::nn::cpu_maps::is_bf16(o))
+    {
+        return Err(x);
+    }
+    let Some(prims) = others
+        .iter()
+        .map(|o| map_primitive(o.clone()))
+        .collect::<Option<Vec<_>>>()
+    else {
+        return Err(x);
+    };
+    fn bits(p: &FlexTensor, n: usize) -> Option<&[u16]> {
+        match values(p)? {
+            Values::Bf16(v) => v.get(..n),
+            Values::F32(_) => None,
+        }
+    }
+    let Some(addends) = prims.iter().map(|p| bits(p, n)).collect::<Option<Vec<_>>>() else {
+        return Err(x);
+    };
+    let Ok(p) = x.try_into_primitive::<Flex>() else {
+        unreachable!("checked flex above")
+    };
+    // Added in place when `x` is the last owner of its buffer, else into a copy.
+    let mut pairs: Vec<f32> = match owned_floats(p) {
+        Ok(v) => v,
+        Err(p) => {
+            let p = if p.is_contiguous() && p.layout().start_offset() == 0 {
+                p
+            } else {
+                p.to_contiguous()
+            };
+            let Some(xs) = bits(&p, n) else {
+                unreachable!("checked a bf16 map above")
+            };
+            let mut v = bf16_buffer(n);
+            bf16_slots(&mut v, n).write_copy_of_slice(xs);
+            // SAFETY: all n values, n / 2 floats, written just above.
+            unsafe { v.set_len(n / 2) };
+            v
+        }
+    };
+    bf16_bits_mut(&mut pairs)
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(i, dst)| add_bf16(dst, &addends, i * CHUNK, activation));
+    Ok(tensor(MapData::Bf16(pairs), dims))
+}
+
+/// `dst = bf16(activation(dst + addends[..][at..]))` of bf16 values, the sums in f32 in
+/// blocks that stay in L1, each pass a loop the compiler vectorises (for AVX-512 where the CPU
+/// has it: SSE2's took 2.5x the f32 shortcut's time).
+fn add_bf16(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
+    #[inline(always)]
+    fn body(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
+        let mut sum = [0f32; 512];
+        for (k, dst) in dst.chunks_mut(sum.len()).enumerate() {
+            let (sum, at) = (&mut sum[..dst.len()], at + k * 512);
+            for (s, &b) in sum.iter_mut().zip(dst.iter()) {
+                *s = bf16_value(b);
+            }
+            for addend in addends {
+                for (s, &b) in sum.iter_mut().zip(&addend[at..]) {
+                    *s += bf16_value(b);
+                }
+            }
+            activate_slice(sum, activation);
+            for (d, &s) in dst.iter_mut().zip(sum.iter()) {
+                *d = bf16_bits(s);
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        fn wide(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
+            body(dst, addends, at, activation)
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            return unsafe { wide(dst, addends, at, activation) };
+        }
+    }
+    body(dst, addends, at, activation)
+}
+
 /// Nearest-neighbour upsampling by `stride`, times `scale` (darknet `upsample_cpu`), one plane
 /// per task. `Err(x)` when `x` is not an f32 flex tensor.
 ///
@@ -168,7 +317,7 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
     if !is_flex(&x) || stride == 0 {
         return Err(x);
     }
-    let Some(p) = flex_primitive(x.clone()) else {
+    let Some(p) = map_primitive(x.clone()) else {
         return Err(x);
     };
     let (Some(oh), Some(ow)) = (h.checked_mul(stride), w.checked_mul(stride)) else {
@@ -177,25 +326,50 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
     let Some(total) = (b * c).checked_mul(oh).and_then(|n| n.checked_mul(ow)) else {
         return Err(x);
     };
-    // Every plane of the output is written from one input plane (see the SAFETY below).
-    let Some(input) = p.as_slice::<f32>().and_then(|v| v.get(..b * c * h * w)) else {
-        return Err(x);
-    };
-    if total == 0 {
-        return Ok(Tensor::from_data(
-            TensorData::new(Vec::<f32>::new(), [b, c, oh, ow]),
-            &x.device(),
-        ));
+    let shape = [b, c, oh, ow];
+    // Every plane of the output is written from one input plane (see `upsample_planes`).
+    match values(&p).and_then(|v| v.get(0..b * c * h * w)) {
+        Some(Values::F32(input)) => {
+            let mut out = buffer(total);
+            let dst = &mut out.spare_capacity_mut()[..total];
+            upsample_planes(input, dst, (h, w), stride, |v| v * scale);
+            // SAFETY: `upsample_planes` wrote every value.
+            unsafe { out.set_len(total) };
+            Ok(tensor(MapData::F32(out), shape))
+        }
+        // A bf16 map is repeated as it is (a scale other than 1 would round again).
+        Some(Values::Bf16(input)) if scale == 1.0 && total.is_multiple_of(2) => {
+            let mut out = bf16_buffer(total);
+            upsample_planes(input, bf16_slots(&mut out, total), (h, w), stride, |v| v);
+            // SAFETY: `upsample_planes` wrote every value: total / 2 floats.
+            unsafe { out.set_len(total / 2) };
+            Ok(tensor(MapData::Bf16(out), shape))
+        }
+        _ => Err(x),
     }
-    let mut out = buffer(total);
-    out.spare_capacity_mut()[..total]
-        .par_chunks_mut(oh * ow)
+}
+
+/// `dst` (planes of `h * stride x w * stride`) = each plane of `input` (`h x w`) with every
+/// value `v` repeated `stride x stride` times as `map(v)`, one plane per task: every value of
+/// `dst` written (slicing checks that the lengths agree).
+fn upsample_planes<T: Copy + Send + Sync>(
+    input: &[T],
+    dst: &mut [MaybeUninit<T>],
+    (h, w): (usize, usize),
+    stride: usize,
+    map: impl Fn(T) -> T + Sync,
+) {
+    let (oh, ow) = (h * stride, w * stride);
+    if oh * ow == 0 {
+        return;
+    }
+    dst.par_chunks_mut(oh * ow)
         .zip(input.par_chunks(h * w))
         .for_each(|(dst, src)| {
             for (y, row) in src.chunks_exact(w).enumerate() {
                 let first = &mut dst[y * stride * ow..(y * stride + 1) * ow];
-                for (d, v) in first.chunks_exact_mut(stride).zip(row) {
-                    d.fill(MaybeUninit::new(v * scale));
+                for (d, &v) in first.chunks_exact_mut(stride).zip(row) {
+                    d.fill(MaybeUninit::new(map(v)));
                 }
                 let (done, later) = dst[y * stride * ow..(y + 1) * stride * ow].split_at_mut(ow);
                 for copy in later.chunks_exact_mut(ow) {
@@ -203,12 +377,6 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
                 }
             }
         });
-    // SAFETY: every output plane's rows were written above (`stride` copies of each input row).
-    unsafe { out.set_len(total) };
-    Ok(Tensor::from_data(
-        TensorData::new(out, [b, c, oh, ow]),
-        &x.device(),
-    ))
 }
 
 #[cfg(test)]
@@ -289,6 +457,57 @@ mod tests {
             let back = upsample_nearest(x.clone(), stride, 1.0);
             assert_eq!(back.err().map(|t| t.dims()), Some([2, 3, 5, 4]));
         }
+    }
+
+    /// bf16 maps: concatenated and upsampled bit for bit as their values are; added in f32
+    /// (in the f32 path's order), activated and rounded once; mixed with f32 maps, or an odd
+    /// count, they are handed back for the caller to widen.
+    #[test]
+    fn bf16_maps_concatenate_upsample_and_add_as_their_values() {
+        use crate::nn::cpu_maps::{bf16_bits, bf16_value, is_bf16, to_bf16, to_f32};
+        let round = |t: Tensor<4>| to_bf16(t).unwrap_or_else(|| panic!("an even f32 map"));
+        let (x, y) = (tensor([2, 4, 3, 4], 0.0), tensor([2, 6, 3, 4], 1000.0));
+        let (xr, yr) = (to_f32(round(x.clone())), to_f32(round(y.clone())));
+        let Ok(want) = concat_channels(vec![(xr.clone(), 1..3), (yr.clone(), 0..6)]) else {
+            panic!("f32 maps")
+        };
+        let Ok(got) = concat_channels(vec![(round(x.clone()), 1..3), (round(y.clone()), 0..6)])
+        else {
+            panic!("bf16 maps")
+        };
+        assert!(is_bf16(&got));
+        assert_eq!(values(to_f32(got)), values(want));
+        assert!(concat_channels(vec![(round(x.clone()), 0..4), (y.clone(), 0..6)]).is_err());
+        let Ok(up) = upsample_nearest(round(x.clone()), 3, 1.0) else {
+            panic!("bf16 map")
+        };
+        assert!(is_bf16(&up));
+        let want = crate::nn::ops::upsample_nearest_generic(xr.clone(), 3, 1.0);
+        assert_eq!(values(to_f32(up)), values(want));
+        // A scale other than 1 would round again: left to the caller (which widens).
+        assert!(upsample_nearest(round(x.clone()), 2, 0.5).is_err());
+        let dims = [1, 6, 5, 40];
+        let (a, b, c) = (tensor(dims, 0.3), tensor(dims, 3.1), tensor(dims, -1.7));
+        let sums: Vec<f32> = [&a, &b, &c]
+            .iter()
+            .map(|t| values(to_f32(round((*t).clone()))))
+            .reduce(|s, t| s.iter().zip(&t).map(|(s, t)| s + t).collect())
+            .unwrap_or_default();
+        let want: Vec<f32> = sums
+            .iter()
+            .map(|&v| bf16_value(bf16_bits(if v > 0.0 { v } else { 0.1 * v })))
+            .collect();
+        let (ar, others) = (round(a.clone()), vec![round(b.clone()), round(c.clone())]);
+        // Shared (a clone kept): into a copy; owned: in place. Both the same values.
+        let keep = ar.clone();
+        for x in [ar, keep] {
+            let Ok(sum) = shortcut(x, &others, Activation::Leaky) else {
+                panic!("bf16 maps")
+            };
+            assert!(is_bf16(&sum));
+            assert_eq!(values(to_f32(sum)), want);
+        }
+        assert!(shortcut(round(a), &[b], Activation::Linear).is_err());
     }
 
     #[test]

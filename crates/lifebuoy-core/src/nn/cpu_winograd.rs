@@ -35,7 +35,8 @@
 //! bounds it). The direct tiles still run the convolutions [`applies_bf16`] leaves (such as
 //! the 13 x 13 maps of yolov4 at 416) and every convolution on AMX.
 
-use super::cpu_conv::{ConvGeometry, OutPtr, checked_sizes, l2_bytes, partition, shifted_copy};
+use super::cpu_conv::{ConvGeometry, checked_sizes, l2_bytes, partition, shifted_values};
+use super::cpu_maps::{MapData, OutRows, Values};
 use crate::darknet::Activation;
 use crate::nn::buffers::{buffer, give_back};
 use crate::nn::cpu::activate_slice_biased;
@@ -225,7 +226,7 @@ impl TileRange {
 /// inside the image's tiles and `x` holds the image.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn transform_inputs(
-    x: &[f32],
+    x: Values,
     g: &ConvGeometry,
     range: TileRange,
     (v, v_rs): (&mut [f32], usize),
@@ -245,15 +246,17 @@ unsafe fn transform_inputs(
         rows.resize(4 * width, 0.0);
         let x0 = 2 * j0 as isize - pad;
         for c in 0..g.in_c {
-            let channel = &x[c * plane..(c + 1) * plane];
+            let channel = x
+                .get(c * plane..(c + 1) * plane)
+                .unwrap_or_else(|| panic!("image of {} values has no channel {c}", x.len()));
             for r in 0..4 {
                 let y = 2 * i as isize - pad + r as isize;
                 let row = &mut rows[r * width..r * width + 2 * len + 2];
                 if y < 0 || y >= in_h {
                     row.fill(0.0);
                 } else {
-                    let src = &channel[y as usize * in_w..(y as usize + 1) * in_w];
-                    shifted_copy(row, src, x0);
+                    let src = channel.get(y as usize * in_w..(y as usize + 1) * in_w);
+                    shifted_values(row, src.unwrap_or(Values::F32(&[])), x0);
                 }
             }
             let d = rows.as_ptr();
@@ -353,7 +356,7 @@ unsafe fn transform_outputs(
     range: TileRange,
     rows: std::ops::Range<usize>,
     (bias, activation): (&[f32], Activation),
-    out: OutPtr,
+    out: OutRows,
     stage: &mut Vec<f32>,
 ) {
     use std::arch::x86_64::*;
@@ -415,12 +418,12 @@ unsafe fn transform_outputs(
                 activate_slice_biased(staged, bias[o], activation);
                 // SAFETY: row y < out_h of channel o < out_c, columns x0..x0 + width <= out_w:
                 // inside the output, and only this job writes this range's tiles of channel o.
+                // A bf16 output comes from `conv_into_bf16` alone, whose CPU has AVX-512F.
                 unsafe {
-                    std::ptr::copy_nonoverlapping(
-                        staged.as_ptr(),
-                        out.0.add(o * n + y * g.out_w + x0),
-                        width,
-                    );
+                    match out.add(o * n + y * g.out_w + x0) {
+                        OutRows::F32(p) => std::ptr::copy_nonoverlapping(staged.as_ptr(), p, width),
+                        bits => crate::nn::cpu_bf16::write_out(bits, staged),
+                    }
                 }
             }
         }
@@ -554,11 +557,11 @@ pub(crate) fn conv_into(
     if !applies(g) {
         return None;
     }
-    let (_, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
+    let (_, in_len, out_len, total) = checked_sizes(input.len(), batch, g, weight, bias)?;
     let u = transform_weights(weight, g.out_c, g.in_c)?;
     let u_rows = g.out_c.div_ceil(MR) * MR;
-    let job = |b: usize, range: TileRange, rows: std::ops::Range<usize>, out: OutPtr| {
-        let x = &input[b * in_len..(b + 1) * in_len];
+    let job = |b: usize, range: TileRange, rows: std::ops::Range<usize>, out: OutRows| {
+        let x = Values::F32(&input[b * in_len..(b + 1) * in_len]);
         // SAFETY: `applies` checked AVX2 and FMA; image b's output starts at
         // b * out_len < total, and this job alone writes its tiles in channels `rows`.
         SCRATCH.with_borrow_mut(|scratch| unsafe {
@@ -569,19 +572,20 @@ pub(crate) fn conv_into(
                 rows,
                 (&u, u_rows),
                 (bias, activation),
-                out.offset(b * out_len),
+                out.add(b * out_len),
                 scratch,
             );
         });
     };
     // SAFETY: `job_avx2` writes all of the job's tiles in its channels (`transform_outputs`).
-    let out = unsafe { run_jobs(g, batch, total, job) };
+    let out = unsafe { run_jobs(g, batch, total, false, job) };
     give_back(u);
     Some(out)
 }
 
 /// Runs `job(image, tiles, output channels, output)` for every job of a Winograd convolution
-/// `g` of `batch` images (`total` output floats) on rayon's threads and returns the output. The
+/// `g` of `batch` images (`total` output values) on rayon's threads and returns the output:
+/// f32 values, or with `bf16_out` bf16 ones in pairs (`total` even, checked by the caller). The
 /// work is divided as the im2col path divides its tiles: jobs of consecutive tiles (and, on
 /// small maps, blocks of output channels, each starting on a register block), the job's
 /// transformed inputs (16 x in_c floats per tile) in half of L2. On the Zen 3 VM (512 KiB L2)
@@ -596,7 +600,8 @@ unsafe fn run_jobs(
     g: &ConvGeometry,
     batch: usize,
     total: usize,
-    job: impl Fn(usize, TileRange, std::ops::Range<usize>, OutPtr) + Sync,
+    bf16_out: bool,
+    job: impl Fn(usize, TileRange, std::ops::Range<usize>, OutRows) + Sync,
 ) -> Vec<f32> {
     let tw = g.out_w.div_ceil(2);
     let tiles_per_image = g.out_h.div_ceil(2) * tw;
@@ -607,8 +612,13 @@ unsafe fn run_jobs(
     let (tiles, splits) = (part.tiles, part.splits);
     // Channel blocks of whole register blocks.
     let block = g.out_c.div_ceil(splits).next_multiple_of(MR);
-    let mut out = buffer(total);
-    let base = OutPtr(out.as_mut_ptr());
+    let floats = if bf16_out { total / 2 } else { total };
+    let mut out = buffer(floats);
+    let base = if bf16_out {
+        OutRows::Bf16(out.as_mut_ptr().cast::<u16>())
+    } else {
+        OutRows::F32(out.as_mut_ptr())
+    };
     (0..batch * tiles * splits).into_par_iter().for_each(|i| {
         let (b, rest) = (i / (tiles * splits), i % (tiles * splits));
         let (q, s) = (rest / splits, rest % splits);
@@ -619,9 +629,9 @@ unsafe fn run_jobs(
         let (q0, tn) = part.tile(q);
         job(b, TileRange { q0, tn, tw }, rows, base);
     });
-    // SAFETY: the jobs' tile ranges and channel blocks cover every output float once, and
-    // (the caller guarantees) each job writes all of its own.
-    unsafe { out.set_len(total) };
+    // SAFETY: the jobs' tile ranges and channel blocks cover every output value once, and
+    // (the caller guarantees) each job writes all of its own: `floats` floats.
+    unsafe { out.set_len(floats) };
     out
 }
 
@@ -634,13 +644,13 @@ unsafe fn run_jobs(
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn job_avx2(
-    x: &[f32],
+    x: Values,
     g: &ConvGeometry,
     range: TileRange,
     rows: std::ops::Range<usize>,
     (u, u_rows): (&[f32], usize),
     epilogue: (&[f32], Activation),
-    out: OutPtr,
+    out: OutRows,
     (v, m, stage): &mut Scratch,
 ) {
     let rs = range.tn.next_multiple_of(NR);
@@ -761,24 +771,29 @@ thread_local! {
 
 /// [`conv_into`] with bf16 products: the transformed inputs `Bᵀ d B` and kernels `G g Gᵀ`
 /// rounded to bf16, the 16 products summed in f32 by `vdpbf16ps`, the output transform in f32.
+/// The input may be a bf16 map (widened as the transform reads it); with `bf16_out` (an even
+/// output count, checked by the caller) the output is one (rounded after the activation).
 pub(crate) fn conv_into_bf16(
-    input: &[f32],
+    input: Values,
     batch: usize,
     g: &ConvGeometry,
     (weight, bias, activation): (&[f32], &[f32], Activation),
     reduced: &crate::nn::cpu_bf16::PackedBf16,
-) -> Option<Vec<f32>> {
+    bf16_out: bool,
+) -> Option<MapData> {
     if !applies_bf16(g) {
         return None;
     }
-    let (_, in_len, out_len, total) = checked_sizes(input, batch, g, weight, bias)?;
+    let (_, in_len, out_len, total) = checked_sizes(input.len(), batch, g, weight, bias)?;
     let up = reduced.winograd(|| transform_weights_bf16(weight, g.out_c, g.in_c))?;
     let u_rows = g.out_c.div_ceil(MR) * MR;
     if up.len() != XI * u_rows * g.in_c.div_ceil(2) {
         return None;
     }
-    let job = |b: usize, range: TileRange, rows: std::ops::Range<usize>, out: OutPtr| {
-        let x = &input[b * in_len..(b + 1) * in_len];
+    let job = |b: usize, range: TileRange, rows: std::ops::Range<usize>, out: OutRows| {
+        let x = input
+            .get(b * in_len..(b + 1) * in_len)
+            .unwrap_or_else(|| unreachable!("sizes checked the input"));
         SCRATCH.with_borrow_mut(|scratch| {
             PAIRS.with_borrow_mut(|pairs| {
                 // SAFETY: `applies_bf16` checked AVX2, FMA, AVX-512F and AVX-512 BF16; image
@@ -792,7 +807,7 @@ pub(crate) fn conv_into_bf16(
                         rows,
                         (up, u_rows),
                         (bias, activation),
-                        out.offset(b * out_len),
+                        out.add(b * out_len),
                         (scratch, pairs),
                     )
                 };
@@ -800,8 +815,12 @@ pub(crate) fn conv_into_bf16(
         });
     };
     // SAFETY: `job_bf16` writes all of the job's tiles in its channels (`transform_outputs`).
-    let out = unsafe { run_jobs(g, batch, total, job) };
-    Some(out)
+    let out = unsafe { run_jobs(g, batch, total, bf16_out, job) };
+    Some(if bf16_out {
+        MapData::Bf16(out)
+    } else {
+        MapData::F32(out)
+    })
 }
 
 /// One job of [`conv_into_bf16`]: as [`job_avx2`], with the transformed inputs rounded to bf16
@@ -815,13 +834,13 @@ pub(crate) fn conv_into_bf16(
 #[target_feature(enable = "avx2,fma,avx512f,avx512bf16")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn job_bf16(
-    x: &[f32],
+    x: Values,
     g: &ConvGeometry,
     range: TileRange,
     rows: std::ops::Range<usize>,
     (up, u_rows): (&[u32], usize),
     epilogue: (&[f32], Activation),
-    out: OutPtr,
+    out: OutRows,
     ((v, m, stage), vp): (&mut Scratch, &mut Vec<u32>),
 ) {
     use crate::nn::cpu_bf16::{product_block_bf16, round_pairs};
@@ -959,8 +978,35 @@ mod tests {
             let reduced = crate::nn::cpu_bf16::PackedBf16::new(&wt, cout, cin, 3)
                 .unwrap_or_else(|| unreachable!());
             let operands = (&wt[..], &b[..], activation);
-            let ours =
-                conv_into_bf16(&x, batch, &g, operands, &reduced).unwrap_or_else(|| unreachable!());
+            let run = |input: Values, bf16_out: bool| {
+                conv_into_bf16(input, batch, &g, operands, &reduced, bf16_out)
+                    .unwrap_or_else(|| unreachable!())
+            };
+            let MapData::F32(ours) = run(Values::F32(&x), false) else {
+                panic!("an f32 output was asked for")
+            };
+            // From a bf16 map of the rounded input: the f32 run on the rounded values, bit for
+            // bit, and as a bf16 map, those outputs rounded.
+            use crate::nn::cpu_maps::{bf16_bits, bf16_value};
+            let bits: Vec<u16> = x.iter().map(|&v| bf16_bits(v)).collect();
+            let rounded: Vec<f32> = bits.iter().map(|&b| bf16_value(b)).collect();
+            let (MapData::F32(on_rounded), MapData::F32(from_bits), MapData::Bf16(map)) = (
+                run(Values::F32(&rounded), false),
+                run(Values::Bf16(&bits), false),
+                run(Values::Bf16(&bits), true),
+            ) else {
+                panic!("outputs of the kinds asked for")
+            };
+            assert_eq!(on_rounded, from_bits, "{g:?}");
+            let map: Vec<u16> = map
+                .iter()
+                .flat_map(|f| {
+                    let b = f.to_bits();
+                    [b as u16, (b >> 16) as u16]
+                })
+                .collect();
+            let want: Vec<u16> = from_bits.iter().map(|&v| bf16_bits(v)).collect();
+            assert_eq!(map, want, "{g:?}");
             let direct =
                 super::super::cpu_conv::conv_bf16_direct(&x, batch, &g, operands, &reduced)
                     .unwrap_or_else(|| unreachable!());

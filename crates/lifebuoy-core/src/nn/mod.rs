@@ -1,8 +1,9 @@
 //! Building blocks shared by every network: the conv block (conv + folded batch norm +
 //! activation), darknet's activations and its pooling, upsampling and routing operations.
 //!
-//! The CPU kernels behind them (fused convolutions, bf16 on AMX or AVX-512 BF16, the buffer
-//! pool, the single-pass route/shortcut/upsample) are private to this crate: they take raw geometries and slices,
+//! The CPU kernels behind them (fused convolutions, bf16 on AMX or AVX-512 BF16, the bf16
+//! feature maps between bf16 layers, the buffer pool, the single-pass
+//! route/shortcut/upsample) are private to this crate: they take raw geometries and slices,
 //! check them once per call, and are reached only through the tensor-level blocks here.
 
 pub mod activation;
@@ -15,6 +16,8 @@ mod cpu_bf16;
 mod cpu_conv;
 #[cfg(all(feature = "flex", target_arch = "x86_64"))]
 mod cpu_depthwise_blocked;
+#[cfg(feature = "flex")]
+pub(crate) mod cpu_maps;
 #[cfg(feature = "flex")]
 mod cpu_ops;
 #[cfg(all(feature = "flex", target_arch = "x86_64"))]

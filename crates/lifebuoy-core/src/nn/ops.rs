@@ -20,6 +20,7 @@ pub fn darknet_max_pool(
     if size == 1 && stride == [1, 1] {
         return x;
     }
+    let x = widened(x);
     let x = match crate::nn::cpu::max_pool(x, size, stride, padding) {
         Ok(y) => return y,
         Err(x) => x,
@@ -32,6 +33,14 @@ pub fn darknet_max_pool(
     max_pool2d(x, options)
 }
 
+/// `x` with f32 values (a bf16 map between bf16 layers, see [`crate::Precision::Bf16`], widened
+/// exactly; any other tensor as it is).
+fn widened<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    #[cfg(feature = "flex")]
+    let x = crate::nn::cpu_maps::to_f32(x);
+    x
+}
+
 /// Nearest-neighbour upsampling by an integer factor, times `scale` (darknet `upsample_cpu`).
 ///
 /// `[batch, c, h, w]` → `[batch, c, h * stride, w * stride]`.
@@ -41,7 +50,7 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Tensor<4> {
         Ok(y) => return y,
         Err(x) => x,
     };
-    upsample_nearest_generic(x, stride, scale)
+    upsample_nearest_generic(widened(x), stride, scale)
 }
 
 /// [`upsample_nearest`] in generic tensor operations (any backend).
@@ -60,6 +69,7 @@ pub(crate) fn upsample_nearest_generic(x: Tensor<4>, stride: usize, scale: f32) 
 ///
 /// `[batch, c, h, w]` → `[batch, c, h / stride, w / stride]`.
 pub fn downsample_sum(x: Tensor<4>, stride: usize, scale: f32) -> Tensor<4> {
+    let x = widened(x);
     let [b, c, h, w] = x.dims();
     let (oh, ow) = (h / stride, w / stride);
     let y = x
@@ -76,6 +86,13 @@ pub fn downsample_sum(x: Tensor<4>, stride: usize, scale: f32) -> Tensor<4> {
 ///
 /// Inputs `[batch, c_i, h, w]` → `[batch, sum(c_i / groups), h, w]`.
 pub fn route(inputs: Vec<Tensor<4>>, groups: usize, group_id: usize) -> Tensor<4> {
+    // bf16 maps are concatenated as they are only with each other.
+    #[cfg(feature = "flex")]
+    let inputs = if inputs.iter().all(crate::nn::cpu_maps::is_bf16) {
+        inputs
+    } else {
+        inputs.into_iter().map(widened).collect()
+    };
     #[cfg(feature = "flex")]
     let inputs = if inputs.len() > 1 || groups > 1 {
         let ranges = inputs
@@ -92,6 +109,11 @@ pub fn route(inputs: Vec<Tensor<4>>, groups: usize, group_id: usize) -> Tensor<4
     } else {
         inputs
     };
+    if inputs.len() == 1 && groups == 1 {
+        // One whole input: the route is that map, as it is.
+        return inputs.into_iter().next().unwrap_or_else(|| unreachable!());
+    }
+    let inputs: Vec<Tensor<4>> = inputs.into_iter().map(widened).collect();
     let parts: Vec<Tensor<4>> = if groups == 1 {
         inputs
     } else {
@@ -114,17 +136,28 @@ pub fn route(inputs: Vec<Tensor<4>>, groups: usize, group_id: usize) -> Tensor<4
 ///
 /// `[batch, c, h, w]` (every input) → `[batch, c, h, w]`.
 pub fn shortcut(x: Tensor<4>, others: Vec<Tensor<4>>, activation: Activation) -> Tensor<4> {
+    // bf16 maps are added as they are (in f32, the sum rounded) only to each other.
+    #[cfg(feature = "flex")]
+    let (x, others) =
+        if crate::nn::cpu_maps::is_bf16(&x) && others.iter().all(crate::nn::cpu_maps::is_bf16) {
+            (x, others)
+        } else {
+            (widened(x), others.into_iter().map(widened).collect())
+        };
     #[cfg(feature = "flex")]
     let x = match crate::nn::cpu_ops::shortcut(x, &others, activation) {
         Ok(y) => return y,
         Err(x) => x,
     };
+    let (x, others): (Tensor<4>, Vec<Tensor<4>>) =
+        (widened(x), others.into_iter().map(widened).collect());
     let sum = others.into_iter().fold(x, |sum, o| sum + o);
     crate::nn::activate(sum, activation)
 }
 
 /// Global average pooling (darknet `[avgpool]`). `[batch, c, h, w]` → `[batch, c, 1, 1]`.
 pub fn global_avg_pool(x: Tensor<4>) -> Tensor<4> {
+    let x = widened(x);
     let [b, c, h, w] = x.dims();
     x.reshape([b, c, h * w]).mean_dim(2).reshape([b, c, 1, 1])
 }
