@@ -16,7 +16,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use lifebuoy::core::darknet::ParseConfig;
 use lifebuoy::core::npy::{read_npy, write_npy};
-use lifebuoy::core::{DarknetNetwork, Tensor, TensorData, cpu_device};
+use lifebuoy::core::{DarknetNetwork, Precision, Tensor, TensorData, cpu_device};
 
 #[derive(Parser)]
 #[command(about = "Dump the raw [yolo] head inputs of a darknet model as .npy files")]
@@ -33,13 +33,20 @@ struct Args {
     /// Output directory (created if missing).
     #[arg(long)]
     out: PathBuf,
+    /// Run the convolutions in bf16 (the opt-in `Precision::Bf16`), to measure its error
+    /// against an f32 dump; fails on a CPU without AMX or AVX-512 BF16.
+    #[arg(long)]
+    bf16: bool,
 }
 
 fn run(args: &Args) -> Result<Vec<PathBuf>, String> {
     let device = cpu_device();
-    let net =
+    let mut net =
         DarknetNetwork::from_files(&args.cfg, &args.weights, &ParseConfig::default(), &device)
             .map_err(|e| e.to_string())?;
+    if args.bf16 && net.set_precision(Precision::Bf16) != Precision::Bf16 {
+        return Err("--bf16: this CPU has neither AMX nor AVX-512 BF16".into());
+    }
     let input = args.input.display();
     let bytes = std::fs::read(&args.input).map_err(|e| format!("{input}: {e}"))?;
     let x = read_npy(&bytes).map_err(|e| format!("{input}: {e}"))?;
