@@ -102,13 +102,13 @@ impl Plan {
 
     /// For each layer, whether it is a conv layer whose output is best kept in bf16: its block
     /// runs in bf16 (`bf16_conv`) and each layer that reads the output takes a bf16 map as it
-    /// is: a bf16 conv, a route, a shortcut, an upsample by a scale of 1. (A bf16 map is
+    /// is: a bf16 conv, a route, a shortcut, a max pool, an upsample by a scale of 1. (A bf16 map is
     /// widened, exactly, for any other layer; this only saves the round trip.)
     fn bf16_outputs(&self, bf16_conv: impl Fn(usize) -> bool) -> Vec<bool> {
         let layers = &self.spec.layers;
         let takes_bf16 = |reader: usize| match layers.get(reader).map(|l| &l.kind) {
             Some(LayerKind::Conv(_)) => bf16_conv(reader),
-            Some(LayerKind::Route(_) | LayerKind::Shortcut(_)) => true,
+            Some(LayerKind::Route(_) | LayerKind::Shortcut(_) | LayerKind::MaxPool(_)) => true,
             Some(LayerKind::Upsample(u)) => !u.reverse && u.scale == 1.0,
             _ => false,
         };
@@ -299,9 +299,9 @@ impl DarknetNetwork {
     /// README's accuracy table).
     ///
     /// A bf16 convolution whose output only layers that take bf16 maps read (bf16
-    /// convolutions, routes, shortcuts, upsampling by a scale of 1) writes it as a bf16 map
-    /// (see [`Precision::Bf16`]); any other layer gets such a map widened to f32 (exactly), and
-    /// the heads and extra outputs of a pass are always f32.
+    /// convolutions, routes, shortcuts, max pools, upsampling by a scale of 1) writes it as a
+    /// bf16 map (see [`Precision::Bf16`]); any other layer gets such a map widened to f32
+    /// (exactly), and the heads and extra outputs of a pass are always f32.
     ///
     /// The bf16 weights are a copy taken now: after replacing the weights (e.g. loading a
     /// record), call this again, or the convolutions keep using the old copy.
@@ -662,8 +662,8 @@ mod tests {
     }
 
     /// In bf16, maps that only bf16 layers read stay bf16 between them: through 1x1 and 3x3
-    /// convs, a shortcut, a concatenating route, a route of one group and an upsample; a max
-    /// pool and the head conv get f32. The heads stay f32, close to the f32 network's and to
+    /// convs, a shortcut, a concatenating route, a route of one group, an upsample and a max
+    /// pool; the head conv gets f32. The heads stay f32, close to the f32 network's and to
     /// bf16 without maps (whose arithmetic differs only in the rounding of the shortcut's
     /// addends and sum).
     #[test]
@@ -702,12 +702,12 @@ mod tests {
             assert!(net.plan.bf16_out.iter().all(|&b| !b));
             return;
         }
-        // Convs 1, 2 (read by the shortcut too) and 4 (read by the upsample): those whose
-        // readers all take bf16 maps (conv 8 feeds the max pool, conv 10 the f32 head conv).
+        // Convs 1, 2 (read by the shortcut too), 4 (read by the upsample) and 8 (by the max
+        // pool): those whose readers all take bf16 maps (conv 10 feeds the f32 head conv).
         let maps: Vec<usize> = (0..net.plan.bf16_out.len())
             .filter(|&i| net.plan.bf16_out[i])
             .collect();
-        assert_eq!(maps, vec![1, 2, 4]);
+        assert_eq!(maps, vec![1, 2, 4, 8]);
         let with_maps = run(&net);
         net.plan.bf16_out.fill(false);
         let without = run(&net);

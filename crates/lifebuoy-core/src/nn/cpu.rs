@@ -52,8 +52,11 @@ pub fn map_in_place<const D: usize>(
 /// window's rows (whole input rows at a time, which vectorises), then over its columns (max is
 /// separable, so this equals the 2-D window max). Window `size`, strides `[y, x]`, total
 /// padding `padding` per axis with `padding / 2` before; padded cells never win, and neither
-/// does NaN (darknet keeps `-FLT_MAX` for a window of NaNs, as this does). Returns the tensor
-/// back when it is not an `f32` flex tensor.
+/// does NaN (darknet keeps `-FLT_MAX` for a window of NaNs, as this does). A bf16 map (see
+/// `cpu_maps`) is pooled into a bf16 map: rounding is monotone, so the max of its values is one
+/// of them, and the pool of the widened plane rounded back is exactly it (a window of NaNs
+/// gives bf16's nearest to `-FLT_MAX`, minus infinity). Returns the tensor back when it is not
+/// an `f32` flex tensor or a bf16 map.
 ///
 /// `[b, c, h, w]` → `[b, c, (h + padding - size) / stride_y + 1, (w + padding - size) / stride_x + 1]`.
 pub fn max_pool<const D: usize>(
@@ -62,7 +65,13 @@ pub fn max_pool<const D: usize>(
     stride: [usize; 2],
     padding: usize,
 ) -> Result<Tensor<D>, Tensor<D>> {
-    if D != 4 || !is_flex(&x) || x.dtype() != DType::F32 || size == 0 || stride.contains(&0) {
+    let bf16 = crate::nn::cpu_maps::is_bf16(&x);
+    if D != 4
+        || !is_flex(&x)
+        || !(x.dtype() == DType::F32 || bf16)
+        || size == 0
+        || stride.contains(&0)
+    {
         return Err(x);
     }
     let dims = x.dims();
@@ -87,6 +96,9 @@ pub fn max_pool<const D: usize>(
     let Some(total) = planes.checked_mul(oh).and_then(|n| n.checked_mul(ow)) else {
         return Err(x);
     };
+    if bf16 {
+        return max_pool_bf16(x, &pool, planes, total);
+    }
     let device = x.device();
     let data = x.into_data();
     let Ok(input) = data.as_slice::<f32>() else {
@@ -108,6 +120,62 @@ pub fn max_pool<const D: usize>(
     shape[2] = oh;
     shape[3] = ow;
     Ok(Tensor::from_data(TensorData::new(out, shape), &device))
+}
+
+/// [`max_pool`] of a bf16 map of `planes` planes (`total` output values): each plane widened
+/// into a scratch, pooled as f32, and rounded back (exactly the pooled bf16 values). `Err(x)`
+/// where the output count is odd (a bf16 map holds an even one).
+fn max_pool_bf16<const D: usize>(
+    x: Tensor<D>,
+    pool: &Pool,
+    planes: usize,
+    total: usize,
+) -> Result<Tensor<D>, Tensor<D>> {
+    use crate::nn::cpu_maps::{Values, bf16_buffer, bf16_slots, round_into, values, widen};
+    let ([h, w], [oh, ow]) = (pool.input, pool.output);
+    if !total.is_multiple_of(2) {
+        return Err(x);
+    }
+    let Some(p) = crate::nn::cpu_maps::map_primitive(x.clone()) else {
+        return Err(x);
+    };
+    let Some(Values::Bf16(input)) = values(&p).and_then(|v| v.get(0..planes * h * w)) else {
+        return Err(x);
+    };
+    let mut out = bf16_buffer(total);
+    bf16_slots(&mut out, total)
+        .par_chunks_mut(oh * ow)
+        .zip(input.par_chunks(h * w))
+        .for_each_init(
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(plane, pooled, acc): &mut (Vec<f32>, Vec<f32>, Vec<f32>), (dst, src)| {
+                plane.clear();
+                plane.reserve(src.len());
+                widen(src, &mut plane.spare_capacity_mut()[..src.len()]);
+                // SAFETY: `widen` wrote all src.len() values.
+                unsafe { plane.set_len(src.len()) };
+                pooled.clear();
+                pooled.reserve(dst.len());
+                pool.plane(plane, &mut pooled.spare_capacity_mut()[..dst.len()], acc);
+                // SAFETY: `Pool::plane` wrote every value of the plane's output.
+                unsafe { pooled.set_len(dst.len()) };
+                round_into(pooled, dst);
+            },
+        );
+    // SAFETY: every plane's output was written above: total values, total / 2 floats.
+    unsafe { out.set_len(total / 2) };
+    let mut shape = x.dims();
+    shape[2] = oh;
+    shape[3] = ow;
+    drop(p);
+    crate::nn::buffers::recycle(x);
+    let out = crate::nn::cpu_maps::MapData::Bf16(out);
+    let Ok(shape) = <[usize; 4]>::try_from(&shape[..]) else {
+        unreachable!("checked D == 4")
+    };
+    let y = crate::nn::cpu_maps::tensor(out, shape);
+    let dims: [usize; D] = std::array::from_fn(|i| y.dims()[i]);
+    Ok(y.reshape(dims))
 }
 
 /// The geometry of one [`max_pool`] (`size`, `stride` `[y, x]`, total `padding` per axis,
@@ -488,6 +556,41 @@ mod tests {
             assert_eq!(
                 ours.into_data().try_into_vec::<f32>().unwrap(),
                 reference.into_data().try_into_vec::<f32>().unwrap()
+            );
+        }
+    }
+
+    /// A bf16 map pools into a bf16 map: exactly the bf16 values of the f32 pool of its
+    /// widened values (rounding is monotone, and each max is one of the map's values).
+    #[test]
+    fn bf16_maps_pool_to_their_values_max() {
+        use crate::nn::cpu_maps::{is_bf16, to_bf16, to_f32};
+        let device = crate::cpu_device();
+        for (h, w, size, stride, padding) in [(13, 13, 5, 1, 4), (8, 10, 2, 2, 0), (9, 11, 2, 2, 1)]
+        {
+            let values: Vec<f32> = crate::darknet::random::uniform_f32(3, 2 * 4 * h * w)
+                .iter()
+                .map(|v| (v - 0.5) * 7.0)
+                .collect();
+            let x = Tensor::<4>::from_data(TensorData::new(values, [2, 4, h, w]), &device);
+            let Some(map) = to_bf16(x) else {
+                panic!("an even f32 map")
+            };
+            let Ok(want) = max_pool(to_f32(map.clone()), size, [stride, stride], padding) else {
+                panic!("f32 map")
+            };
+            let Ok(got) = max_pool(map, size, [stride, stride], padding) else {
+                panic!("bf16 map")
+            };
+            assert!(is_bf16(&got));
+            assert_eq!(got.dims(), want.dims());
+            let got = to_f32(got)
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap_or_default();
+            assert_eq!(
+                got,
+                want.into_data().try_into_vec::<f32>().unwrap_or_default()
             );
         }
     }

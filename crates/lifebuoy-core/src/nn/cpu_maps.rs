@@ -142,12 +142,26 @@ pub(crate) fn widen(bits: &[u16], dst: &mut [MaybeUninit<f32>]) {
     body(bits, dst)
 }
 
-/// `dst[i] = bf16_bits(src[i])`.
-#[cfg(test)]
+/// `dst[i] = bf16_bits(src[i])` (a loop the compiler vectorises).
 pub(crate) fn round_into(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
-    for (d, &x) in dst[..src.len()].iter_mut().zip(src) {
-        d.write(bf16_bits(x));
+    #[inline(always)]
+    fn body(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
+        for (d, &x) in dst[..src.len()].iter_mut().zip(src) {
+            d.write(bf16_bits(x));
+        }
     }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        fn wide(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
+            body(src, dst)
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            return unsafe { wide(src, dst) };
+        }
+    }
+    body(src, dst)
 }
 
 /// A pooled buffer for a bf16 map of `len` values (`len` even): `len / 2` floats of capacity.

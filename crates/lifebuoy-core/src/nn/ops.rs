@@ -20,10 +20,9 @@ pub fn darknet_max_pool(
     if size == 1 && stride == [1, 1] {
         return x;
     }
-    let x = widened(x);
     let x = match crate::nn::cpu::max_pool(x, size, stride, padding) {
         Ok(y) => return y,
-        Err(x) => x,
+        Err(x) => widened(x),
     };
     let before = padding / 2;
     let after = padding - before;
