@@ -19,7 +19,9 @@
 //! every reference object above 0.30 must be found with |dconf| <= 0.1 and IoU >= 0.9, and
 //! every detection of ours above 0.35 must be in the reference (confidences near the 0.25
 //! threshold may cross it). Measured on 2026-12-15 (AMX): 63 objects, max |dconf| 4.2e-2, min
-//! IoU 0.9799; on 2026-12-23 (AVX-512 BF16, Zen 4): max |dconf| 2.83e-2, min IoU 0.97586.
+//! IoU 0.9799; on 2026-12-23 (AVX-512 BF16, Zen 4): max |dconf| 2.83e-2, min IoU 0.97586; on
+//! 2026-12-24 (Zen 4, bf16 maps between the bf16 layers, the head convolutions in bf16): max
+//! |dconf| 1.18e-2, min IoU 0.98829.
 //! Where the CPU has neither the network reports f32 and the same bounds apply to it.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 

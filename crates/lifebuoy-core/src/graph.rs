@@ -291,12 +291,12 @@ impl DarknetNetwork {
     /// effect: [`Precision::Bf16`] when AMX or AVX-512 BF16 is available, else
     /// [`Precision::F32`].
     ///
-    /// In bf16 the first convolution (raw pixels in) and the convolutions feeding the `[yolo]`
-    /// layers (box regression out) stay f32, as do depthwise and grouped ones and those to fewer
-    /// than [`crate::nn::conv::BF16_MIN_OUT_CHANNELS`] channels (where bf16 is slower): together a few
-    /// percent of the arithmetic, and the layers the detections are most sensitive to. On the
-    /// shared models this kept every darknet box at IoU >= 0.979 instead of 0.64 (see the
-    /// README's accuracy table).
+    /// In bf16 the first convolution (raw pixels in) stays f32, as do depthwise and grouped
+    /// ones and those to fewer than [`crate::nn::conv::BF16_MIN_OUT_CHANNELS`] channels (where
+    /// bf16 is slower). With the first convolution in bf16 too, the worst darknet box of the
+    /// shared models fell to IoU 0.64; the convolutions feeding the `[yolo]` layers run in
+    /// bf16 since 2026-12-24, which left every box at IoU >= 0.988 (see the README's accuracy
+    /// table).
     ///
     /// A bf16 convolution whose output only layers that take bf16 maps read (bf16
     /// convolutions, routes, shortcuts, max pools, upsampling by a scale of 1) writes it as a
@@ -311,8 +311,7 @@ impl DarknetNetwork {
             let Some(index) = self.plan.conv_index[layer.index] else {
                 continue;
             };
-            let feeds_a_head = self.plan.head_sources.contains(&(layer.index + 1));
-            let kept = if layer.index == 0 || feeds_a_head {
+            let kept = if layer.index == 0 {
                 Precision::F32
             } else {
                 precision
@@ -642,7 +641,8 @@ mod tests {
         let effective = net.set_precision(Precision::Bf16);
         assert_eq!(effective, net.precision());
         assert_eq!(effective == Precision::Bf16, Precision::Bf16.is_available());
-        // The first conv and the head conv stay f32; the two in between run in bf16.
+        // The first conv (raw pixels) and the head conv (18 filters, under BF16_MIN_OUT_CHANNELS)
+        // stay f32; the two in between run in bf16.
         let bf16_convs = net
             .convs
             .iter()
