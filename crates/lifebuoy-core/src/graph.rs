@@ -12,7 +12,7 @@ use crate::darknet::{ConvSpec, LayerKind, NetworkSpec, ParseConfig, WeightsHeade
 use crate::error::{Error, InputError, WeightsError};
 use crate::nn::buffers::{BufferPool, recycle};
 use crate::nn::ops::{
-    darknet_max_pool, downsample_sum, global_avg_pool, route, shortcut, upsample_nearest,
+    darknet_max_pool, downsample_sum, global_avg_pool, route, shortcut, upsample_nearest, widened,
 };
 use crate::nn::{
     ConvBlock, ConvBlockConfig, ConvSource, DarknetWeights, Precision, RandomInit, activate,
@@ -524,13 +524,6 @@ impl DarknetNetwork {
         }
         Ok(result)
     }
-}
-
-/// `x` with f32 values: a bf16 map (between bf16 layers) widened, exactly; else `x`.
-fn widened(x: Tensor<4>) -> Tensor<4> {
-    #[cfg(feature = "flex")]
-    let x = crate::nn::cpu_maps::to_f32(x);
-    x
 }
 
 /// Runs pending pool work until `done`, spinning in between instead of sleeping.

@@ -19,8 +19,7 @@ const MISH_CLAMP: f32 = 20.0;
 /// On the flex CPU backend, Mish, logistic and swish run as one fused in-place pass
 /// (the crate-private fused kernels); elsewhere they are composed from tensor operations.
 pub fn activate<const D: usize>(x: Tensor<D>, activation: Activation) -> Tensor<D> {
-    #[cfg(feature = "flex")]
-    let x = crate::nn::cpu_maps::to_f32(x);
+    let x = crate::nn::ops::widened(x);
     let fused = match activation {
         Activation::Mish => Some(cpu::mish_slice as fn(&mut [f32])),
         Activation::Logistic => Some(cpu::logistic_slice as fn(&mut [f32])),

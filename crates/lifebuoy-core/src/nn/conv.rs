@@ -224,11 +224,10 @@ impl ConvBlock {
     /// bf16 layers), giving a bf16 map where `bf16_out` is set and the block runs in bf16 on
     /// flex (otherwise f32).
     pub(crate) fn forward_map(&self, x: Tensor<4>, bf16_out: bool) -> Tensor<4> {
-        #[cfg(feature = "flex")]
         let x = if self.precision() == Precision::Bf16 {
             x
         } else {
-            crate::nn::cpu_maps::to_f32(x)
+            crate::nn::ops::widened(x)
         };
         let _ = bf16_out;
         #[cfg(feature = "flex")]
@@ -269,9 +268,10 @@ impl ConvBlock {
             }
             _ => x,
         };
-        #[cfg(feature = "flex")]
-        let x = crate::nn::cpu_maps::to_f32(x);
-        activate(self.conv.forward(x), self.activation)
+        activate(
+            self.conv.forward(crate::nn::ops::widened(x)),
+            self.activation,
+        )
     }
 }
 

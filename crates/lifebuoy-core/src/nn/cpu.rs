@@ -169,13 +169,12 @@ fn max_pool_bf16<const D: usize>(
     shape[3] = ow;
     drop(p);
     crate::nn::buffers::recycle(x);
-    let out = crate::nn::cpu_maps::MapData::Bf16(out);
-    let Ok(shape) = <[usize; 4]>::try_from(&shape[..]) else {
-        unreachable!("checked D == 4")
-    };
-    let y = crate::nn::cpu_maps::tensor(out, shape);
-    let dims: [usize; D] = std::array::from_fn(|i| y.dims()[i]);
-    Ok(y.reshape(dims))
+    // (`max_pool` checked D == 4: `shape` is the map's.)
+    let y = crate::nn::cpu_maps::tensor(
+        crate::nn::cpu_maps::MapData::Bf16(out),
+        [shape[0], shape[1], shape[2], shape[3]],
+    );
+    Ok(y.reshape(shape))
 }
 
 /// The geometry of one [`max_pool`] (`size`, `stride` `[y, x]`, total `padding` per axis,

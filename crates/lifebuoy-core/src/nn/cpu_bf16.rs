@@ -1133,18 +1133,22 @@ mod tests {
                     let mut out = vec![f32::NAN; out_c * t];
                     // Stale values in the scratch must not leak into the products.
                     let mut scratch = (vec![0x3f80_3f80; 7], vec![1.0; 3]);
-                    // SAFETY: the kernel is supported; sizes as documented.
-                    unsafe {
-                        gemm_bf16_on(
-                            kernel,
-                            &weight,
-                            1..out_c,
-                            (columns, p0, t),
-                            (&bias, Activation::Linear),
-                            (OutRows::F32(out.as_mut_ptr()), t),
-                            &mut scratch,
-                        );
-                    }
+                    // Rows 1.. of `columns`' products into `target` (out_c rows of t).
+                    let mut gemm = |columns, activation, target| {
+                        // SAFETY: the kernel is supported; sizes as documented.
+                        unsafe {
+                            gemm_bf16_on(
+                                kernel,
+                                &weight,
+                                1..out_c,
+                                (columns, p0, t),
+                                (&bias, activation),
+                                (target, t),
+                                &mut scratch,
+                            )
+                        }
+                    };
+                    gemm(columns, Activation::Linear, OutRows::F32(out.as_mut_ptr()));
                     // The same columns from a bf16 map of the rounded image, and the sums
                     // written as a bf16 map (after a leaky activation): bit for bit the f32
                     // run's, rounded.
@@ -1160,23 +1164,9 @@ mod tests {
                     };
                     let mut leaky = vec![f32::NAN; out_c * t];
                     let mut leaky_bf16 = vec![0xffffu16; out_c * t];
-                    for (columns, target) in [
-                        (columns, OutRows::F32(leaky.as_mut_ptr())),
-                        (from_bits, OutRows::Bf16(leaky_bf16.as_mut_ptr())),
-                    ] {
-                        // SAFETY: as above.
-                        unsafe {
-                            gemm_bf16_on(
-                                kernel,
-                                &weight,
-                                1..out_c,
-                                (columns, p0, t),
-                                (&bias, Activation::Leaky),
-                                (target, t),
-                                &mut scratch,
-                            );
-                        }
-                    }
+                    gemm(columns, Activation::Leaky, OutRows::F32(leaky.as_mut_ptr()));
+                    let bf16_out = OutRows::Bf16(leaky_bf16.as_mut_ptr());
+                    gemm(from_bits, Activation::Leaky, bf16_out);
                     image_bits.give_back();
                     for (i, (f, b)) in leaky.iter().zip(&leaky_bf16).enumerate().skip(t) {
                         assert_eq!(bf16(*f), *b, "bf16 map of {g:?} at {i}");

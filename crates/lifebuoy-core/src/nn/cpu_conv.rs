@@ -2115,11 +2115,7 @@ pub(crate) fn flex_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor>
     if p.dtype() != DType::F32 {
         return None;
     }
-    Some(if p.is_contiguous() && p.layout().start_offset() == 0 {
-        p
-    } else {
-        p.to_contiguous()
-    })
+    Some(crate::nn::cpu_maps::contiguous(p))
 }
 
 /// Input channels up to which a convolution runs as sums of shifted rows ([`few_channels_into`]):

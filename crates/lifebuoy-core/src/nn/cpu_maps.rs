@@ -222,11 +222,16 @@ pub(crate) fn map_primitive<const D: usize>(t: Tensor<D>) -> Option<FlexTensor> 
     if p.dtype() != DType::F32 && p.dtype() != DType::BF16 {
         return None;
     }
-    Some(if p.is_contiguous() && p.layout().start_offset() == 0 {
+    Some(contiguous(p))
+}
+
+/// `p` itself when it is contiguous from offset 0, else a contiguous copy.
+pub(crate) fn contiguous(p: FlexTensor) -> FlexTensor {
+    if p.is_contiguous() && p.layout().start_offset() == 0 {
         p
     } else {
         p.to_contiguous()
-    })
+    }
 }
 
 /// The values of a primitive [`map_primitive`] gave (its buffer may be longer than the map:

@@ -181,23 +181,7 @@ pub fn shortcut(
     let Ok(p) = x.try_into_primitive::<Flex>() else {
         unreachable!("checked flex above")
     };
-    // Added in place when `x` is the last owner of its buffer, else into a copy.
-    let mut sum: Vec<f32> = match owned_floats(p) {
-        Ok(v) => v,
-        Err(p) => {
-            let p = if p.is_contiguous() && p.layout().start_offset() == 0 {
-                p
-            } else {
-                p.to_contiguous()
-            };
-            let Some(values) = p.as_slice::<f32>() else {
-                unreachable!("checked f32 above")
-            };
-            let mut v = buffer(n);
-            v.extend_from_slice(values);
-            v
-        }
-    };
+    let mut sum = owned_or_copied(p, n);
     sum.par_chunks_mut(CHUNK).enumerate().for_each(|(i, dst)| {
         for addend in &addends {
             for (d, a) in dst.iter_mut().zip(&addend[i * CHUNK..]) {
@@ -207,6 +191,29 @@ pub fn shortcut(
         activate_slice(dst, activation);
     });
     Ok(Tensor::from_data(TensorData::new(sum, dims), &device))
+}
+
+/// The first `floats` floats of `p`'s buffer (an f32 map's values, or a bf16 map's pairs) to
+/// add into: `p`'s own when it is their last owner (the usual case: the conv just before), else
+/// a pooled copy. The caller checked that `p` holds that many.
+fn owned_or_copied(p: FlexTensor, floats: usize) -> Vec<f32> {
+    match owned_floats(p) {
+        Ok(v) => v,
+        Err(p) => {
+            let p = crate::nn::cpu_maps::contiguous(p);
+            let bytes = &p.bytes()[..4 * floats];
+            let mut v = buffer(floats);
+            for (d, b) in v.spare_capacity_mut()[..floats]
+                .iter_mut()
+                .zip(bytes.chunks_exact(4))
+            {
+                d.write(f32::from_ne_bytes([b[0], b[1], b[2], b[3]]));
+            }
+            // SAFETY: all `floats` values written just above (`bytes` holds 4 * floats).
+            unsafe { v.set_len(floats) };
+            v
+        }
+    }
 }
 
 /// [`shortcut`] of bf16 maps (`x` and every addend one): the sum in f32, in the order of the
@@ -245,25 +252,7 @@ fn shortcut_bf16(
     let Ok(p) = x.try_into_primitive::<Flex>() else {
         unreachable!("checked flex above")
     };
-    // Added in place when `x` is the last owner of its buffer, else into a copy.
-    let mut pairs: Vec<f32> = match owned_floats(p) {
-        Ok(v) => v,
-        Err(p) => {
-            let p = if p.is_contiguous() && p.layout().start_offset() == 0 {
-                p
-            } else {
-                p.to_contiguous()
-            };
-            let Some(xs) = bits(&p, n) else {
-                unreachable!("checked a bf16 map above")
-            };
-            let mut v = bf16_buffer(n);
-            bf16_slots(&mut v, n).write_copy_of_slice(xs);
-            // SAFETY: all n values, n / 2 floats, written just above.
-            unsafe { v.set_len(n / 2) };
-            v
-        }
-    };
+    let mut pairs = owned_or_copied(p, n / 2);
     bf16_bits_mut(&mut pairs)
         .par_chunks_mut(CHUNK)
         .enumerate()

@@ -34,7 +34,7 @@ pub fn darknet_max_pool(
 
 /// `x` with f32 values (a bf16 map between bf16 layers, see [`crate::Precision::Bf16`], widened
 /// exactly; any other tensor as it is).
-fn widened<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+pub(crate) fn widened<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     #[cfg(feature = "flex")]
     let x = crate::nn::cpu_maps::to_f32(x);
     x
