@@ -112,8 +112,26 @@ fn request_tile_data_permission() -> bool {
 
 /// Output channels and k (reduction) per block: two 16-row tiles, one 32-element bf16 row.
 const BLOCK: usize = 32;
-/// Positions packed per pass over the weights: two blocks of 32.
-const SPAN: usize = 2 * BLOCK;
+/// Positions packed per pass over the weights at most: eight blocks of 32 (see [`span_for`]).
+const MAX_SPAN: usize = 8 * BLOCK;
+
+/// Positions packed per pass over the weights (a span) for a reduction of `pair_rows` rows of
+/// pairs: the widest of 256, 128 and 64 whose packed columns (`4 * pair_rows` bytes per
+/// position) fit in half of L2, else 64. A span's columns are read once per block of 32 output
+/// channels, so they must stay in L2; but each span also reads a run of every input row and
+/// writes one of every output row (a plane apart), and the longer those runs, the better the
+/// prefetchers follow them. On the Zen 4 VM (2 threads, per-layer medians of yolov4 at 416,
+/// alternating with 64-position spans), 256 positions took 0.80-0.89 of the time for the 1x1
+/// convolutions of 64-128 channels at 104 x 104 and 208 x 208, 0.91-0.93 for those of 256 at
+/// 52 x 52, about 1.0 for 1024 to 1152 channel rows; but 1.03-1.11 for 2304 and 4608 (their
+/// columns, 1.2 and 2.4 MB, spill from the 1 MB L2).
+fn span_for(pair_rows: usize) -> usize {
+    let budget = crate::nn::cpu_conv::l2_bytes() / 2;
+    [MAX_SPAN, 4 * BLOCK]
+        .into_iter()
+        .find(|&span| span * 4 * pair_rows <= budget)
+        .unwrap_or(2 * BLOCK)
+}
 
 /// f32 to bf16, rounding to nearest even (darknet weights and activations are finite).
 #[inline(always)]
@@ -551,17 +569,23 @@ pub(crate) unsafe fn write_out(out: OutRows, values: &[f32]) {
 }
 
 /// Copies the im2col columns of output positions `p..p + span` of `image` into `packed`:
-/// reduction pair row `r`, column `j` at `packed[r * SPAN + j]`, for `r` below the image's pair
-/// rows; the rows from there to the end of `packed` are zeroed (AMX's reduction, padded to 32).
-/// The columns past `span` are left as they are (the kernels do not store their sums).
+/// reduction pair row `r`, column `j` at `packed[r * width + j]`, for `r` below the image's
+/// pair rows; the rows from there to the end of `packed` are zeroed (AMX's reduction, padded
+/// to 32). The columns past `span` are left as they are (the kernels do not store their sums).
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `span <= SPAN`. (Slicing checks the rest.)
+/// The CPU must support AVX-512F; `span <= width <= MAX_SPAN`. (Slicing checks the rest.)
 #[target_feature(enable = "avx512f")]
-unsafe fn pack_span(image: &PackedImage, p: usize, span: usize, packed: &mut [u32]) {
+unsafe fn pack_span(
+    image: &PackedImage,
+    p: usize,
+    (span, width): (usize, usize),
+    packed: &mut [u32],
+) {
     let g = &image.g;
+    assert!(span <= width && width <= MAX_SPAN);
     // Runs of positions within one output row: (first column j, length, offset of the run).
-    let mut runs = [(0usize, 0usize, 0usize); SPAN];
+    let mut runs = [(0usize, 0usize, 0usize); MAX_SPAN];
     let (mut count, mut j) = (0, 0);
     while j < span {
         let (oy, ox) = ((p + j) / g.out_w, (p + j) % g.out_w);
@@ -575,12 +599,12 @@ unsafe fn pack_span(image: &PackedImage, p: usize, span: usize, packed: &mut [u3
     // runs' offsets grow with j).
     let end = runs[..count].last().map_or(0, |&(_, len, at)| at + len);
     assert!(image.max_tap_offset + end <= pairs.len());
-    let (filled, zeros) = packed.split_at_mut(image.tap_offsets.len() * SPAN);
+    let (filled, zeros) = packed.split_at_mut(image.tap_offsets.len() * width);
     zeros.fill(0);
-    for (dst, &tap) in filled.chunks_exact_mut(SPAN).zip(&image.tap_offsets) {
+    for (dst, &tap) in filled.chunks_exact_mut(width).zip(&image.tap_offsets) {
         for &(j, len, at) in &runs[..count] {
             // SAFETY: pairs tap + at.. + len are in the image (the assertion above); the
-            // destination's j + len <= span <= SPAN.
+            // destination's j + len <= span <= width.
             unsafe {
                 let (src, dst) = (pairs.as_ptr().add(tap + at), dst.as_mut_ptr().add(j));
                 let mut i = 0;
@@ -653,10 +677,11 @@ pub unsafe fn gemm_bf16(
     if !fits {
         return;
     }
+    let width = span_for(reduction_pair_rows(kernel, weight));
     // SAFETY: (the caller guarantees) the operands; `kernel` is supported here.
     unsafe {
         gemm_bf16_on(
-            kernel,
+            (kernel, width),
             weight,
             rows,
             (columns, p0, t),
@@ -667,12 +692,23 @@ pub unsafe fn gemm_bf16(
     }
 }
 
-/// [`gemm_bf16`] on the given kernel.
+/// Pair rows of k that `kernel` reduces over with `weight`: AMX reads whole 32-deep tiles;
+/// AVX-512 only the pairs that hold weights (a 1x1 convolution from 8 channels: 4 pair rows,
+/// not 16).
+fn reduction_pair_rows(kernel: Kernel, weight: &PackedBf16) -> usize {
+    match kernel {
+        Kernel::Amx => weight.k_pad / 2,
+        Kernel::Avx512 => weight.pair_rows(),
+    }
+}
+
+/// [`gemm_bf16`] on the given kernel, in spans of `width` positions (a multiple of 32, at most
+/// [`MAX_SPAN`]).
 ///
 /// # Safety
 /// `kernel.is_supported()`; the operands as [`gemm_bf16`]'s.
 unsafe fn gemm_bf16_on(
-    kernel: Kernel,
+    (kernel, width): (Kernel, usize),
     weight: &PackedBf16,
     rows: std::ops::Range<usize>,
     (columns, p0, t): (Columns, usize, usize),
@@ -681,36 +717,32 @@ unsafe fn gemm_bf16_on(
     (packed, stage): &mut Bf16Scratch,
 ) {
     let k_pad = weight.k_pad;
-    // Pair rows of k, each SPAN columns of (k, k + 1) bf16 pairs. AMX reads whole 32-deep
-    // tiles; AVX-512 only the pairs that hold weights (a 1x1 convolution from 8 channels: 4
-    // pair rows, not 16).
-    let pair_rows = match kernel {
-        Kernel::Amx => k_pad / 2,
-        Kernel::Avx512 => weight.pair_rows(),
-    };
+    // Pair rows of k, each `width` columns of (k, k + 1) bf16 pairs.
+    let pair_rows = reduction_pair_rows(kernel, weight);
+    assert!(width.is_multiple_of(BLOCK) && (BLOCK..=MAX_SPAN).contains(&width));
     // Grown, never cleared: the packing writes every value the block kernels use.
-    if packed.len() < pair_rows * SPAN {
-        packed.resize(pair_rows * SPAN, 0);
+    if packed.len() < pair_rows * width {
+        packed.resize(pair_rows * width, 0);
     }
-    let packed = &mut packed[..pair_rows * SPAN];
-    // A bf16 output: the blocks' f32 sums of a span go to the stage (rows.len() rows of SPAN),
+    let packed = &mut packed[..pair_rows * width];
+    // A bf16 output: the blocks' f32 sums of a span go to the stage (rows.len() rows of width),
     // are activated there (as the f32 output's rows are, in place) and rounded into `out`,
     // whose lines are fetched for writing when the span starts. (Rounding each register
     // block's sums as it is done, or each block of 32 rows', instead, or skipping the
     // prefetch, each made a 208 x 208 1x1 layer with Mish slower on the Zen 4 VM.)
     let staged = matches!(out, OutRows::Bf16(_));
-    if staged && stage.len() < rows.len() * SPAN {
-        stage.resize(rows.len() * SPAN, 0.0);
+    if staged && stage.len() < rows.len() * width {
+        stage.resize(rows.len() * width, 0.0);
     }
     // Row o, column j of span j0's f32 sums: in the f32 output, or in the stage.
     let stage = stage.as_mut_ptr();
     let sum_at = |o: usize, j0: usize, j: usize| -> *mut f32 {
         match out {
             OutRows::F32(p) => p.wrapping_add(o * out_stride + j0 + j),
-            OutRows::Bf16(_) => stage.wrapping_add((o - rows.start) * SPAN + j),
+            OutRows::Bf16(_) => stage.wrapping_add((o - rows.start) * width + j),
         }
     };
-    let sums_stride = if staged { SPAN } else { out_stride };
+    let sums_stride = if staged { width } else { out_stride };
     // Rows `finished` of span j0 (`span` columns) of the sums: activated, and from the stage
     // rounded into `out`.
     let finish = |finished: std::ops::Range<usize>, j0: usize, span: usize| {
@@ -732,16 +764,16 @@ unsafe fn gemm_bf16_on(
         // palette 1.
         unsafe { asm!("ldtilecfg [{}]", in(reg) &TILE_CONFIG, options(nostack)) };
     }
-    for j0 in (0..t).step_by(SPAN) {
-        let span = (t - j0).min(SPAN);
-        // SAFETY: both kernels' CPUs have AVX-512F; span <= SPAN; packed holds pair_rows
-        // rows of SPAN pairs.
+    for j0 in (0..t).step_by(width) {
+        let span = (t - j0).min(width);
+        // SAFETY: both kernels' CPUs have AVX-512F; span <= width <= MAX_SPAN; packed holds
+        // pair_rows rows of width pairs.
         unsafe {
             match columns {
                 Columns::Matrix { cols, stride } => {
-                    pack_matrix_span(cols, stride, weight.in_c, p0 + j0, span, packed)
+                    pack_matrix_span(cols, (stride, weight.in_c), p0 + j0, (span, width), packed)
                 }
-                Columns::Image(image) => pack_span(image, p0 + j0, span, packed),
+                Columns::Image(image) => pack_span(image, p0 + j0, (span, width), packed),
             }
         };
         let columns = packed.as_ptr().cast::<u16>();
@@ -757,13 +789,13 @@ unsafe fn gemm_bf16_on(
         }
         for o0 in (rows.start..rows.end).step_by(BLOCK) {
             let rows_here = (rows.end - o0).min(BLOCK);
-            for half in 0..SPAN / BLOCK {
+            for half in 0..width / BLOCK {
                 if half * BLOCK >= span {
                     break;
                 }
                 let cols_here = (span - half * BLOCK).min(BLOCK);
                 // SAFETY: A reads rows o0..o0 + 32 < rows_pad and k < 2 * pair_rows <= k_pad of
-                // the packed weights; B reads pair_rows rows of 4 * SPAN bytes of `packed`,
+                // the packed weights; B reads pair_rows rows of 4 * width bytes of `packed`,
                 // columns half * 32.. + 32; the kernel is supported (and AMX configured above).
                 let (a, b) = unsafe {
                     (
@@ -774,7 +806,7 @@ unsafe fn gemm_bf16_on(
                 match kernel {
                     Kernel::Amx => {
                         // SAFETY: as above; C goes to the 32 x 32 local block.
-                        unsafe { block_32x32_amx(a, k_pad, b, pair_rows, &mut c_block) };
+                        unsafe { block_32x32_amx((a, k_pad), (b, pair_rows, width), &mut c_block) };
                         for (r, c_row) in c_block.iter().take(rows_here).enumerate() {
                             // SAFETY: row o0 + r of the sums is writable for the cols_here
                             // columns (the caller's output, or the stage's block of rows).
@@ -795,7 +827,7 @@ unsafe fn gemm_bf16_on(
                     Kernel::Avx512 => unsafe {
                         block_avx512(
                             (a, k_pad),
-                            (b, pair_rows),
+                            (b, pair_rows, width),
                             (rows_here, cols_here),
                             &bias[o0..o0 + rows_here],
                             (sum_at(o0, j0, half * BLOCK), sums_stride),
@@ -814,24 +846,23 @@ unsafe fn gemm_bf16_on(
     }
 }
 
-/// Rounds columns `j0..j0 + span` of `cols` to bf16 pairs: pair `packed[(k / 2) * SPAN + j]`
+/// Rounds columns `j0..j0 + span` of `cols` to bf16 pairs: pair `packed[(k / 2) * width + j]`
 /// holds `cols[k][j0 + j]` (in its low half for even `k`), zeros past `depth` and `span`, a row
 /// of pairs at a time ([`round_pairs`]).
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `packed` holds `SPAN` pairs for each pair of k rows it packs
-/// (a multiple of `SPAN`, at least `depth.div_ceil(2)` rows of them), `span <= SPAN` (slicing
-/// checks `cols`).
+/// The CPU must support AVX-512F; `packed` holds `width` pairs for each pair of k rows it packs
+/// (a multiple of `width`, at least `depth.div_ceil(2)` rows of them), `span <= width`
+/// (slicing checks `cols`); `stride` floats from one row of `cols` to the next.
 #[target_feature(enable = "avx512f")]
 unsafe fn pack_matrix_span(
     cols: Values,
-    stride: usize,
-    depth: usize,
+    (stride, depth): (usize, usize),
     j0: usize,
-    span: usize,
+    (span, width): (usize, usize),
     packed: &mut [u32],
 ) {
-    for (pair, dst) in packed.chunks_exact_mut(SPAN).enumerate() {
+    for (pair, dst) in packed.chunks_exact_mut(width).enumerate() {
         let k = 2 * pair;
         let row = |k: usize| {
             let row = (k < depth).then(|| cols.get(k * stride + j0..k * stride + j0 + span));
@@ -841,18 +872,19 @@ unsafe fn pack_matrix_span(
             dst.fill(0);
             continue;
         };
-        // SAFETY: AVX-512F (the caller); `dst` holds SPAN >= span pairs.
+        // SAFETY: AVX-512F (the caller); `dst` holds width >= span pairs.
         unsafe { pairs_into(even, row(k + 1), &mut dst[..span]) };
         dst[span..].fill(0);
         // The rows' next span, fetched while this one's products run: the rows of a span are
-        // short runs far apart (128 or 256 bytes, a map's plane apart), which the hardware
+        // short runs far apart (128 to 1024 bytes, a map's plane apart), which the hardware
         // prefetchers followed too late for a bf16 map (a 208 x 208 1x1 layer from one took
-        // 0.71 of its time with this on the Zen 4 VM, one from f32 writing a bf16 map 0.86).
-        let next = |k: usize| (k < depth).then(|| k * stride + j0 + SPAN);
+        // 0.71 of its time with this on the Zen 4 VM, one from f32 writing a bf16 map 0.86,
+        // in spans of 64).
+        let next = |k: usize| (k < depth).then(|| k * stride + j0 + width);
         for at in [next(k), next(k + 1)].into_iter().flatten() {
             let (row, bytes) = match cols {
-                Values::F32(c) => (c.as_ptr().wrapping_add(at).cast::<i8>(), 4 * SPAN),
-                Values::Bf16(c) => (c.as_ptr().wrapping_add(at).cast::<i8>(), 2 * SPAN),
+                Values::F32(c) => (c.as_ptr().wrapping_add(at).cast::<i8>(), 4 * width),
+                Values::Bf16(c) => (c.as_ptr().wrapping_add(at).cast::<i8>(), 2 * width),
             };
             for byte in (0..bytes).step_by(64).chain([bytes - 1]) {
                 // (A prefetch has no effect on memory, at any address.)
@@ -863,21 +895,19 @@ unsafe fn pack_matrix_span(
 }
 
 /// `c = a · b` for one 32 x 32 block: `a` is 32 rows of `2 * pair_rows` bf16 (at a stride of
-/// `k_pad`), `b` `pair_rows` rows of 32 bf16 pairs at a stride of `2 * SPAN` u16; `pair_rows`
+/// `k_pad`), `b` `pair_rows` rows of 32 bf16 pairs at a stride of `2 * width` u16; `pair_rows`
 /// a multiple of 16 (AMX's tiles).
 ///
 /// # Safety
 /// AMX must be configured with [`TILE_CONFIG`]; `a` and `b` must be readable as described.
 #[inline]
 unsafe fn block_32x32_amx(
-    a: *const u16,
-    k_pad: usize,
-    b: *const u16,
-    pair_rows: usize,
+    (a, k_pad): (*const u16, usize),
+    (b, pair_rows, width): (*const u16, usize, usize),
     c: &mut [[f32; BLOCK]; BLOCK],
 ) {
     let a_stride = k_pad * 2; // bytes per weight row
-    let b_stride = 4 * SPAN; // bytes per row of pairs
+    let b_stride = 4 * width; // bytes per row of pairs
     // SAFETY: (the caller guarantees) every tile load stays inside `a` / `b`; stores go to `c` (32 rows of
     // 128 bytes).
     unsafe {
@@ -892,7 +922,7 @@ unsafe fn block_32x32_amx(
             // k elements kb * 32 .. + 32: A columns (bytes kb * 64), B pair rows kb * 16.
             let a0 = a.add(kb * BLOCK);
             let a1 = a0.add(16 * k_pad);
-            let b0 = b.add(kb * 16 * 2 * SPAN);
+            let b0 = b.add(kb * 16 * 2 * width);
             let b1 = b0.add(32); // 16 pairs further
             asm!(
                 "tileloadd tmm4, [{a0} + {sa}]",
@@ -938,7 +968,7 @@ unsafe fn block_32x32_amx(
 #[target_feature(enable = "avx512f,avx512bf16")]
 unsafe fn block_avx512(
     a: (*const u16, usize),
-    b: (*const u16, usize),
+    b: (*const u16, usize, usize),
     (rows_here, cols_here): (usize, usize),
     bias: &[f32],
     out: (*mut f32, usize),
@@ -963,13 +993,13 @@ unsafe fn block_avx512(
 /// # Safety
 /// The CPU must support AVX-512F and AVX-512 BF16; rows of `a` hold `2 * pair_rows` readable
 /// bf16 at a stride of `k_pad` (rows up to `rows_here` rounded up to `R`), each of the
-/// `pair_rows` rows of `b` (at a stride of `2 * SPAN` u16) `16 * V` readable pairs;
+/// `pair_rows` rows of `b` (at a stride of `2 * width` u16) `16 * V` readable pairs;
 /// `rows_here <= 32`, `cols_here <= 16 * V`, `bias.len() >= rows_here`, and `out` writable at
 /// those rows and columns.
 #[target_feature(enable = "avx512f,avx512bf16")]
 unsafe fn block_rows_avx512<const R: usize, const V: usize>(
     (a, k_pad): (*const u16, usize),
-    (b, pair_rows): (*const u16, usize),
+    (b, pair_rows, width): (*const u16, usize, usize),
     (rows_here, cols_here): (usize, usize),
     bias: &[f32],
     (out, out_stride): (*mut f32, usize),
@@ -989,7 +1019,7 @@ unsafe fn block_rows_avx512<const R: usize, const V: usize>(
         unsafe {
             let a = a.add(r0 * k_pad);
             for p in 0..pair_rows {
-                let b_row = b.add(p * 2 * SPAN);
+                let b_row = b.add(p * 2 * width);
                 let cols: [__m512bh; V] =
                     std::array::from_fn(|v| bh(_mm512_loadu_si512(b_row.add(32 * v).cast())));
                 for (r, acc) in acc.iter_mut().enumerate() {
@@ -1124,7 +1154,8 @@ mod tests {
                 sum
             };
             let mut results = Vec::new();
-            for &kernel in &kernels {
+            let widths = [2 * BLOCK, 4 * BLOCK, MAX_SPAN];
+            for (kernel, width) in kernels.iter().flat_map(|&k| widths.map(|w| (k, w))) {
                 let matrix = (k == 1 && stride == 1 && pad == 0).then_some(Columns::Matrix {
                     cols: Values::F32(&x),
                     stride: h * w,
@@ -1138,7 +1169,7 @@ mod tests {
                         // SAFETY: the kernel is supported; sizes as documented.
                         unsafe {
                             gemm_bf16_on(
-                                kernel,
+                                (kernel, width),
                                 &weight,
                                 1..out_c,
                                 (columns, p0, t),
@@ -1179,7 +1210,7 @@ mod tests {
                         Columns::Matrix { .. } => "matrix",
                         Columns::Image(_) => "image",
                     };
-                    let case = format!("{kernel:?} from the {from} {g:?}");
+                    let case = format!("{kernel:?} in spans of {width} from the {from} {g:?}");
                     for o in 0..out_c {
                         for j in 0..t {
                             let got = out[o * t + j];
@@ -1353,26 +1384,35 @@ mod tests {
         if !is_x86_feature_detected!("avx512f") {
             return;
         }
-        let (depth, stride) = (5, 90);
+        let (depth, stride) = (5, 300);
         let mut cols = crate::darknet::random::uniform_f32(3, depth * stride);
         // Ties, signs, zeros and extremes among the random values.
         cols[..6].copy_from_slice(&[1.0 + 1.0 / 256.0, -2.5, 0.0, -0.0, f32::MAX, 1e-40]);
-        for (j0, span) in [(0, 64), (3, 17), (64, 26), (10, 1)] {
+        let cases = [(64, 0, 64), (64, 3, 17), (64, 64, 26), (64, 10, 1)];
+        let wide = [
+            (MAX_SPAN, 0, MAX_SPAN),
+            (MAX_SPAN, 3, 200),
+            (4 * BLOCK, 40, 97),
+        ];
+        for (width, j0, span) in cases.into_iter().chain(wide) {
             let k_pad = 32;
-            let mut packed = vec![0xabcd_abcd_u32; k_pad / 2 * SPAN];
-            // SAFETY: AVX-512F checked; packed holds k_pad / 2 rows of SPAN, span <= SPAN.
-            unsafe { pack_matrix_span(Values::F32(&cols), stride, depth, j0, span, &mut packed) };
+            let mut packed = vec![0xabcd_abcd_u32; k_pad / 2 * width];
+            // SAFETY: AVX-512F checked; packed holds k_pad / 2 rows of width, span <= width.
+            unsafe {
+                let cols = Values::F32(&cols);
+                pack_matrix_span(cols, (stride, depth), j0, (span, width), &mut packed)
+            };
             for k in 0..k_pad {
-                for j in 0..SPAN {
+                for j in 0..width {
                     let expected = if k < depth && j < span {
                         bf16(cols[k * stride + j0 + j])
                     } else {
                         0
                     };
                     assert_eq!(
-                        (packed[(k / 2) * SPAN + j] >> (16 * (k % 2))) as u16,
+                        (packed[(k / 2) * width + j] >> (16 * (k % 2))) as u16,
                         expected,
-                        "k {k} j {j} (j0 {j0}, span {span})"
+                        "k {k} j {j} (j0 {j0}, span {span} of {width})"
                     );
                 }
             }
