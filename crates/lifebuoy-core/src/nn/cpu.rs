@@ -143,25 +143,42 @@ fn max_pool_bf16<const D: usize>(
         return Err(x);
     };
     let mut out = bf16_buffer(total);
-    bf16_slots(&mut out, total)
-        .par_chunks_mut(oh * ow)
-        .zip(input.par_chunks(h * w))
-        .for_each_init(
-            || (Vec::new(), Vec::new(), Vec::new()),
-            |(plane, pooled, acc): &mut (Vec<f32>, Vec<f32>, Vec<f32>), (dst, src)| {
-                plane.clear();
-                plane.reserve(src.len());
-                widen(src, &mut plane.spare_capacity_mut()[..src.len()]);
-                // SAFETY: `widen` wrote all src.len() values.
-                unsafe { plane.set_len(src.len()) };
-                pooled.clear();
-                pooled.reserve(dst.len());
-                pool.plane(plane, &mut pooled.spare_capacity_mut()[..dst.len()], acc);
-                // SAFETY: `Pool::plane` wrote every value of the plane's output.
-                unsafe { pooled.set_len(dst.len()) };
-                round_into(pooled, dst);
-            },
-        );
+    // The common 2 x 2, stride 2 window on an even width, straight on the bits (the widening
+    // pool took 3.4 times OpenVINO's time for yolov4-tiny's on the Zen 4 VM).
+    // SAFETY: u16 and u32 are plain integers: every bit pattern valid for both.
+    let (head, pairs, _) = unsafe { input.align_to::<u32>() };
+    if pool.size == 2
+        && pool.stride == [2, 2]
+        && pool.padding / 2 == 0
+        && w.is_multiple_of(2)
+        && 2 * ow <= w
+        && head.is_empty()
+    {
+        bf16_slots(&mut out, total)
+            .par_chunks_mut(oh * ow)
+            .zip(pairs.par_chunks(h * w / 2))
+            .for_each(|(dst, src)| pool_pairs_bf16(src, w / 2, dst, ow));
+    } else {
+        bf16_slots(&mut out, total)
+            .par_chunks_mut(oh * ow)
+            .zip(input.par_chunks(h * w))
+            .for_each_init(
+                || (Vec::new(), Vec::new(), Vec::new()),
+                |(plane, pooled, acc): &mut (Vec<f32>, Vec<f32>, Vec<f32>), (dst, src)| {
+                    plane.clear();
+                    plane.reserve(src.len());
+                    widen(src, &mut plane.spare_capacity_mut()[..src.len()]);
+                    // SAFETY: `widen` wrote all src.len() values.
+                    unsafe { plane.set_len(src.len()) };
+                    pooled.clear();
+                    pooled.reserve(dst.len());
+                    pool.plane(plane, &mut pooled.spare_capacity_mut()[..dst.len()], acc);
+                    // SAFETY: `Pool::plane` wrote every value of the plane's output.
+                    unsafe { pooled.set_len(dst.len()) };
+                    round_into(pooled, dst);
+                },
+            );
+    }
     // SAFETY: every plane's output was written above: total values, total / 2 floats.
     unsafe { out.set_len(total / 2) };
     let mut shape = x.dims();
@@ -175,6 +192,53 @@ fn max_pool_bf16<const D: usize>(
         [shape[0], shape[1], shape[2], shape[3]],
     );
     Ok(y.reshape(shape))
+}
+
+/// A 2 x 2, stride 2 max pool, no offset, of one bf16 plane of rows of `half_w` pairs of
+/// columns (`src`, each pair a u32 with the even column in the low half) into rows of `ow <=
+/// half_w` values: each output the largest of its window's values from `f32::MIN` (NaN never
+/// wins; a last input row past the plane's end leaves the window one row), in the order
+/// [`Pool::plane`] takes them (each column's rows, then the two columns), rounded back: the
+/// same bits as the widening path's.
+fn pool_pairs_bf16(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
+    use crate::nn::cpu_maps::bf16_bits;
+    #[inline(always)]
+    fn body(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
+        let (lo, hi) = (
+            |p: u32| f32::from_bits(p << 16),
+            |p: u32| f32::from_bits(p & !0xffff),
+        );
+        let mut rows = src.chunks_exact(half_w);
+        for out in dst.chunks_exact_mut(ow) {
+            let Some(top) = rows.next() else { break };
+            match rows.next() {
+                Some(bottom) => {
+                    for ((d, &a), &b) in out.iter_mut().zip(&top[..ow]).zip(&bottom[..ow]) {
+                        let left = f32::MIN.max(lo(a)).max(lo(b));
+                        let right = f32::MIN.max(hi(a)).max(hi(b));
+                        d.write(bf16_bits(left.max(right)));
+                    }
+                }
+                None => {
+                    for (d, &a) in out.iter_mut().zip(&top[..ow]) {
+                        d.write(bf16_bits(f32::MIN.max(lo(a)).max(f32::MIN.max(hi(a)))));
+                    }
+                }
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        fn wide(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
+            body(src, half_w, dst, ow)
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            return unsafe { wide(src, half_w, dst, ow) };
+        }
+    }
+    body(src, half_w, dst, ow)
 }
 
 /// The geometry of one [`max_pool`] (`size`, `stride` `[y, x]`, total `padding` per axis,
@@ -565,12 +629,24 @@ mod tests {
     fn bf16_maps_pool_to_their_values_max() {
         use crate::nn::cpu_maps::{is_bf16, to_bf16, to_f32};
         let device = crate::cpu_device();
-        for (h, w, size, stride, padding) in [(13, 13, 5, 1, 4), (8, 10, 2, 2, 0), (9, 11, 2, 2, 1)]
-        {
-            let values: Vec<f32> = crate::darknet::random::uniform_f32(3, 2 * 4 * h * w)
+        let cases = [
+            (13, 13, 5, 1, 4),
+            (8, 10, 2, 2, 0),
+            (9, 11, 2, 2, 1),
+            (9, 12, 2, 2, 1),
+            (7, 14, 2, 2, 0),
+            (6, 9, 2, 2, 0),
+        ];
+        for (h, w, size, stride, padding) in cases {
+            let mut values: Vec<f32> = crate::darknet::random::uniform_f32(3, 2 * 4 * h * w)
                 .iter()
                 .map(|v| (v - 0.5) * 7.0)
                 .collect();
+            // A NaN (which never wins), infinities, zeros of both signs.
+            let specials = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, -0.0];
+            for (i, v) in specials.into_iter().enumerate() {
+                values[5 * i + 1] = v;
+            }
             let x = Tensor::<4>::from_data(TensorData::new(values, [2, 4, h, w]), &device);
             let Some(map) = to_bf16(x) else {
                 panic!("an even f32 map")
