@@ -208,19 +208,21 @@ fn pool_pairs_bf16(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow:
             |p: u32| f32::from_bits(p << 16),
             |p: u32| f32::from_bits(p & !0xffff),
         );
-        let mut rows = src.chunks_exact(half_w);
-        for out in dst.chunks_exact_mut(ow) {
-            let Some(top) = rows.next() else { break };
-            match rows.next() {
+        let h = src.len() / half_w;
+        for (i, out) in dst.chunks_exact_mut(ow).enumerate() {
+            // Rows 2i and 2i + 1 (when the plane has it; oh <= ceil(h / 2) here).
+            let row = |r: usize| (r < h).then(|| &src[r * half_w..][..ow]);
+            let top = row(2 * i).unwrap_or_else(|| unreachable!("oh <= ceil(h / 2)"));
+            match row(2 * i + 1) {
                 Some(bottom) => {
-                    for ((d, &a), &b) in out.iter_mut().zip(&top[..ow]).zip(&bottom[..ow]) {
+                    for ((d, &a), &b) in out.iter_mut().zip(top).zip(bottom) {
                         let left = f32::MIN.max(lo(a)).max(lo(b));
                         let right = f32::MIN.max(hi(a)).max(hi(b));
                         d.write(bf16_bits(left.max(right)));
                     }
                 }
                 None => {
-                    for (d, &a) in out.iter_mut().zip(&top[..ow]) {
+                    for (d, &a) in out.iter_mut().zip(top) {
                         d.write(bf16_bits(f32::MIN.max(lo(a)).max(f32::MIN.max(hi(a)))));
                     }
                 }
@@ -295,6 +297,32 @@ impl Pool {
                 (start + size).saturating_sub(offset).min(n),
             )
         };
+        // The common 2 x 2, stride 2 window on an even width: the two rows' pairs straight
+        // into the output, in the order below (each column's rows, then the pair), without the
+        // pass through `acc` (which took 2.6 times OpenVINO's time for yolov4-tiny's pools on
+        // the Zen 4 VM).
+        if size == 2 && self.stride == [2, 2] && offset == 0 && 2 * ow <= w {
+            for (i, out_row) in dst.chunks_exact_mut(ow).enumerate() {
+                // Rows 2i and 2i + 1 (when the plane has it; oh <= ceil(h / 2) here).
+                let row = |r: usize| (r < h).then(|| src[r * w..][..2 * ow].chunks_exact(2));
+                let top = row(2 * i).unwrap_or_else(|| unreachable!("oh <= ceil(h / 2)"));
+                match row(2 * i + 1) {
+                    Some(bottom) => {
+                        for ((d, t), b) in out_row.iter_mut().zip(top).zip(bottom) {
+                            let left = f32::MIN.max(t[0]).max(b[0]);
+                            let right = f32::MIN.max(t[1]).max(b[1]);
+                            d.write(left.max(right));
+                        }
+                    }
+                    None => {
+                        for (d, t) in out_row.iter_mut().zip(top) {
+                            d.write(f32::MIN.max(t[0]).max(f32::MIN.max(t[1])));
+                        }
+                    }
+                }
+            }
+            return;
+        }
         acc.resize(w, 0.0);
         for (i, out_row) in dst.chunks_exact_mut(ow).enumerate() {
             let (lo, hi) = window(i, self.stride[0], h);
@@ -303,13 +331,6 @@ impl Pool {
                 for (a, v) in acc.iter_mut().zip(row.iter()) {
                     *a = a.max(*v);
                 }
-            }
-            // The common 2 x 2, stride 2 window on an even width: pairs of acc.
-            if size == 2 && self.stride[1] == 2 && offset == 0 && 2 * ow <= w {
-                for (d, pair) in out_row.iter_mut().zip(acc.chunks_exact(2)) {
-                    *d = MaybeUninit::new(pair[0].max(pair[1]));
-                }
-                continue;
             }
             if self.stride[1] != 1 {
                 for (j, d) in out_row.iter_mut().enumerate() {
@@ -585,6 +606,8 @@ mod tests {
             (8, 10, 2, 2, 1),
             (9, 11, 2, 2, 1),
             (8, 8, 2, 2, 0),
+            (9, 12, 2, 2, 1),
+            (7, 14, 2, 2, 0),
             (8, 8, 2, 2, 2),
             (5, 7, 3, 3, 0),
             (6, 6, 4, 2, 3),
