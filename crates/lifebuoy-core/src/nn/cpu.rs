@@ -194,16 +194,15 @@ fn max_pool_bf16<const D: usize>(
     Ok(y.reshape(shape))
 }
 
-/// A 2 x 2, stride 2 max pool, no offset, of one bf16 plane of rows of `half_w` pairs of
-/// columns (`src`, each pair a u32 with the even column in the low half) into rows of `ow <=
-/// half_w` values: each output the largest of its window's values from `f32::MIN` (NaN never
-/// wins; a last input row past the plane's end leaves the window one row), in the order
-/// [`Pool::plane`] takes them (each column's rows, then the two columns), rounded back: the
-/// same bits as the widening path's.
-fn pool_pairs_bf16(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
-    use crate::nn::cpu_maps::bf16_bits;
-    #[inline(always)]
-    fn body(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
+crate::nn::cpu_maps::avx512_or_portable! {
+    /// A 2 x 2, stride 2 max pool, no offset, of one bf16 plane of rows of `half_w` pairs of
+    /// columns (`src`, each pair a u32 with the even column in the low half) into rows of `ow <=
+    /// half_w` values: each output the largest of its window's values from `f32::MIN` (NaN never
+    /// wins; a last input row past the plane's end leaves the window one row), in the order
+    /// [`Pool::plane`] takes them (each column's rows, then the two columns), rounded back: the
+    /// same bits as the widening path's.
+    fn pool_pairs_bf16(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
+        use crate::nn::cpu_maps::bf16_bits;
         let (lo, hi) = (
             |p: u32| f32::from_bits(p << 16),
             |p: u32| f32::from_bits(p & !0xffff),
@@ -229,18 +228,6 @@ fn pool_pairs_bf16(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow:
             }
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        fn wide(src: &[u32], half_w: usize, dst: &mut [MaybeUninit<u16>], ow: usize) {
-            body(src, half_w, dst, ow)
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { wide(src, half_w, dst, ow) };
-        }
-    }
-    body(src, half_w, dst, ow)
 }
 
 /// The geometry of one [`max_pool`] (`size`, `stride` `[y, x]`, total `padding` per axis,

@@ -119,49 +119,49 @@ pub(crate) fn bf16_bits(x: f32) -> u16 {
     (if nan { (bits >> 16) | 0x40 } else { rounded }) as u16
 }
 
-/// `dst[i] = bf16_value(bits[i])` (a loop the compiler vectorises). Lengths must agree
-/// (slicing checks).
-pub(crate) fn widen(bits: &[u16], dst: &mut [MaybeUninit<f32>]) {
-    #[inline(always)]
-    fn body(bits: &[u16], dst: &mut [MaybeUninit<f32>]) {
+/// Defines `fn $name(args) body` whose body is compiled twice: for AVX-512F, run where the CPU
+/// has it, and portable, run elsewhere (loops the compiler vectorises to the widest vectors the
+/// CPU has). `body` sees only its arguments and the items in scope where the macro is used.
+macro_rules! avx512_or_portable {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                fn wide($($arg: $ty),*) {
+                    body($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports AVX-512F (checked just above).
+                    return unsafe { wide($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+pub(crate) use avx512_or_portable;
+
+avx512_or_portable! {
+    /// `dst[i] = bf16_value(bits[i])` (a loop the compiler vectorises). Lengths must agree
+    /// (slicing checks).
+    pub(crate) fn widen(bits: &[u16], dst: &mut [MaybeUninit<f32>]) {
         for (d, &b) in dst[..bits.len()].iter_mut().zip(bits) {
             d.write(bf16_value(b));
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        fn wide(bits: &[u16], dst: &mut [MaybeUninit<f32>]) {
-            body(bits, dst)
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { wide(bits, dst) };
-        }
-    }
-    body(bits, dst)
 }
 
-/// `dst[i] = bf16_bits(src[i])` (a loop the compiler vectorises).
-pub(crate) fn round_into(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
-    #[inline(always)]
-    fn body(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
+avx512_or_portable! {
+    /// `dst[i] = bf16_bits(src[i])` (a loop the compiler vectorises).
+    pub(crate) fn round_into(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
         for (d, &x) in dst[..src.len()].iter_mut().zip(src) {
             d.write(bf16_bits(x));
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        fn wide(src: &[f32], dst: &mut [MaybeUninit<u16>]) {
-            body(src, dst)
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { wide(src, dst) };
-        }
-    }
-    body(src, dst)
 }
 
 /// A pooled buffer for a bf16 map of `len` values (`len` even): `len / 2` floats of capacity.

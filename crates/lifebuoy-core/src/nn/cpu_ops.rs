@@ -260,12 +260,11 @@ fn shortcut_bf16(
     Ok(tensor(MapData::Bf16(pairs), dims))
 }
 
-/// `dst = bf16(activation(dst + addends[..][at..]))` of bf16 values, the sums in f32 in
-/// blocks that stay in L1, each pass a loop the compiler vectorises (for AVX-512 where the CPU
-/// has it: SSE2's took 2.5x the f32 shortcut's time).
-fn add_bf16(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
-    #[inline(always)]
-    fn body(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
+crate::nn::cpu_maps::avx512_or_portable! {
+    /// `dst = bf16(activation(dst + addends[..][at..]))` of bf16 values, the sums in f32 in
+    /// blocks that stay in L1, each pass a loop the compiler vectorises (for AVX-512 where the
+    /// CPU has it: SSE2's took 2.5x the f32 shortcut's time).
+    fn add_bf16(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
         let mut sum = [0f32; 512];
         for (k, dst) in dst.chunks_mut(sum.len()).enumerate() {
             let (sum, at) = (&mut sum[..dst.len()], at + k * 512);
@@ -283,18 +282,6 @@ fn add_bf16(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activati
             }
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        fn wide(dst: &mut [u16], addends: &[&[u16]], at: usize, activation: Activation) {
-            body(dst, addends, at, activation)
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { wide(dst, addends, at, activation) };
-        }
-    }
-    body(dst, addends, at, activation)
 }
 
 /// Nearest-neighbour upsampling by `stride`, times `scale` (darknet `upsample_cpu`), one plane
