@@ -5,10 +5,10 @@
 //! rounded to bf16 ([`PackedBf16`], padded to the 32 x 32 blocks of the kernels). During a
 //! forward pass a convolution's input is rounded to bf16 once, into pairs of channels with the
 //! convolution's padding and stride phases laid out ([`PackedImage`]), so that the im2col
-//! columns of every span of 64 output positions are copies of contiguous runs of pairs in the
-//! pair-interleaved ("VNNI") layout that both instruction sets read (no f32 im2col matrix; a
-//! 1x1 convolution with stride 1 rounds its input span by span instead, as it has no im2col
-//! expansion to save). Each 32 output channels x 32 positions block is then accumulated in
+//! columns of every span of output positions (64 to 256, [`span_for`]) are copies of contiguous
+//! runs of pairs in the pair-interleaved ("VNNI") layout that both instruction sets read (no
+//! f32 im2col matrix; a 1x1 convolution with stride 1 rounds its input span by span instead, as
+//! it has no im2col expansion to save). Each 32 output channels x 32 positions block is then accumulated in
 //! f32, by `tdpbf16ps` in four AMX tile registers or by `vdpbf16ps` in sixteen AVX-512
 //! registers (eight channels x two vectors at a time). bf16 keeps f32's
 //! exponent but only 8 bits of mantissa, so each product carries a relative error up to about
@@ -643,8 +643,8 @@ pub enum Columns<'a> {
 
 /// `out[o * out_stride + j] = activation(bias[o] + sum_k weight[o, k] * columns[k][p0 + j])`
 /// for `o` in `rows`, `j` in `0..t`: a convolution with bf16 products and f32 sums, on
-/// [`kernel`]'s instructions, the activation applied to each span of 64 columns as soon as its
-/// rows are done, while they are in cache. (A separate pass over the tile, as before, read a
+/// [`kernel`]'s instructions, the activation applied to each span of columns ([`span_for`]) as
+/// soon as its rows are done, while they are in cache. (A separate pass over the tile, as before, read a
 /// 208 x 208 1x1 layer's output back from L3: its Mish took 0.6 ms of its 2.4 there. In the
 /// registers of each 8 x 32 block, the Mish layer took 1.06x the time of the separate pass.)
 /// Nothing is done where there is no bf16 kernel or the weights are not those of the image's

@@ -1240,7 +1240,7 @@ fn conv_tiles(
 /// need, so that the channels are split only where those tiles would be under 128 positions
 /// (13 x 13 maps, which then are one tile). Every job rounds (1x1) or copies (k x k) its own
 /// columns, once for each block of channels its tile is split into, and the bf16 kernels pack
-/// them 64 positions at a time whatever the tile. The f32 tiles had split a 52 x 52 1x1 conv
+/// them 64 to 256 positions at a time whatever the tile. The f32 tiles had split a 52 x 52 1x1 conv
 /// to 128 channels into two tiles of two channel blocks, each block rounding its tile's 1352
 /// positions of input, and a 13 x 13 3x3 conv into three tiles (64, 64 and 41 positions) of
 /// two channel blocks.
