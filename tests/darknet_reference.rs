@@ -21,7 +21,14 @@
 //! threshold may cross it). Measured on 2026-12-15 (AMX): 63 objects, max |dconf| 4.2e-2, min
 //! IoU 0.9799; on 2026-12-23 (AVX-512 BF16, Zen 4): max |dconf| 2.83e-2, min IoU 0.97586; on
 //! 2026-12-24 (Zen 4, bf16 maps between the bf16 layers, the head convolutions in bf16): max
-//! |dconf| 1.18e-2, min IoU 0.98829.
+//! |dconf| 1.18e-2, min IoU 0.98829. bf16 moves confidences by up to about 1e-2, so where
+//! darknet's NMS kept one of two overlapping boxes of a class whose confidences differ by less
+//! than 0.025 (a near tie, judged on our f32 boxes before NMS, which are darknet's to 3e-6),
+//! bf16 may keep the other: that reference is then matched by the box it beat (within the same
+//! bounds), and that box is no extra detection. With convolutions of under 32 products per
+//! output in f32 too (2026-12-24, evening): 61 objects, max |dconf| 1.03e-2, min IoU 0.99154,
+//! and two near ties gone the other way (yolo-fastest-1.1's class 15 on dog.png, 0.5482 against
+//! 0.5397 in f32; mobilenetv2-yolov3-nano-coco's class 1 there, 0.4661 against 0.4652).
 //! Where the CPU has neither the network reports f32 and the same bounds apply to it.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches may unwrap
 
@@ -81,12 +88,46 @@ struct Stats {
     worst_conf: f32,
     worst_iou: f32,
     objects: usize,
+    /// References matched through a near tie (bf16).
+    ties: usize,
 }
 
-/// Checks one image; returns (max |dconf|, min IoU) over matched references.
+/// Darknet's NMS overlap threshold (the pipeline's default).
+const NMS_THRESHOLD: f32 = 0.45;
+
+/// Confidences within which two overlapping boxes of a class are a near tie for NMS under bf16:
+/// twice the largest bf16 confidence error measured (1.18e-2), as both boxes may move, in
+/// opposite directions.
+const BF16_TIE: f32 = 0.025;
+
+/// The boxes NMS had to choose between for reference box `rb` of `class`: `candidates` (our
+/// f32 boxes before NMS, darknet's to 3e-6) of that class overlapping the one at `rb` by more
+/// than NMS's threshold, with a confidence within [`BF16_TIE`] of its.
+fn near_ties(candidates: &[Detection], class: usize, rb: BBox) -> Vec<&Detection> {
+    let same = |d: &&Detection| d.class_id == class;
+    let Some(kept) = candidates
+        .iter()
+        .filter(same)
+        .find(|d| iou(d.bbox, rb) >= 0.999)
+    else {
+        return Vec::new();
+    };
+    candidates
+        .iter()
+        .filter(same)
+        .filter(|d| {
+            iou(d.bbox, kept.bbox) > NMS_THRESHOLD
+                && (d.confidence - kept.confidence).abs() <= BF16_TIE
+        })
+        .collect()
+}
+
+/// Checks one image; returns (max |dconf|, min IoU) over matched references. With
+/// `candidates` (bf16 only), a reference that NMS kept over a near tie ([`near_ties`]) is also
+/// matched by the box it beat, and that box is no extra detection.
 fn check_image(
     what: &str,
-    dets: &[Detection],
+    (dets, candidates): (&[Detection], Option<&[Detection]>),
     refs: &[Reference],
     size: (u32, u32),
     (min_ref_conf, max_dconf, min_iou, extra_above): (f32, f32, f32, f32),
@@ -104,12 +145,30 @@ fn check_image(
     };
     for r in refs.iter().filter(|r| r.confidence > min_ref_conf) {
         let rb = ref_box(r);
-        let best = dets
-            .iter()
-            .filter(|d| d.class_id == r.class_id)
-            .map(|d| (iou(d.bbox, rb), (d.confidence - r.confidence).abs()))
-            .filter(|(i, _)| *i >= min_iou)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let matches = |target: BBox, conf: f32| {
+            dets.iter()
+                .filter(|d| d.class_id == r.class_id)
+                .map(|d| (iou(d.bbox, target), (d.confidence - conf).abs()))
+                .filter(|(i, _)| *i >= min_iou)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let best = matches(rb, r.confidence);
+        if best.is_none()
+            && let Some(candidates) = candidates
+        {
+            let beaten = near_ties(candidates, r.class_id, rb)
+                .into_iter()
+                .find(|tie| matches(tie.bbox, tie.confidence).is_some());
+            if let Some(tie) = beaten {
+                stats.ties += 1;
+                eprintln!(
+                    "{what}: darknet's class {} conf {} kept over a near tie (conf {} in f32); \
+                     ours keeps the other",
+                    r.class_id, r.confidence, tie.confidence
+                );
+                continue;
+            }
+        }
         let Some((i, dconf)) = best else {
             panic!(
                 "{what}: darknet's class {} conf {} at {rb:?} not found; ours: {:?}",
@@ -131,9 +190,16 @@ fn check_image(
         stats.objects += 1;
     }
     for d in dets.iter().filter(|d| d.confidence > extra_above) {
+        let tie_of = |r: &Reference| {
+            candidates.is_some_and(|c| {
+                near_ties(c, r.class_id, ref_box(r))
+                    .iter()
+                    .any(|t| iou(d.bbox, t.bbox) >= min_iou)
+            })
+        };
         let matched = refs
             .iter()
-            .any(|r| r.class_id == d.class_id && iou(d.bbox, ref_box(r)) >= min_iou);
+            .any(|r| r.class_id == d.class_id && (iou(d.bbox, ref_box(r)) >= min_iou || tie_of(r)));
         assert!(
             matched,
             "{what}: extra detection {} {} at {:?} not in darknet's output",
@@ -154,6 +220,14 @@ fn run(extension: &str, precision: Precision, tolerances: (f32, f32, f32, f32)) 
         )
         .unwrap();
         let effective = pipeline.set_precision(precision);
+        // bf16's near ties are judged on our f32 boxes before NMS (darknet's, to 3e-6).
+        let mut candidates = (precision == Precision::Bf16).then(|| {
+            let all = PipelineConfig {
+                nms_threshold: 1.0,
+                ..PipelineConfig::default()
+            };
+            RescuePipeline::from_files(&cfg, &weights, Some(&names), all, &device).unwrap()
+        });
         assert_eq!(
             effective == precision,
             precision.is_available(),
@@ -163,23 +237,33 @@ fn run(extension: &str, precision: Precision, tolerances: (f32, f32, f32, f32)) 
             worst_conf: 0.0,
             worst_iou: 1.0,
             objects: 0,
+            ties: 0,
         };
         for (image, refs) in references(name) {
             let path = support::shared(&format!("images/{image}.{extension}"));
             let img = image::open(&path).unwrap();
             let dets = pipeline.detect(&img).unwrap();
+            let all = candidates.as_mut().map(|c| c.detect(&img).unwrap());
             check_image(
                 &format!("{name} on {image}.{extension}"),
-                &dets,
+                (&dets, all.as_deref()),
                 &refs,
                 (img.width(), img.height()),
                 tolerances,
                 &mut stats,
             );
         }
+        let ties = if candidates.is_some() {
+            format!(
+                "; {} kept over near ties, matched by the box they beat",
+                stats.ties
+            )
+        } else {
+            String::new()
+        };
         eprintln!(
             "{name} ({extension}, {effective:?}): {} darknet objects matched, max |dconf| {:.2e}, \
-             min IoU {:.5}",
+             min IoU {:.5}{ties}",
             stats.objects, stats.worst_conf, stats.worst_iou
         );
         assert!(stats.objects > 0);

@@ -292,10 +292,13 @@ impl DarknetNetwork {
     /// [`Precision::F32`].
     ///
     /// In bf16 the first convolution (raw pixels in) stays f32, as do depthwise and grouped
-    /// ones and those to fewer than [`crate::nn::conv::BF16_MIN_OUT_CHANNELS`] channels (where
-    /// bf16 is slower). With the first convolution in bf16 too, the worst darknet box of the
+    /// ones, those to fewer than [`crate::nn::conv::BF16_MIN_OUT_CHANNELS`] channels and those
+    /// of fewer than [`crate::nn::conv::BF16_MIN_DEPTH`] products per output (where bf16 is
+    /// slower). With the first convolution in bf16 too, the worst darknet box of the
     /// shared models fell to IoU 0.64; the convolutions feeding the `[yolo]` layers run in
-    /// bf16 since 2026-12-24, which left every box at IoU >= 0.988 (see the README's accuracy
+    /// bf16 since 2026-12-24, which left every box at IoU >= 0.988, and with the shallow
+    /// convolutions in f32 every box at IoU >= 0.991 but two that NMS kept over a near tie
+    /// (their rival boxes within 0.01 in f32, kept in bf16 instead; see the README's accuracy
     /// table).
     ///
     /// A bf16 convolution whose output only layers that take bf16 maps read (bf16

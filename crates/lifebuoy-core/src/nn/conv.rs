@@ -166,10 +166,20 @@ pub struct ConvBlock {
 /// their f32 time in bf16, its expansions to 32-96 channels 0.74-0.87x.
 pub const BF16_MIN_OUT_CHANNELS: usize = 32;
 
+/// Fewest products per output (`in_c * k * k`) a convolution runs in bf16 with. Every output
+/// of a bf16 convolution pays for its column pairs' packing and its f32 sums' store whatever
+/// its depth; under 32 products the f32 kernels, which read their input as it is, are faster.
+/// On the Zen 4 VM (AVX-512 BF16, per layer, f32 and bf16 passes alternating, 40 rounds)
+/// yolo-fastest-1.1's 1x1 expansions from 8 channels took 1.17-1.73x their f32 time in bf16
+/// (to 32 channels at 80 x 80, to 48 at 40 x 40), from 24 channels (to 136 at 20 x 20) 1.30x,
+/// from 16 (to 96 at 40 x 40) 0.97-1.10x.
+pub const BF16_MIN_DEPTH: usize = 32;
+
 impl ConvBlock {
     /// Sets the arithmetic of this block's fused CPU convolution and returns the one in effect:
-    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16, an ungrouped, undilated block on flex and
-    /// at least [`BF16_MIN_OUT_CHANNELS`] output channels, otherwise the block stays
+    /// [`Precision::Bf16`] needs AMX or AVX-512 BF16, an ungrouped, undilated block on flex,
+    /// at least [`BF16_MIN_OUT_CHANNELS`] output channels and [`BF16_MIN_DEPTH`] products per
+    /// output, otherwise the block stays
     /// [`Precision::F32`]. The bf16 weights are a copy taken now: call this again after
     /// changing the weights.
     pub fn set_precision(&mut self, precision: Precision) -> Precision {
@@ -182,6 +192,7 @@ impl ConvBlock {
                 && self.conv.groups == 1
                 && self.conv.dilation == [1, 1]
                 && out_c >= BF16_MIN_OUT_CHANNELS
+                && in_c * k * k2 >= BF16_MIN_DEPTH
             {
                 let weight = self.conv.weight.val().into_data();
                 if let Ok(values) = weight.as_slice::<f32>() {
@@ -279,25 +290,37 @@ impl ConvBlock {
 mod tests {
     use super::*;
 
-    /// bf16 takes blocks with enough output channels only (where bf16 is available at all);
-    /// going back to f32 always works.
+    /// bf16 takes blocks with enough output channels and products per output only (where
+    /// bf16 is available at all); going back to f32 always works.
     #[test]
-    fn bf16_needs_enough_output_channels() {
+    fn bf16_needs_enough_output_channels_and_depth() {
         let device = crate::cpu_device();
-        for filters in [1, 16, BF16_MIN_OUT_CHANNELS - 1, BF16_MIN_OUT_CHANNELS, 96] {
+        // (input channels, kernel size, filters): depths 8-288 (the 3x3 kernels' 9 products per
+        // channel count), filters around the threshold.
+        let mut cases: Vec<(usize, usize, usize)> =
+            [1, 16, BF16_MIN_OUT_CHANNELS - 1, BF16_MIN_OUT_CHANNELS, 96]
+                .map(|filters| (48, 1, filters))
+                .to_vec();
+        cases.extend([
+            (8, 1, 48),
+            (24, 1, 136),
+            (31, 1, 64),
+            (32, 1, 64),
+            (3, 3, 64),
+            (4, 3, 64),
+        ]);
+        for (in_c, k, filters) in cases {
             let mut block =
-                ConvBlockConfig::same(24, filters, 1, 1, Activation::Leaky).init(&device);
-            let want = if Precision::Bf16.is_available() && filters >= BF16_MIN_OUT_CHANNELS {
+                ConvBlockConfig::same(in_c, filters, k, 1, Activation::Leaky).init(&device);
+            let enough = filters >= BF16_MIN_OUT_CHANNELS && in_c * k * k >= BF16_MIN_DEPTH;
+            let want = if Precision::Bf16.is_available() && enough {
                 Precision::Bf16
             } else {
                 Precision::F32
             };
-            assert_eq!(
-                block.set_precision(Precision::Bf16),
-                want,
-                "{filters} filters"
-            );
-            assert_eq!(block.precision(), want, "{filters} filters");
+            let case = format!("{in_c} channels, {k} x {k}, {filters} filters");
+            assert_eq!(block.set_precision(Precision::Bf16), want, "{case}");
+            assert_eq!(block.precision(), want, "{case}");
             assert_eq!(block.set_precision(Precision::F32), Precision::F32);
         }
     }
