@@ -608,11 +608,16 @@ mod tests {
         let other = heads(&net, 2);
         assert_ne!(other, first);
         assert_eq!(heads(&net, 1), first);
-        // From the second frame on, frames take from the pool what they give back: it does not
-        // grow. (The first frame may leave a buffer fewer: the pass takes some before it gives
-        // any back. With this cfg, 2 buffers after the first frame, 3 after every later one.)
+        // From the third frame on, frames take from the pool what they give back: it does not
+        // grow. (The first frame leaves fewer: the pass takes some before it gives any back;
+        // and each frame's input, in a buffer of the caller's that no map of this cfg fits, is
+        // held until the pass after next frees it. With this cfg, 3 buffers after the first
+        // frame, 6 after every later one.)
         let steady = net.buffers.held();
-        assert!(steady.0 <= after_first.0 + 1);
+        assert!(
+            steady.0 <= after_first.0 + 3,
+            "{after_first:?} -> {steady:?}"
+        );
         for seed in 3..8 {
             heads(&net, seed);
             let (count, bytes) = net.buffers.held();

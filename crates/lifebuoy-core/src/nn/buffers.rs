@@ -17,18 +17,33 @@ use std::sync::{Arc, Mutex};
 
 use burn::tensor::Tensor;
 
-/// Buffers smaller than this many floats (256 KiB) are left to the allocator, which serves them
-/// from its heap without faults.
-const MIN_POOLED_FLOATS: usize = 1 << 16;
+/// Buffers smaller than this many floats (4 KiB, a page) are left to the allocator. Larger ones
+/// go through the pool, small networks' maps too: glibc serves allocations above its `mmap`
+/// threshold (128 KiB to begin with) with fresh pages and trims freed memory at the top of its
+/// heaps, so a map of a few hundred KiB could be faulted in again pass after pass, depending on
+/// the order of the process's earlier allocations. With 256 KiB here, a chain of 1x1,
+/// depthwise and 1x1 layers on 20 x 20 x 136 maps (218 KiB; 2 threads, 20 ms idle before each
+/// pass, on the Zen 4 VM) took 1.44-1.61 ms a pass in 7 of 8 fresh processes, with 165-340
+/// page faults a pass (and the TLB shootdowns of unmapping between two threads), and 0.81 ms
+/// in the eighth; from 4 KiB, 0.81-0.89 ms in all 8, with about 2 faults a pass.
+const MIN_POOLED_FLOATS: usize = 1 << 10;
 
 /// At most this many free buffers are kept; a pass of the largest darknet networks frees fewer
-/// distinct large buffers than this, so the bound only stops pathological growth.
+/// distinct buffers than this (yolo-fastest-1.1's 130 layers leave 14 in the pool, yolov4-tiny's
+/// 8), so the bound only stops pathological growth.
 const MAX_POOLED_BUFFERS: usize = 48;
 
 /// Free `f32` buffers of one network, shared by the threads that run it.
 #[derive(Debug, Default)]
 pub struct BufferPool {
-    free: Mutex<Vec<Vec<f32>>>,
+    free: Mutex<Free>,
+}
+
+/// The free buffers, each with the pass that gave it back, and the number of passes so far.
+#[derive(Debug, Default)]
+struct Free {
+    buffers: Vec<(Vec<f32>, u64)>,
+    passes: u64,
 }
 
 thread_local! {
@@ -42,9 +57,20 @@ impl BufferPool {
         Self::default()
     }
 
-    /// Runs `f` with this pool as the current thread's buffer source, then restores the
-    /// previous one (pools nest, e.g. when a rayon worker picks up another network's pass).
+    /// Runs `f` (a pass) with this pool as the current thread's buffer source, then restores
+    /// the previous one (pools nest, e.g. when a rayon worker picks up another network's pass).
+    ///
+    /// Buffers that no layer took during the whole previous pass are freed first: each frame's
+    /// input comes in a buffer of the caller's and is given to the pool after the first layer,
+    /// and where no map of the network has a size that buffer serves (see [`Self::take`]),
+    /// every frame would leave one more of them held.
     pub fn install<R>(self: &Arc<Self>, f: impl FnOnce() -> R) -> R {
+        {
+            let mut free = self.lock();
+            free.passes += 1;
+            let pass = free.passes;
+            free.buffers.retain(|&(_, given)| given + 1 >= pass);
+        }
         struct Restore(Option<Arc<BufferPool>>);
         impl Drop for Restore {
             fn drop(&mut self) {
@@ -61,12 +87,13 @@ impl BufferPool {
     #[cfg(test)]
     pub fn held(&self) -> (usize, usize) {
         let free = self.lock();
-        let bytes = free.iter().map(|v| v.capacity() * 4).sum();
-        (free.len(), bytes)
+        let bytes = free.buffers.iter().map(|(v, _)| v.capacity() * 4).sum();
+        (free.buffers.len(), bytes)
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Vec<f32>>> {
-        // A panic while holding the lock cannot leave the list inconsistent (push/remove only).
+    fn lock(&self) -> std::sync::MutexGuard<'_, Free> {
+        // A panic while holding the lock cannot leave the list inconsistent (push, remove and
+        // retain only).
         self.free
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -78,12 +105,13 @@ impl BufferPool {
     fn take(&self, len: usize) -> Option<Vec<f32>> {
         let mut free = self.lock();
         let best = free
+            .buffers
             .iter()
             .enumerate()
-            .filter(|(_, v)| v.capacity() >= len && v.capacity() / 4 <= len)
-            .min_by_key(|(_, v)| v.capacity())
+            .filter(|(_, (v, _))| v.capacity() >= len && v.capacity() / 4 <= len)
+            .min_by_key(|(_, (v, _))| v.capacity())
             .map(|(i, _)| i)?;
-        let mut v = free.swap_remove(best);
+        let (mut v, _) = free.buffers.swap_remove(best);
         v.clear();
         Some(v)
     }
@@ -93,8 +121,9 @@ impl BufferPool {
             return;
         }
         let mut free = self.lock();
-        if free.len() < MAX_POOLED_BUFFERS {
-            free.push(v);
+        if free.buffers.len() < MAX_POOLED_BUFFERS {
+            let pass = free.passes;
+            free.buffers.push((v, pass));
         }
     }
 }
@@ -198,6 +227,25 @@ mod tests {
             give_back(Vec::with_capacity(MIN_POOLED_FLOATS));
         });
         assert_eq!((outer.held().0, inner.held().0), (1, 1));
+    }
+
+    /// A buffer that no request takes during a whole pass is freed when the next one starts;
+    /// one taken and given back again stays.
+    #[test]
+    fn buffers_no_pass_takes_are_freed() {
+        let pool = Arc::new(BufferPool::new());
+        let (odd, used) = (MIN_POOLED_FLOATS * 3, MIN_POOLED_FLOATS * 16);
+        pool.install(|| {
+            give_back(Vec::with_capacity(odd));
+            give_back(Vec::with_capacity(used));
+        });
+        assert_eq!(pool.held().0, 2);
+        // The next pass takes the large one only: both are still there at its end.
+        pool.install(|| give_back(buffer(used)));
+        assert_eq!(pool.held(), (2, (odd + used) * 4));
+        // The one after frees the buffer the whole previous pass left alone.
+        pool.install(|| give_back(buffer(used)));
+        assert_eq!(pool.held(), (1, used * 4));
     }
 
     #[test]
