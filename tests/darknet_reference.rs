@@ -36,6 +36,7 @@ use lifebuoy_test_support as support;
 
 use std::path::Path;
 
+use lifebuoy::postprocess::darknet_defaults::NMS_THRESHOLD;
 use lifebuoy::{BBox, Detection, PipelineConfig, Precision, RescuePipeline, cpu_device};
 use serde_json::Value;
 
@@ -92,9 +93,6 @@ struct Stats {
     ties: usize,
 }
 
-/// Darknet's NMS overlap threshold (the pipeline's default).
-const NMS_THRESHOLD: f32 = 0.45;
-
 /// Confidences within which two overlapping boxes of a class are a near tie for NMS under bf16:
 /// twice the largest bf16 confidence error measured (1.18e-2), as both boxes may move, in
 /// opposite directions.
@@ -102,7 +100,7 @@ const BF16_TIE: f32 = 0.025;
 
 /// The boxes NMS had to choose between for reference box `rb` of `class`: `candidates` (our
 /// f32 boxes before NMS, darknet's to 3e-6) of that class overlapping the one at `rb` by more
-/// than NMS's threshold, with a confidence within [`BF16_TIE`] of its.
+/// than darknet's NMS threshold (the pipeline's default), with a confidence within [`BF16_TIE`] of its.
 fn near_ties(candidates: &[Detection], class: usize, rb: BBox) -> Vec<&Detection> {
     let same = |d: &&Detection| d.class_id == class;
     let Some(kept) = candidates
