@@ -23,9 +23,9 @@ use burn::tensor::Tensor;
 /// heaps, so a map of a few hundred KiB could be faulted in again pass after pass, depending on
 /// the order of the process's earlier allocations. With 256 KiB here, a chain of 1x1,
 /// depthwise and 1x1 layers on 20 x 20 x 136 maps (218 KiB; 2 threads, 20 ms idle before each
-/// pass, on the Zen 4 VM) took 1.44-1.61 ms a pass in 7 of 8 fresh processes, with 165-340
+/// pass, on the Zen 4 VM) took 1.35-2.31 ms a pass in 13 of 14 fresh processes, with 165-420
 /// page faults a pass (and the TLB shootdowns of unmapping between two threads), and 0.81 ms
-/// in the eighth; from 4 KiB, 0.81-0.89 ms in all 8, with about 2 faults a pass.
+/// in the fourteenth; from 4 KiB, 0.81-0.89 ms in all 14, with 1-3 faults a pass.
 const MIN_POOLED_FLOATS: usize = 1 << 10;
 
 /// At most this many free buffers are kept; a pass of the largest darknet networks frees fewer
