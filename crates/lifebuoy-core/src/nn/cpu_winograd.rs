@@ -591,7 +591,8 @@ pub(crate) fn conv_into(
 /// transformed inputs (16 x in_c floats per tile) in half of L2. On the Zen 3 VM (512 KiB L2)
 /// that took 2 threads from 0.60-0.68 of im2col's time to 0.52-0.63 against 4x as many tiles
 /// (V_ξ alone in a quarter of L2, the products' weight panels reused over more tiles), on
-/// 64-256 channels at 26 x 26 to 208 x 208.
+/// 64-256 channels at 26 x 26 to 208 x 208. Where that would also split channels, the jobs
+/// take fewer tiles instead ([`job_partition`]).
 ///
 /// # Safety
 /// Every job must write all of its tiles in its channels of its image's output, and nothing
@@ -608,7 +609,7 @@ unsafe fn run_jobs(
     let l2 = l2_bytes().clamp(1 << 18, 1 << 20);
     let max_tiles = (l2 / 2 / (4 * XI * g.in_c)).clamp(NR, 1024) / NR * NR;
     let threads = rayon::current_num_threads().max(1);
-    let part = partition(tiles_per_image, g.out_c, batch, threads, max_tiles);
+    let part = job_partition(tiles_per_image, g.out_c, batch, threads, max_tiles);
     let (tiles, splits) = (part.tiles, part.splits);
     // Channel blocks of whole register blocks.
     let block = g.out_c.div_ceil(splits).next_multiple_of(MR);
@@ -633,6 +634,35 @@ unsafe fn run_jobs(
     // (the caller guarantees) each job writes all of its own: `floats` floats.
     unsafe { out.set_len(floats) };
     out
+}
+
+/// The jobs of [`run_jobs`]: [`partition`] of `tiles` tiles per image into chunks of at most
+/// `max_tiles`, unless that splits the output channels too and chunks of a whole register
+/// block (16 tiles) or more give every thread two jobs without splitting: then those. Each
+/// channel block of a chunk transforms the chunk's inputs again (16 x in_c values a tile), and
+/// each product runs on that block's rows only. yolov4-tiny's 128 -> 128 3x3 layers at
+/// 26 x 26 (169 tiles, at most 64 a chunk at 128 input channels, so three chunks in two
+/// channel blocks) took 0.71-0.78 of their time in bf16 as four chunks of 48 tiles (Zen 4 VM,
+/// 2 threads, per-layer medians of persistent processes alternating, both start orders),
+/// 0.93-0.95 in f32.
+fn job_partition(
+    tiles: usize,
+    out_c: usize,
+    batch: usize,
+    threads: usize,
+    max_tiles: usize,
+) -> super::cpu_conv::Partition {
+    let part = partition(tiles, out_c, batch, threads, max_tiles);
+    if part.splits == 1 {
+        return part;
+    }
+    let chunks = (2 * threads).div_ceil(batch.max(1));
+    let smaller = tiles.div_ceil(chunks).next_multiple_of(NR);
+    if smaller >= max_tiles {
+        return part;
+    }
+    let unsplit = partition(tiles, out_c, batch, threads, smaller);
+    if unsplit.splits == 1 { unsplit } else { part }
 }
 
 /// One job of [`conv_into`]: tiles `range` of image `x`, output channels `rows` (starting on a
@@ -1069,8 +1099,18 @@ mod tests {
                 values(2, cout * cin * 9),
                 values(3, cout),
             );
-            let ours = conv_into(&x, batch, &g, &wt, &b, Activation::Linear)
-                .unwrap_or_else(|| unreachable!());
+            // On 2 and on 8 threads: the jobs differ (with 8, the smaller maps' channels are
+            // split into blocks, `job_partition`), the outputs must not.
+            let on = |threads: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap_or_else(|e| panic!("a pool of {threads}: {e}"))
+                    .install(|| conv_into(&x, batch, &g, &wt, &b, Activation::Linear))
+                    .unwrap_or_else(|| unreachable!())
+            };
+            let ours = on(2);
+            assert_eq!(ours, on(8), "{g:?}");
             let im2col =
                 super::super::cpu_conv::conv_im2col(&x, batch, &g, &wt, &b, Activation::Linear)
                     .unwrap_or_else(|| unreachable!());
@@ -1089,6 +1129,32 @@ mod tests {
             assert!(wino <= 4e-7, "{g:?}: {wino}");
             assert!(direct <= 4e-7, "{g:?}: {direct}");
         }
+    }
+
+    /// Chunks of fewer tiles before channel blocks; the channel blocks where the tiles are too
+    /// few for that.
+    #[test]
+    fn jobs_take_fewer_tiles_before_they_split_channels() {
+        // yolov4-tiny's 128 -> 128 layers at 26 x 26 on two threads: [`partition`] gives three
+        // chunks of at most 64 tiles in two channel blocks; four chunks of 48, unsplit.
+        let split = partition(169, 128, 1, 2, 64);
+        assert_eq!((split.tiles, split.splits), (3, 2));
+        let p = job_partition(169, 128, 1, 2, 64);
+        assert_eq!((p.tiles, p.splits), (4, 1));
+        // Enough tiles (32 -> 32 at 104 x 104): as partition.
+        assert_eq!(
+            job_partition(2704, 32, 1, 2, 256),
+            partition(2704, 32, 1, 2, 256)
+        );
+        // 64 tiles on 8 threads, 16-tile chunks still too few: the channel blocks stay.
+        assert_eq!(
+            job_partition(64, 256, 1, 8, 64),
+            partition(64, 256, 1, 8, 64)
+        );
+        assert!(partition(64, 256, 1, 8, 64).splits > 1);
+        // Two images give as many jobs as one image's two chunks.
+        let p = job_partition(169, 128, 2, 2, 64);
+        assert_eq!(p.splits, 1);
     }
 
     /// The AVX-512 product blocks give the AVX2 block's sums bit for bit (64 and 32 columns
