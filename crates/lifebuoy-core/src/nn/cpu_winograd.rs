@@ -285,6 +285,12 @@ unsafe fn transform_inputs(
                     })
                 });
                 let n = (len - k).min(8);
+                // A segment's last step stores all 8 lanes where they stay in the row: the
+                // lanes past its tiles are the next segment's first columns, which that
+                // segment (later, for every channel) overwrites, or columns past the range's
+                // tiles, which nothing reads. A masked store (`vmaskmovps`), slow on AMD CPUs,
+                // only where they would reach the next row.
+                let whole = n == 8 || l0 + k + 8 <= v_rs;
                 let mask = lanes_below(n);
                 for (r, &[a, b, cc, dd]) in t.iter().enumerate() {
                     let out = [
@@ -294,10 +300,11 @@ unsafe fn transform_inputs(
                         _mm256_sub_ps(b, dd),
                     ];
                     for (s, value) in out.into_iter().enumerate() {
-                        // SAFETY: row (ξ, c) of v, columns l0 + k .. l0 + k + n <= tn <= v_rs.
+                        // SAFETY: row (ξ, c) of v, columns l0 + k .. l0 + k + n <= tn <= v_rs
+                        // (all 8 lanes only where l0 + k + 8 <= v_rs).
                         unsafe {
                             let at = vp.add((4 * r + s) * stride_xi + c * v_rs + l0 + k);
-                            if n == 8 {
+                            if whole {
                                 _mm256_storeu_ps(at, value);
                             } else {
                                 _mm256_maskstore_ps(at, mask, value);
