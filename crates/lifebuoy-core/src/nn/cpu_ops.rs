@@ -308,15 +308,27 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
         Some(Values::F32(input)) => {
             let mut out = buffer(total);
             let dst = &mut out.spare_capacity_mut()[..total];
-            upsample_planes(input, dst, (h, w), stride, |v| v * scale);
+            upsample_planes(input, dst, (h, w), [stride, stride], |v| v * scale);
             // SAFETY: `upsample_planes` wrote every value.
             unsafe { out.set_len(total) };
             Ok(tensor(MapData::F32(out), shape))
         }
-        // A bf16 map is repeated as it is (a scale other than 1 would round again).
+        // A bf16 map is repeated as it is (a scale other than 1 would round again). With a
+        // stride of 2 each input value is one float of the output's pairs, both halves the
+        // value: one 32-bit store per value, which the compiler vectorises. Storing each
+        // 16-bit value twice had taken 1.7x the f32 map's time on 256 x 13 x 13 (Zen 4 VM, 2
+        // threads); this takes 0.55-0.58 of that (per-layer medians of processes alternating).
         Some(Values::Bf16(input)) if scale == 1.0 && total.is_multiple_of(2) => {
             let mut out = bf16_buffer(total);
-            upsample_planes(input, bf16_slots(&mut out, total), (h, w), stride, |v| v);
+            if stride == 2 {
+                let dst = &mut out.spare_capacity_mut()[..total / 2];
+                upsample_planes(input, dst, (h, w), [2, 1], |v| {
+                    f32::from_bits(u32::from(v) * 0x1_0001)
+                });
+            } else {
+                let dst = bf16_slots(&mut out, total);
+                upsample_planes(input, dst, (h, w), [stride, stride], |v| v);
+            }
             // SAFETY: `upsample_planes` wrote every value: total / 2 floats.
             unsafe { out.set_len(total / 2) };
             Ok(tensor(MapData::Bf16(out), shape))
@@ -325,31 +337,40 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
     }
 }
 
-/// `dst` (planes of `h * stride x w * stride`) = each plane of `input` (`h x w`) with every
-/// value `v` repeated `stride x stride` times as `map(v)`, one plane per task: every value of
-/// `dst` written (slicing checks that the lengths agree).
-fn upsample_planes<T: Copy + Send + Sync>(
+/// `dst` (planes of `h * sy x w * sx`) = each plane of `input` (`h x w`) with every value `v`
+/// written `sx` times along its row as `map(v)`, each row `sy` times, one plane per task: every
+/// value of `dst` written (slicing checks that the lengths agree).
+fn upsample_planes<T: Copy + Send + Sync, U: Copy + Send + Sync>(
     input: &[T],
-    dst: &mut [MaybeUninit<T>],
+    dst: &mut [MaybeUninit<U>],
     (h, w): (usize, usize),
-    stride: usize,
-    map: impl Fn(T) -> T + Sync,
+    [sy, sx]: [usize; 2],
+    map: impl Fn(T) -> U + Sync,
 ) {
-    let (oh, ow) = (h * stride, w * stride);
+    let (oh, ow) = (h * sy, w * sx);
     if oh * ow == 0 {
         return;
     }
     dst.par_chunks_mut(oh * ow)
         .zip(input.par_chunks(h * w))
         .for_each(|(dst, src)| {
-            for (y, row) in src.chunks_exact(w).enumerate() {
-                let first = &mut dst[y * stride * ow..(y * stride + 1) * ow];
-                for (d, &v) in first.chunks_exact_mut(stride).zip(row) {
+            for (rows, row) in dst.chunks_exact_mut(sy * ow).zip(src.chunks_exact(w)) {
+                if sx == 1 {
+                    // Each output row mapped from the input row, vectorised: copying the
+                    // first to the others took a memmove call per row (bf16 at 13 x 13).
+                    for out in rows.chunks_exact_mut(ow) {
+                        for (d, &v) in out.iter_mut().zip(row) {
+                            *d = MaybeUninit::new(map(v));
+                        }
+                    }
+                    continue;
+                }
+                let (first, later) = rows.split_at_mut(ow);
+                for (d, &v) in first.chunks_exact_mut(sx).zip(row) {
                     d.fill(MaybeUninit::new(map(v)));
                 }
-                let (done, later) = dst[y * stride * ow..(y + 1) * stride * ow].split_at_mut(ow);
                 for copy in later.chunks_exact_mut(ow) {
-                    copy.copy_from_slice(done);
+                    copy.copy_from_slice(first);
                 }
             }
         });
@@ -454,12 +475,17 @@ mod tests {
         assert!(is_bf16(&got));
         assert_eq!(values(to_f32(got)), values(want));
         assert!(concat_channels(vec![(round(x.clone()), 0..4), (y.clone(), 0..6)]).is_err());
-        let Ok(up) = upsample_nearest(round(x.clone()), 3, 1.0) else {
-            panic!("bf16 map")
-        };
-        assert!(is_bf16(&up));
-        let want = crate::nn::ops::upsample_nearest_generic(xr.clone(), 3, 1.0);
-        assert_eq!(values(to_f32(up)), values(want));
+        // Strides 3 (values repeated as bf16) and 2 (each value a whole pair), on an odd width.
+        let z = tensor([2, 3, 5, 7], -3.0);
+        for (map, stride) in [(&x, 3), (&x, 2), (&z, 2), (&z, 3)] {
+            let Ok(up) = upsample_nearest(round(map.clone()), stride, 1.0) else {
+                panic!("bf16 map")
+            };
+            assert!(is_bf16(&up));
+            let rounded = to_f32(round(map.clone()));
+            let want = crate::nn::ops::upsample_nearest_generic(rounded, stride, 1.0);
+            assert_eq!(values(to_f32(up)), values(want), "stride {stride}");
+        }
         // A scale other than 1 would round again: left to the caller (which widens).
         assert!(upsample_nearest(round(x.clone()), 2, 0.5).is_err());
         let dims = [1, 6, 5, 40];
