@@ -9,6 +9,9 @@
 //! that size to `W` (so both sides run the same model). Commands, one per line:
 //! `run` → `ok <seconds>` (one forward pass on a fixed random input, heads read back);
 //! `peak` → `peak <GFLOP/s>` (a 2048^3 f32 matrix product, the GEMM ceiling);
+//! `pingpong` → `pingpong <ns>` (the round trip of a cache line between the first two workers
+//! of a pool bound to their own CPUs: what handing a layer's output from one core to the other
+//! costs on this machine now; a VM's vCPUs may sit on cores of one cache or of two);
 //! `layers [passes] [gap_ms]` → one line per layer,
 //! `layer <index> <kind> <out c x h x w> <median ms> <GFLOP/s>` (each layer's wall time over
 //! `passes` timed passes, 20 by default, run as a normal pass runs; with `gap_ms` the server
@@ -112,6 +115,10 @@ fn run(args: Args) -> Result<(), String> {
                 writeln!(out, "peak {:.1}", 2.0 * (n * n * n) as f64 / best / 1e9)
                     .map_err(|e| e.to_string())?;
             }
+            "pingpong" => match pingpong_ns() {
+                Ok(ns) => writeln!(out, "pingpong {ns:.1}").map_err(|e| e.to_string())?,
+                Err(e) => writeln!(out, "error pingpong: {e}").map_err(|e| e.to_string())?,
+            },
             "layers" => {
                 let number = |w: Option<&str>, default: u64| {
                     w.map_or(Ok(default), |w| {
@@ -178,4 +185,39 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The median round trip, in nanoseconds, of a cache line bounced between the two workers of
+/// a pool bound to their own CPUs ([`lifebuoy::core::pinned_thread_pool`]): worker 0 writes an
+/// odd count, worker 1 waits for it and writes the next even one, 100,000 times, five rounds.
+fn pingpong_ns() -> Result<f64, String> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    const TRIPS: u64 = 100_000;
+    if std::thread::available_parallelism().map_or(1, |n| n.get()) < 2 {
+        // Two workers on one CPU would take turns by time slice, once per trip.
+        return Err("fewer than two CPUs".into());
+    }
+    let pool = lifebuoy::core::pinned_thread_pool(2).map_err(|e| e.to_string())?;
+    let mut rounds: Vec<f64> = (0..5)
+        .map(|_| {
+            let count = AtomicU64::new(0);
+            let times = pool.broadcast(|ctx| {
+                let started = Instant::now();
+                for trip in 0..TRIPS {
+                    let (wait_for, then) = match ctx.index() {
+                        0 => (2 * trip, 2 * trip + 1),
+                        _ => (2 * trip + 1, 2 * trip + 2),
+                    };
+                    while count.load(Ordering::Acquire) != wait_for {
+                        std::hint::spin_loop();
+                    }
+                    count.store(then, Ordering::Release);
+                }
+                started.elapsed().as_secs_f64()
+            });
+            times[0] / TRIPS as f64 * 1e9
+        })
+        .collect();
+    rounds.sort_by(f64::total_cmp);
+    Ok(rounds[rounds.len() / 2])
 }

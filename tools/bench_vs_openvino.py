@@ -176,11 +176,16 @@ def main():
                 for c in times:
                     medians[c].append(statistics.median(times[c]))
             m = {c: statistics.median(v) for c, v in medians.items()}
+            # How far apart the VM's two vCPUs are right now (a cache line's round trip between
+            # two pinned workers): it varied 75-350 ns between hours on the Zen 4 VM, and the
+            # engines that hand maps between cores at every layer slow down with it.
+            reply = e.ours.ask("pingpong")
+            trip = f"{float(reply[1]):.0f} ns" if reply[:1] == ["pingpong"] else "n/a"
             e.close()
             rows.append((name, e.bflops, m, e.ov_default_precision, e.agreement))
             print(name, f"{e.bflops:.2f} BFLOP", " ".join(f"{c} {v:.4f}s" for c, v in m.items()),
-                  f"OV default precision {e.ov_default_precision}, heads within {e.agreement:.2f} of the tolerance",
-                  flush=True)
+                  f"OV default precision {e.ov_default_precision}, heads within {e.agreement:.2f} of the tolerance,",
+                  f"core-to-core round trip {trip}", flush=True)
     cpu = platform.processor() or platform.machine()
     try:
         cpu = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
