@@ -354,23 +354,24 @@ fn upsample_planes<T: Copy + Send + Sync, U: Copy + Send + Sync>(
     dst.par_chunks_mut(oh * ow)
         .zip(input.par_chunks(h * w))
         .for_each(|(dst, src)| {
-            for (rows, row) in dst.chunks_exact_mut(sy * ow).zip(src.chunks_exact(w)) {
-                if sx == 1 {
-                    // Each output row mapped from the input row, vectorised: copying the
-                    // first to the others took a memmove call per row (bf16 at 13 x 13).
-                    for out in rows.chunks_exact_mut(ow) {
-                        for (d, &v) in out.iter_mut().zip(row) {
-                            *d = MaybeUninit::new(map(v));
-                        }
+            if sx == 1 {
+                // Each output row mapped from its input row, vectorised: copying the first to
+                // the others took a memmove call per row (bf16 at 13 x 13).
+                for (y, out) in dst.chunks_exact_mut(ow).enumerate() {
+                    for (d, &v) in out.iter_mut().zip(&src[y / sy * w..(y / sy + 1) * w]) {
+                        *d = MaybeUninit::new(map(v));
                     }
-                    continue;
                 }
-                let (first, later) = rows.split_at_mut(ow);
+                return;
+            }
+            for (y, row) in src.chunks_exact(w).enumerate() {
+                let first = &mut dst[y * sy * ow..(y * sy + 1) * ow];
                 for (d, &v) in first.chunks_exact_mut(sx).zip(row) {
                     d.fill(MaybeUninit::new(map(v)));
                 }
+                let (done, later) = dst[y * sy * ow..(y + 1) * sy * ow].split_at_mut(ow);
                 for copy in later.chunks_exact_mut(ow) {
-                    copy.copy_from_slice(first);
+                    copy.copy_from_slice(done);
                 }
             }
         });
