@@ -12,6 +12,9 @@
 //! `pingpong` → `pingpong <ns>` (the round trip of a cache line between the first two workers
 //! of a pool bound to their own CPUs: what handing a layer's output from one core to the other
 //! costs on this machine now; a VM's vCPUs may sit on cores of one cache or of two);
+//! `bandwidth` → `bandwidth <GB/s> <GB/s>` (one thread reading 16 MiB, about the size of
+//! a large model's layer and its maps, and 128 MiB, beyond any cache: what the neighbours of a
+//! VM leave of the memory system now);
 //! `layers [passes] [gap_ms]` → one line per layer,
 //! `layer <index> <kind> <out c x h x w> <median ms> <GFLOP/s>` (each layer's wall time over
 //! `passes` timed passes, 20 by default, run as a normal pass runs; with `gap_ms` the server
@@ -119,6 +122,10 @@ fn run(args: Args) -> Result<(), String> {
                 Ok(ns) => writeln!(out, "pingpong {ns:.1}").map_err(|e| e.to_string())?,
                 Err(e) => writeln!(out, "error pingpong: {e}").map_err(|e| e.to_string())?,
             },
+            "bandwidth" => {
+                let [cache, memory] = [16usize << 20, 128 << 20].map(read_gb_per_s);
+                writeln!(out, "bandwidth {cache:.1} {memory:.1}").map_err(|e| e.to_string())?;
+            }
             "layers" => {
                 let number = |w: Option<&str>, default: u64| {
                     w.map_or(Ok(default), |w| {
@@ -220,4 +227,26 @@ fn pingpong_ns() -> Result<f64, String> {
         .collect();
     rounds.sort_by(f64::total_cmp);
     Ok(rounds[rounds.len() / 2])
+}
+
+/// The best of three passes of one thread summing a buffer of `bytes` (after one pass that
+/// writes it), in GB/s.
+fn read_gb_per_s(bytes: usize) -> f64 {
+    let words: Vec<u64> = (0..bytes / 8).map(|i| i as u64).collect();
+    let mut best = f64::MAX;
+    let mut total = 0u64;
+    for _ in 0..3 {
+        let started = Instant::now();
+        // Eight independent sums, so that the loop is bound by the loads, not by an add chain.
+        let mut sums = [0u64; 8];
+        for chunk in words.chunks_exact(8) {
+            for (s, &w) in sums.iter_mut().zip(chunk) {
+                *s = s.wrapping_add(w);
+            }
+        }
+        best = best.min(started.elapsed().as_secs_f64());
+        total = total.wrapping_add(sums.iter().fold(0, |a, &b| a.wrapping_add(b)));
+    }
+    std::hint::black_box(total);
+    bytes as f64 / best / 1e9
 }

@@ -181,6 +181,12 @@ def main():
             # engines that hand maps between cores at every layer slow down with it.
             reply = e.ours.ask("pingpong")
             trip = f"{float(reply[1]):.0f} ns" if reply[:1] == ["pingpong"] else "n/a"
+            # And what the neighbours leave of the memory system (`forward_timer`'s baseline
+            # x86-64 loop: compare it with itself): lifebuoy's passes slowed down with it on the
+            # Zen 4 VM, OpenVINO's less (yolov4-tiny at 19-20 ms in seconds where one thread read
+            # 16 MiB at 56-63 GB/s with 512-bit loads, 22-23 ms where it read 44-52).
+            reply = e.ours.ask("bandwidth")
+            trip += f", read bandwidth 16 MiB / 128 MiB {reply[1]} / {reply[2]} GB/s" if reply[:1] == ["bandwidth"] else ""
             e.close()
             rows.append((name, e.bflops, m, e.ov_default_precision, e.agreement))
             print(name, f"{e.bflops:.2f} BFLOP", " ".join(f"{c} {v:.4f}s" for c, v in m.items()),
