@@ -176,22 +176,23 @@ def main():
                 for c in times:
                     medians[c].append(statistics.median(times[c]))
             m = {c: statistics.median(v) for c, v in medians.items()}
-            # How far apart the VM's two vCPUs are right now (a cache line's round trip between
-            # two pinned workers): it varied 75-350 ns between hours on the Zen 4 VM, and the
-            # engines that hand maps between cores at every layer slow down with it.
+            # The VM's state at the end of the model's runs, to tell its phases apart: how far
+            # apart its two vCPUs are (a cache line's round trip between two pinned workers; 28-370
+            # ns within one evening on the Zen 4 VM, not in step with the slow runs), and what the
+            # neighbours leave of the memory system (`forward_timer`'s baseline x86-64 loop:
+            # compare it with itself). lifebuoy's passes slowed down with the bandwidth there,
+            # OpenVINO's less (yolov4-tiny at 19-20 ms in seconds where one thread read 16 MiB at
+            # 56-63 GB/s with 512-bit loads, 22-23 ms where it read 44-54).
             reply = e.ours.ask("pingpong")
-            trip = f"{float(reply[1]):.0f} ns" if reply[:1] == ["pingpong"] else "n/a"
-            # And what the neighbours leave of the memory system (`forward_timer`'s baseline
-            # x86-64 loop: compare it with itself): lifebuoy's passes slowed down with it on the
-            # Zen 4 VM, OpenVINO's less (yolov4-tiny at 19-20 ms in seconds where one thread read
-            # 16 MiB at 56-63 GB/s with 512-bit loads, 22-23 ms where it read 44-52).
+            machine = f"{float(reply[1]):.0f} ns" if reply[:1] == ["pingpong"] else "n/a"
             reply = e.ours.ask("bandwidth")
-            trip += f", read bandwidth 16 MiB / 128 MiB {reply[1]} / {reply[2]} GB/s" if reply[:1] == ["bandwidth"] else ""
+            if reply[:1] == ["bandwidth"]:
+                machine += f", read bandwidth 16 MiB / 128 MiB {reply[1]} / {reply[2]} GB/s"
             e.close()
             rows.append((name, e.bflops, m, e.ov_default_precision, e.agreement))
             print(name, f"{e.bflops:.2f} BFLOP", " ".join(f"{c} {v:.4f}s" for c, v in m.items()),
                   f"OV default precision {e.ov_default_precision}, heads within {e.agreement:.2f} of the tolerance,",
-                  f"core-to-core round trip {trip}", flush=True)
+                  f"core-to-core round trip {machine}", flush=True)
     cpu = platform.processor() or platform.machine()
     try:
         cpu = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))

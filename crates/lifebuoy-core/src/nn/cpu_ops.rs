@@ -317,7 +317,8 @@ pub fn upsample_nearest(x: Tensor<4>, stride: usize, scale: f32) -> Result<Tenso
         // stride of 2 each input value is one float of the output's pairs, both halves the
         // value: one 32-bit store per value, which the compiler vectorises. Storing each
         // 16-bit value twice had taken 1.7x the f32 map's time on 256 x 13 x 13 (Zen 4 VM, 2
-        // threads); this takes 0.55-0.58 of that (per-layer medians of processes alternating).
+        // threads); this takes 0.44-0.58 of that (per-layer medians of processes alternating, both
+        // start orders).
         Some(Values::Bf16(input)) if scale == 1.0 && total.is_multiple_of(2) => {
             let mut out = bf16_buffer(total);
             if stride == 2 {

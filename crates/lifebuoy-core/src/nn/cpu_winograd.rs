@@ -372,8 +372,8 @@ unsafe fn transform_outputs(
         let mp = m.as_ptr();
         for (i, j0, len, l0) in range.segments() {
             let steps = len.div_ceil(8);
-            // Not cleared: the steps write all 16 steps floats of each half, of which the rows
-            // below take at most 2 len. (Zeroing it for every channel and segment had taken
+            // Not cleared: the steps write all 16 * steps floats of each half, of which the
+            // rows below read at most 2 * len. (Zeroing it for every channel and segment had taken
             // half of this function's samples on yolov4-tiny.)
             grow(stage, 32 * steps);
             let (top, bottom) = stage[..32 * steps].split_at_mut(16 * steps);
